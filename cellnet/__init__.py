@@ -1,0 +1,1 @@
+"""The network between cells: messages, framing, serial links, topology, broadcast, faults."""

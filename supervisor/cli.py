@@ -1,0 +1,107 @@
+"""The ``mdms`` command line.
+
+Theory of operation: ``argparse`` builds one sub-parser per command of the
+DESIGN.md contract; each command's handler lives in the module that owns
+the work and is imported only when that command runs, so ``mdms validate``
+does not pay for matplotlib. A handler returns the exit code. Bad input
+(:class:`supervisor.errors.UserError`, or a ``ValueError`` raised by argument
+validation in ``plant``/``firmware``/``cellnet``) becomes one line on stderr
+and exit code 2 — never a traceback. ``argparse`` itself exits 2 on a bad
+command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from supervisor.errors import UserError
+
+_HANDLERS = {
+    "run": "supervisor.run_cmd:main",
+    "validate": "supervisor.validate_cmd:main",
+    "orientability": "supervisor.analysis.orientability:cli_main",
+    "stability-map": "supervisor.analysis.stability_map:cli_main",
+    "circle": "supervisor.analysis.circle:cli_main",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mdms",
+        description="Emulate the Modular Distributed Manipulator System (Luntz, Messner, Choset).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a scenario (default: the 18-cell closed-loop demo)")
+    run.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in demo)")
+    run.add_argument("--out", default="mdms-out", help="output directory (default: mdms-out/)")
+    run.add_argument("--seed", type=int, help="override [run] seed")
+    run.add_argument("--duration", type=float, help="override [run] duration (s)")
+    run.add_argument("--realtime", action="store_true", help="run on the wall clock")
+    run.add_argument("--plot", action="store_true", help="write overhead.png and timeseries.png")
+    run.add_argument("--animate", action="store_true", help="write run.gif (run.mp4 with ffmpeg)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar or summary line")
+
+    val = sub.add_parser("validate", help="check a scenario file; exit 2 on any problem")
+    val.add_argument("scenario", help="scenario TOML file")
+
+    ana = sub.add_parser("analyse", aliases=["analyze"], help="analysis tools")
+    asub = ana.add_subparsers(dest="analysis", required=True, metavar="ANALYSIS")
+
+    ori = asub.add_parser(
+        "orientability",
+        help="positive rotation property of a W x H rectangle on the elliptic field (§3.3-3.4)",
+    )
+    ori.add_argument("--width", type=float, required=True, help="width W in cell spacings")
+    ori.add_argument("--height", type=float, required=True, help="height H in cell spacings")
+    ori.add_argument(
+        "--offset", type=float, nargs=2, default=(0.0, 0.0), metavar=("OX", "OY"),
+        help="equilibrium offset from a lattice cell, in cell spacings (default 0 0)",
+    )
+    ori.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    smap = asub.add_parser("stability-map", help="rotational stability map of Fig. 13 (CSV + PNG)")
+    smap.add_argument("--width", type=float, nargs=2, default=(1.0, 6.0), metavar=("MIN", "MAX"))
+    smap.add_argument("--height", type=float, nargs=2, default=(1.0, 6.0), metavar=("MIN", "MAX"))
+    smap.add_argument("--step", type=float, default=0.05, help="grid step in cell spacings")
+    smap.add_argument("--offset", type=float, nargs=2, default=(0.0, 0.0), metavar=("OX", "OY"))
+    smap.add_argument("--out", default="mdms-out", help="output directory")
+
+    circ = asub.add_parser(
+        "circle", help="circle-criterion gain bound for the kinematic rotational field (eq. 71-73)"
+    )
+    circ.add_argument("scenario", nargs="?", help="scenario giving the object and the array")
+    circ.add_argument("--width", type=float, help="rectangle width in metres")
+    circ.add_argument("--height", type=float, help="rectangle height in metres")
+    circ.add_argument("--mass", type=float, help="object mass in kg")
+    circ.add_argument("--mu", type=float, help="viscous friction coefficient mu (s/m)")
+    circ.add_argument("--spacing", type=float, help="lattice spacing in metres")
+    circ.add_argument("--out", default="mdms-out", help="output directory for the Nyquist plot")
+    circ.add_argument("--json", action="store_true", help="print the result as JSON")
+    return parser
+
+
+def _handler(name: str):
+    module, func = _HANDLERS[name].split(":")
+    return getattr(importlib.import_module(module), func)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    name = args.analysis if args.command in ("analyse", "analyze") else args.command
+    try:
+        code = _handler(name)(args)
+    except (UserError, ValueError) as exc:
+        print(f"mdms {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mdms {name}: interrupted", file=sys.stderr)
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
