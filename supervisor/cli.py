@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from supervisor.errors import UserError
@@ -57,7 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
     ori.add_argument("--width", type=float, required=True, help="width W in cell spacings")
     ori.add_argument("--height", type=float, required=True, help="height H in cell spacings")
     ori.add_argument(
-        "--offset", type=float, nargs=2, default=(0.0, 0.0), metavar=("OX", "OY"),
+        "--offset",
+        type=float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("OX", "OY"),
         help="equilibrium offset from a lattice cell, in cell spacings (default 0 0)",
     )
     ori.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -80,6 +85,15 @@ def build_parser() -> argparse.ArgumentParser:
     circ.add_argument("--spacing", type=float, help="lattice spacing in metres")
     circ.add_argument("--out", default="mdms-out", help="output directory for the Nyquist plot")
     circ.add_argument("--json", action="store_true", help="print the result as JSON")
+    circ.add_argument(
+        "--alpha", type=float, help="kinematic field scale alpha, to report K_theta = K'/alpha"
+    )
+    circ.add_argument(
+        "--grid",
+        type=int,
+        default=12,
+        help="configuration grid points per lattice period on the first level (default 12)",
+    )
     return parser
 
 
@@ -100,6 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"mdms {name}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # stdout closed early (e.g. piped into `head`): not an error of ours.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     return int(code or 0)
 
 

@@ -1,0 +1,771 @@
+"""Positive rotation property of a rectangle on the discrete elliptic field (§3.3-3.4).
+
+Theory of operation
+-------------------
+Units are cell spacings (the lattice is the unit square lattice) and radians.
+The elliptic field's equilibrium is the origin; the lattice is shifted so that
+the equilibrium sits at offset ``(OX, OY)`` from a cell, i.e. the cells are at
+``(i - OX, j - OY)`` for integers ``i, j``.  A ``W x H`` rectangle (W along its
+own x axis) is centred at the equilibrium and turned by ``theta`` (CCW).
+
+*Supports.*  A cell at polar position ``(r, phi)`` is under the rectangle iff
+``|r cos(theta - phi)| <= W/2`` and ``|r sin(theta - phi)| <= H/2``.  Its
+coverage can only change where one of these holds with equality, i.e. at the
+closed-form angles ``theta = phi +- arccos(W / 2r)`` and
+``theta = phi +- arcsin(H / 2r)`` (mod pi; the rectangle is symmetric under a
+half turn).  These candidate angles are exact (no root finding); the support
+set is evaluated at the midpoint of every interval between consecutive
+candidates, and a *transition* is a candidate where the set actually changes.
+At the transition angle itself the set is a boundary case (measure zero) and
+is never used.
+
+*Torque.*  At the translational equilibrium (``X_cm = 0``, at rest) the
+torque on a given support set is eq. 44,
+``tau_o = c (k_syy - k_sxx)`` with
+``c = [1 0 0] (B B^T)^{-1} [sum x y, sum x^2 y, sum x y^2]^T
+= sum_i (N_i / W) x_i y_i``
+(the normal forces of eq. 13 with the CM at the origin).  ``c`` is computed
+for every support interval with batched 3 x 3 solves.  On radially symmetric
+supports (zero offset) it reduces to ``sum x_i y_i / n`` (eq. 45).  If eq. 13
+gives a negative normal force the object lifts off those cells and
+``plant.normal_forces`` (with lift-off) is used instead; if the supports
+cannot carry the object (fewer than three, colinear, CM outside their hull)
+the torque is undefined (``nan``) for that interval.  With
+``k_syy < k_sxx < 0`` (the default) ``c > 0`` means a clockwise, i.e.
+*restoring*, torque for a CCW rotation.
+
+*Transition types (Fig. 12).*  Quadrants are taken about the equilibrium in
+the array frame and the rotation is CCW:
+
+* **A** -- a cell is newly covered with ``x_i y_i > 0`` (quadrant 1, or its
+  radial mirror quadrant 3): adds to ``sum x_i y_i`` -> stabilising;
+* **B** -- a cell is uncovered with ``x_i y_i < 0`` (quadrant 4 / 2):
+  removes a negative term -> stabilising;
+* **C** -- a cell is newly covered with ``x_i y_i < 0`` (quadrant 4 / 2):
+  destabilising;
+* **D** -- a cell is uncovered with ``x_i y_i > 0`` (quadrant 1 / 3):
+  destabilising;
+* ``axis`` (not in the paper) -- the cell lies on an axis through the
+  equilibrium (``x_i y_i = 0``); it changes ``n`` but not ``sum x_i y_i``.
+
+A transition where several cells change at once gets the ``+``-joined sorted
+set of its non-axis letters (``"A+D"`` on a boundary of the stability map).
+For a CCW rotation from the aligned orientation, covering happens along the
+top edge in quadrant 1 (A) and the right edge in quadrant 4 (C); uncovering
+along the right edge in quadrant 1 (D) and the bottom edge in quadrant 4 (B).
+
+*Equilibria.*  ``tau_o(theta)`` is piecewise constant on the circle of
+orientations (period pi).  A maximal run of zero-torque intervals (or a single
+transition where the torque changes sign) is an equilibrium: **stable** if the
+torque is positive before it and negative after it (the ``+ -> -`` sign
+change of the brief), **unstable** for ``- -> +``, **neutral** (semi-stable,
+attracting from one side) when the signs on both sides agree, **undefined**
+next to unsupported intervals.
+
+* *locally stable* -- the aligned orientation ``theta = 0`` lies in a stable
+  equilibrium.  With zero offset this is the paper's local positive rotation
+  property (``sum x_i y_i > 0`` just after the first change, §3.3.2).
+* *globally stable* -- locally stable and every other equilibrium is unstable,
+  so every orientation is driven to ``theta = 0`` (mod pi).  With zero offset
+  this is exactly the paper's global positive rotation property
+  (``sum x_i y_i > 0`` from just after the first change after 0 until just
+  before the last change before 90 degrees).
+
+With a non-zero offset the aligned rectangle may already feel a torque
+(``c(0) = -x_bar y_bar`` on a rectangular block of cells), in which case
+``theta = 0`` is not an equilibrium at all and is reported as not locally
+stable; the analysis still covers the whole circle (the lattice is no longer
+mirror-symmetric, so CW and CCW rotations differ).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+__all__ = [
+    "Equilibrium",
+    "OrientabilityResult",
+    "Transition",
+    "cli_main",
+    "orientability",
+]
+
+_ANGLE_TOL = 1e-12  # rad: candidate angles closer than this are one angle
+_C_TOL = 1e-9  # cell spacings^2: |c| below this is zero torque
+_HALF_PI = 0.5 * math.pi
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One change of supports during the rotation.
+
+    ``angle`` in rad; ``covered``/``uncovered`` are the cells (positions in
+    cell spacings relative to the equilibrium) that change; ``types`` one
+    letter per changing cell (``covered`` first); ``c_before``/``c_after``
+    the torque coefficient of eq. 44 on either side.
+    """
+
+    angle: float
+    covered: tuple[tuple[float, float], ...]
+    uncovered: tuple[tuple[float, float], ...]
+    types: tuple[str, ...]
+    c_before: float
+    c_after: float
+
+    @property
+    def type(self) -> str:
+        """Joined Fig. 12 type of the transition (``"A"``, ``"A+D"``, ``"axis"``)."""
+        letters = sorted({t for t in self.types if t != "axis"})
+        return "+".join(letters) if letters else "axis"
+
+    @property
+    def changes_torque(self) -> bool:
+        a, b = self.c_before, self.c_after
+        if math.isnan(a) or math.isnan(b):
+            return not (math.isnan(a) and math.isnan(b))
+        return abs(a - b) > _C_TOL
+
+    def to_dict(self) -> dict:
+        return {
+            "angle": self.angle,
+            "angle_deg": math.degrees(self.angle),
+            "type": self.type,
+            "covered": [list(p) for p in self.covered],
+            "uncovered": [list(p) for p in self.uncovered],
+            "types": list(self.types),
+            "c_before": _json_float(self.c_before),
+            "c_after": _json_float(self.c_after),
+        }
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """An orientation (interval) where ``tau_o = 0`` at the translational equilibrium.
+
+    ``lo <= hi`` in rad (``hi`` may exceed pi/2 when the interval wraps);
+    ``kind`` is ``"stable"``, ``"unstable"``, ``"neutral"`` or ``"undefined"``.
+    ``angle`` is the midpoint, wrapped into [-pi/2, pi/2).
+    """
+
+    lo: float
+    hi: float
+    kind: str
+
+    @property
+    def angle(self) -> float:
+        return _wrap(0.5 * (self.lo + self.hi))
+
+    def contains(self, theta: float, tol: float = 1e-9) -> bool:
+        """Whether ``theta`` (rad, taken mod pi) lies in ``[lo - tol, hi + tol]``."""
+        d = _wrap(theta - self.lo)  # in [-pi/2, pi/2)
+        if d < -tol:
+            d += math.pi
+        return d <= (self.hi - self.lo) + tol
+
+    def distance(self, theta: float) -> float:
+        """Angular distance (rad, mod pi) from ``theta`` to the interval (0 inside)."""
+        if self.contains(theta, 0.0):
+            return 0.0
+        return min(abs(_wrap(theta - self.lo)), abs(_wrap(theta - self.hi)))
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind,
+            "lo": self.lo,
+            "hi": self.hi,
+            "angle": self.angle,
+            "lo_deg": math.degrees(self.lo),
+            "hi_deg": math.degrees(self.hi),
+            "angle_deg": math.degrees(self.angle),
+        }
+
+
+@dataclass
+class OrientabilityResult:
+    """Result of :func:`orientability` (python-control style: print / to_dict / plot).
+
+    Attributes:
+        width, height, offset: the inputs (cell spacings).
+        k_sxx, k_syy, spacing: field constants (N/m) and lattice spacing (m)
+            used to scale the torque ``tau_o = c (k_syy - k_sxx) spacing^2``.
+        boundaries: ``(m+1,)`` rad, interval boundaries on the circle
+            ``[t_0, ..., t_0 + pi]``; interval ``k`` is ``[t_k, t_{k+1}]``.
+        c: ``(m,)`` torque coefficient of eq. 44 per interval (cell spacings^2).
+        n_supports, sum_xy: ``(m,)`` per interval.
+        all_transitions: every transition on the circle, sorted by angle in
+            [-pi/2, pi/2).
+        equilibria: every equilibrium on the circle.
+    """
+
+    width: float
+    height: float
+    offset: tuple[float, float]
+    k_sxx: float
+    k_syy: float
+    spacing: float
+    boundaries: np.ndarray
+    c: np.ndarray
+    n_supports: np.ndarray
+    sum_xy: np.ndarray
+    all_transitions: list[Transition]
+    equilibria: list[Equilibrium]
+    _cells: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+
+    # ---- derived quantities -------------------------------------------------
+
+    @property
+    def transitions(self) -> list[Transition]:
+        """Transitions met rotating CCW from 0 to 90 degrees (angle in (0, pi/2])."""
+        out = [t for t in self.all_transitions if t.angle > _ANGLE_TOL]
+        # a transition at exactly 90 degrees is stored as -90 (angles live in [-pi/2, pi/2))
+        out += [
+            replace(t, angle=t.angle + math.pi)
+            for t in self.all_transitions
+            if abs(t.angle + _HALF_PI) <= _ANGLE_TOL
+        ]
+        return out
+
+    @property
+    def first_transition(self) -> Transition | None:
+        """The first CCW transition after 0 that changes the torque (eq. 44)."""
+        for t in self.transitions:
+            if t.changes_torque:
+                return t
+        return None
+
+    @property
+    def first_transition_type(self) -> str | None:
+        t = self.first_transition
+        return None if t is None else t.type
+
+    @property
+    def first_transition_angle(self) -> float | None:
+        t = self.first_transition
+        return None if t is None else t.angle
+
+    @property
+    def torque(self) -> np.ndarray:
+        """``tau_o`` per interval, N m (eq. 44 with the given k and spacing)."""
+        return self.c * (self.k_syy - self.k_sxx) * self.spacing**2
+
+    @property
+    def stable_orientations(self) -> list[Equilibrium]:
+        return [e for e in self.equilibria if e.kind == "stable"]
+
+    @property
+    def aligned_equilibrium(self) -> Equilibrium | None:
+        """The equilibrium containing ``theta = 0``, if any."""
+        for e in self.equilibria:
+            if e.contains(0.0, _ANGLE_TOL):
+                return e
+        return None
+
+    @property
+    def secondary_equilibria(self) -> list[Equilibrium]:
+        """Stable or neutral equilibria other than the aligned one (where objects get stuck)."""
+        main = self.aligned_equilibrium
+        return [e for e in self.equilibria if e.kind in ("stable", "neutral") and e is not main]
+
+    @property
+    def supported(self) -> bool:
+        """True if every orientation's supports can carry the object."""
+        return bool(np.all(np.isfinite(self.c)))
+
+    @property
+    def locally_stable(self) -> bool:
+        e = self.aligned_equilibrium
+        return e is not None and e.kind == "stable"
+
+    @property
+    def globally_stable(self) -> bool:
+        if not self.locally_stable or not self.supported:
+            return False
+        main = self.aligned_equilibrium
+        return all(e.kind == "unstable" for e in self.equilibria if e is not main)
+
+    def interval_index(self, theta: float) -> int:
+        """Index of the support interval containing ``theta`` (rad, mod pi)."""
+        t0 = self.boundaries[0]
+        d = (theta - t0) % math.pi
+        k = int(np.searchsorted(self.boundaries - t0, d, side="right")) - 1
+        return min(max(k, 0), len(self.c) - 1)
+
+    def c_at(self, theta: float) -> float:
+        """Torque coefficient of eq. 44 at orientation ``theta`` (rad)."""
+        return float(self.c[self.interval_index(theta)])
+
+    def torque_at(self, theta: float) -> float:
+        """``tau_o`` (N m) at the translational equilibrium, orientation ``theta`` (rad)."""
+        return float(self.torque[self.interval_index(theta)])
+
+    def supports_at(self, theta: float) -> np.ndarray:
+        """Cells (cell spacings, relative to the equilibrium) under the rectangle at ``theta``."""
+        return self._cells[_covered(self._cells, np.array([theta]), self.width, self.height)[0]]
+
+    def settle(self, theta0: float) -> Equilibrium | None:
+        """Where an object released at rest at the equilibrium with orientation ``theta0`` ends.
+
+        Quasi-static prediction: follow the sign of ``tau_o`` from the interval
+        containing ``theta0`` until the first interval where it vanishes or
+        flips.  Returns that equilibrium (``None`` if an unsupported interval
+        is met).  Inertia can carry the object somewhat into a zero-torque
+        interval, never through a sign change.
+        """
+        m = len(self.c)
+        k = self.interval_index(theta0)
+        s = self._signs()
+        if s[k] is None:
+            return None
+        if s[k] == 0:
+            return self._equilibrium_of_interval(k)
+        step = 1 if s[k] > 0 else -1
+        for _ in range(m):
+            j = (k + step) % m
+            if s[j] is None:
+                return None
+            if s[j] == 0:
+                return self._equilibrium_of_interval(j)
+            if s[j] != s[k]:
+                # sign flip between k and j: a point equilibrium at their common boundary
+                bidx = k + 1 if step > 0 else k
+                return self._equilibrium_at_boundary(bidx)
+            k = j
+        return None
+
+    # ---- helpers ------------------------------------------------------------
+
+    def _signs(self) -> list[int | None]:
+        return _signs(self.c, self.k_syy - self.k_sxx)
+
+    def _equilibrium_of_interval(self, k: int) -> Equilibrium | None:
+        lo, hi = self.boundaries[k], self.boundaries[k + 1]
+        mid = 0.5 * (lo + hi)
+        for e in self.equilibria:
+            if e.contains(mid, 0.0):
+                return e
+        return None
+
+    def _equilibrium_at_boundary(self, bidx: int) -> Equilibrium | None:
+        ang = float(self.boundaries[bidx % len(self.c)])
+        for e in self.equilibria:
+            if e.hi - e.lo <= _ANGLE_TOL and e.contains(ang, 1e-9):
+                return e
+        return None
+
+    # ---- output -------------------------------------------------------------
+
+    def to_dict(self) -> dict:
+        ft = self.first_transition
+        return {
+            "width": self.width,
+            "height": self.height,
+            "offset": list(self.offset),
+            "first_transition_type": None if ft is None else ft.type,
+            "first_transition_angle": None if ft is None else ft.angle,
+            "first_transition_angle_deg": None if ft is None else math.degrees(ft.angle),
+            "locally_stable": self.locally_stable,
+            "globally_stable": self.globally_stable,
+            "supported": self.supported,
+            "torque_at_zero": _json_float(self.torque_at(0.0)),
+            "stable_orientations": [e.to_dict() for e in self.stable_orientations],
+            "secondary_equilibria": [e.to_dict() for e in self.secondary_equilibria],
+            "equilibria": [e.to_dict() for e in self.equilibria],
+            "transitions": [t.to_dict() for t in self.transitions],
+            "angle_units": "rad",
+            "length_units": "cell spacings",
+        }
+
+    def to_json(self, **kw) -> str:
+        return json.dumps(self.to_dict(), **kw)
+
+    def __str__(self) -> str:
+        ox, oy = self.offset
+        lines = [
+            f"Orientability of a {self.width:g} x {self.height:g} rectangle "
+            f"(cell spacings) on the discrete elliptic field, offset ({ox:g}, {oy:g})",
+        ]
+        ft = self.first_transition
+        if ft is None:
+            lines.append("  first torque-changing transition: none before 90 deg")
+        else:
+            lines.append(
+                f"  first torque-changing transition: type {ft.type} at "
+                f"{math.degrees(ft.angle):.4f} deg"
+            )
+        lines.append(f"  locally stable:  {'yes' if self.locally_stable else 'no'}")
+        lines.append(f"  globally stable: {'yes' if self.globally_stable else 'no'}")
+        if not self.supported:
+            lines.append("  warning: some orientations have supports that cannot carry the object")
+        lines.append("  transitions (CCW, 0..90 deg):")
+        for t in self.transitions:
+            mark = "*" if t.changes_torque else " "
+            lines.append(
+                f"   {mark} {math.degrees(t.angle):9.4f} deg  {t.type:<6s} "
+                f"c {t.c_before:+.4f} -> {t.c_after:+.4f}"
+            )
+        lines.append("  equilibria (tau_o = 0 at X_cm = 0):")
+        for e in self.equilibria:
+            lines.append(
+                f"     {e.kind:<9s} [{math.degrees(e.lo):8.3f}, {math.degrees(e.hi):8.3f}] deg"
+            )
+        return "\n".join(lines)
+
+    def plot(self, ax=None, full_circle: bool = False):
+        """Step plot of the torque coefficient ``c(theta)`` with transitions and equilibria.
+
+        Returns the matplotlib Axes.
+        """
+        import matplotlib
+
+        if ax is None:
+            matplotlib.use("Agg", force=False)
+            import matplotlib.pyplot as plt
+
+            _, ax = plt.subplots(figsize=(7, 3.5))
+        b = np.degrees(self.boundaries)
+        c = self.c
+        xs = np.repeat(b, 2)[1:-1]
+        ys = np.repeat(c, 2)
+        for shift in (-180.0, 0.0, 180.0):
+            ax.plot(xs + shift, ys, color="k", lw=1.2)
+        for t in self.all_transitions:
+            if t.changes_torque:
+                a = math.degrees(t.angle)
+                ax.axvline(a, color="0.7", lw=0.6)
+                ax.annotate(t.type, (a, 0), fontsize=7, color="tab:blue")
+        for e in self.equilibria:
+            colour = {"stable": "tab:green", "unstable": "tab:red"}.get(e.kind, "tab:orange")
+            lo, hi = math.degrees(e.lo), math.degrees(e.hi)
+            if hi - lo < 0.2:
+                ax.axvline(0.5 * (lo + hi), color=colour, lw=2, alpha=0.5)
+            else:
+                ax.axvspan(lo, hi, color=colour, alpha=0.2)
+        ax.axhline(0.0, color="0.5", lw=0.5)
+        ax.set_xlim(-90 if full_circle else 0, 90)
+        ax.set_xlabel("orientation theta (deg)")
+        ax.set_ylabel("c = tau_o / (k_syy - k_sxx)  (cells^2)")
+        ax.set_title(
+            f"{self.width:g} x {self.height:g}: "
+            f"{'locally stable' if self.locally_stable else 'locally unstable'}, "
+            f"{'globally stable' if self.globally_stable else 'not globally stable'}"
+        )
+        return ax
+
+
+# --------------------------------------------------------------------------- core
+
+
+def _wrap(theta: float) -> float:
+    """Wrap an angle into [-pi/2, pi/2) (orientations of a rectangle, mod pi)."""
+    return (theta + _HALF_PI) % math.pi - _HALF_PI
+
+
+def _json_float(x: float):
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _signs(c: np.ndarray, dk: float) -> list[int | None]:
+    out: list[int | None] = []
+    for v in c:
+        if not math.isfinite(v):
+            out.append(None)
+        elif abs(v) <= _C_TOL:
+            out.append(0)
+        else:
+            out.append(1 if v * dk > 0 else -1)
+    return out
+
+
+def _lattice(width: float, height: float, ox: float, oy: float) -> np.ndarray:
+    """Cells within the rectangle's circumradius, relative to the equilibrium."""
+    R = 0.5 * math.hypot(width, height)
+    i = np.arange(math.floor(ox - R) - 1, math.ceil(ox + R) + 2)
+    j = np.arange(math.floor(oy - R) - 1, math.ceil(oy + R) + 2)
+    ii, jj = np.meshgrid(i, j, indexing="xy")
+    p = np.stack([ii.ravel() - ox, jj.ravel() - oy], axis=1).astype(float)
+    r = np.hypot(p[:, 0], p[:, 1])
+    return p[r <= R * (1 + 1e-12) + 1e-15]
+
+
+def _covered(p: np.ndarray, thetas: np.ndarray, width: float, height: float) -> np.ndarray:
+    """``(len(thetas), n)`` bool: cell under the rectangle at each orientation."""
+    c = np.cos(thetas)[:, None]
+    s = np.sin(thetas)[:, None]
+    u = p[None, :, 0] * c + p[None, :, 1] * s
+    v = -p[None, :, 0] * s + p[None, :, 1] * c
+    return (np.abs(u) <= 0.5 * width) & (np.abs(v) <= 0.5 * height)
+
+
+def _candidates(p: np.ndarray, width: float, height: float) -> np.ndarray:
+    """Sorted distinct angles in [-pi/2, pi/2) where some cell's coverage may change."""
+    r = np.hypot(p[:, 0], p[:, 1])
+    phi = np.arctan2(p[:, 1], p[:, 0])
+    out = []
+    with np.errstate(divide="ignore", invalid="ignore"):
+        qa = 0.5 * width / r
+        qb = 0.5 * height / r
+    ma = (r > 0) & (qa < 1.0)
+    a = np.arccos(qa[ma])
+    out += [phi[ma] + a, phi[ma] - a]
+    mb = (r > 0) & (qb < 1.0)
+    b = np.arcsin(qb[mb])
+    out += [phi[mb] + b, phi[mb] - b]
+    if not out:
+        return np.zeros(0)
+    t = np.concatenate(out)
+    t = (t + _HALF_PI) % math.pi - _HALF_PI
+    t = np.sort(t)
+    if t.size == 0:
+        return t
+    keep = np.concatenate([[True], np.diff(t) > _ANGLE_TOL])
+    t = t[keep]
+    if t.size > 1 and (t[0] + math.pi - t[-1]) <= _ANGLE_TOL:
+        t = t[:-1]
+    return t
+
+
+def _torque_coefficients(p: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """eq. 44 coefficient ``c = sum N_i x_i y_i / W`` per support set (rows of ``C``)."""
+    x, y = p[:, 0], p[:, 1]
+    Cf = C.astype(float)
+    S0 = Cf.sum(axis=1)
+    Sx, Sy = Cf @ x, Cf @ y
+    Sxx, Sxy, Syy = Cf @ (x * x), Cf @ (x * y), Cf @ (y * y)
+    Sxxy, Sxyy = Cf @ (x * x * y), Cf @ (x * y * y)
+    M = np.empty((len(S0), 3, 3))
+    M[:, 0, 0], M[:, 0, 1], M[:, 0, 2] = S0, Sx, Sy
+    M[:, 1, 0], M[:, 1, 1], M[:, 1, 2] = Sx, Sxx, Sxy
+    M[:, 2, 0], M[:, 2, 1], M[:, 2, 2] = Sy, Sxy, Syy
+    c = np.full(len(S0), np.nan)
+    ok = S0 >= 3
+    if np.any(ok):
+        cond = np.full(len(S0), np.inf)
+        cond[ok] = np.linalg.cond(M[ok])
+        ok &= cond < 1e10
+    if np.any(ok):
+        rhs = np.zeros((int(ok.sum()), 3, 1))
+        rhs[:, 0, 0] = 1.0
+        g = np.linalg.solve(M[ok], rhs)[:, :, 0]  # N_i / W = g0 + g1 x_i + g2 y_i
+        c[ok] = g[:, 0] * Sxy[ok] + g[:, 1] * Sxxy[ok] + g[:, 2] * Sxyy[ok]
+        # lift-off check (eq. 13 remark): any negative normal force on a covered cell?
+        Nn = g[:, 0:1] + g[:, 1:2] * x[None, :] + g[:, 2:3] * y[None, :]
+        # (also N_i == 0: the CM is on the hull boundary, which plant calls a tip-off)
+        neg = np.any(C[ok] & (Nn < 1e-12), axis=1)
+        if np.any(neg):
+            rows = np.nonzero(ok)[0][neg]
+            for k in rows:
+                c[k] = _liftoff_c(p[C[k]])
+    return c
+
+
+def _liftoff_c(cells: np.ndarray) -> float:
+    """``sum N_i x_i y_i / W`` with lift-off, via ``plant.normal_forces`` (nan on tip-off)."""
+    import plant
+
+    try:
+        N = plant.normal_forces(cells, np.zeros(2), 1.0)
+    except plant.TipOffError:
+        return math.nan
+    return float(np.sum(N * cells[:, 0] * cells[:, 1]))
+
+
+def _cell_type(x: float, y: float, covered: bool) -> str:
+    xy = x * y
+    if abs(xy) <= 1e-12:
+        return "axis"
+    if covered:
+        return "A" if xy > 0 else "C"
+    return "B" if xy < 0 else "D"
+
+
+def _equilibria(boundaries: np.ndarray, signs: list[int | None]) -> list[Equilibrium]:
+    """Zero-torque runs and sign flips of a piecewise-constant torque on the circle."""
+    m = len(signs)
+    if all(s == 0 for s in signs):
+        return [Equilibrium(float(boundaries[0]), float(boundaries[0] + math.pi), "neutral")]
+    start = next(k for k in range(m) if signs[k] != 0)  # an anchor (non-zero or None)
+    out: list[Equilibrium] = []
+    k = start
+    visited = 0
+    while visited < m:
+        # k is an anchor; collect the zero run after it
+        j = k + 1
+        while signs[j % m] == 0:
+            j += 1
+        nxt = j  # next anchor (index may exceed m; wraps)
+        sb, sa = signs[k % m], signs[nxt % m]
+        run_lo_idx, run_hi_idx = k + 1, nxt  # zero intervals are run_lo_idx .. nxt-1
+        lo = _boundary(boundaries, run_lo_idx)
+        hi = _boundary(boundaries, run_hi_idx)
+        empty = run_lo_idx == run_hi_idx
+        if sb is None or sa is None:
+            kind = None if empty else "undefined"
+        elif sb > 0 and sa < 0:
+            kind = "stable"
+        elif sb < 0 and sa > 0:
+            kind = "unstable"
+        else:
+            kind = None if empty else "neutral"
+        if kind is not None:
+            shift = 0.0
+            if lo >= boundaries[0] + math.pi - _ANGLE_TOL:
+                shift = -math.pi
+            out.append(Equilibrium(float(lo + shift), float(hi + shift), kind))
+        visited += nxt - k
+        k = nxt
+    out.sort(key=lambda e: e.lo)
+    return out
+
+
+def _boundary(boundaries: np.ndarray, idx: int) -> float:
+    m = len(boundaries) - 1
+    q, r = divmod(idx, m)
+    return float(boundaries[r] + q * math.pi)
+
+
+def _validate(width, height, offset, k_sxx, k_syy, spacing):
+    def num(v, name):
+        try:
+            f = float(v)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: must be a number, got {v!r}") from exc
+        if not math.isfinite(f):
+            raise ValueError(f"{name}: must be finite, got {f}")
+        return f
+
+    w = num(width, "width")
+    h = num(height, "height")
+    if w <= 0:
+        raise ValueError(f"width: must be > 0 cell spacings, got {w}")
+    if h <= 0:
+        raise ValueError(f"height: must be > 0 cell spacings, got {h}")
+    if w > 200 or h > 200:
+        raise ValueError("width/height: at most 200 cell spacings")
+    try:
+        ox, oy = offset
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"offset: must be a pair (OX, OY), got {offset!r}") from exc
+    ox, oy = num(ox, "offset"), num(oy, "offset")
+    kx, ky = num(k_sxx, "k_sxx"), num(k_syy, "k_syy")
+    if kx == ky:
+        raise ValueError("k_syy: must differ from k_sxx (eq. 44 torque vanishes identically)")
+    s = num(spacing, "spacing")
+    if s <= 0:
+        raise ValueError(f"spacing: must be > 0 m, got {s}")
+    return w, h, (ox, oy), kx, ky, s
+
+
+def _analyse_core(w: float, h: float, ox: float, oy: float):
+    """Intervals, coverage and eq. 44 coefficients on the whole circle of orientations."""
+    p = _lattice(w, h, ox, oy)
+    t = _candidates(p, w, h)
+    bnd = np.array([-_HALF_PI, _HALF_PI]) if t.size == 0 else np.append(t, t[0] + math.pi)
+    mids = 0.5 * (bnd[:-1] + bnd[1:])
+    C = _covered(p, mids, w, h)
+    c = _torque_coefficients(p, C)
+    return p, bnd, C, c
+
+
+def orientability(
+    width: float,
+    height: float,
+    offset=(0.0, 0.0),
+    *,
+    k_sxx: float = -20.0,
+    k_syy: float = -40.0,
+    spacing: float = 1.0,
+) -> OrientabilityResult:
+    """Positive rotation property of a ``width x height`` rectangle (§3.3-3.4, eq. 44-45).
+
+    Args:
+        width, height: rectangle size in cell spacings (width along the
+            object's x axis, aligned with the array x axis at theta = 0).
+        offset: ``(OX, OY)`` offset of the field's equilibrium from a cell,
+            cell spacings.
+        k_sxx, k_syy: elliptic field constants, N/m (only their difference
+            scales the torque; ``k_syy < k_sxx`` aligns the width with x).
+        spacing: lattice spacing, m (scales the reported torque only).
+
+    Returns:
+        :class:`OrientabilityResult`.
+
+    Raises:
+        ValueError: naming the bad argument.
+    """
+    w, h, (ox, oy), kx, ky, s = _validate(width, height, offset, k_sxx, k_syy, spacing)
+    p, bnd, C, c = _analyse_core(w, h, ox, oy)
+    m = len(c)
+    transitions: list[Transition] = []
+    for k in range(m):
+        before, after = (k - 1) % m, k
+        diff = C[before] != C[after]
+        if not np.any(diff):
+            continue
+        idx = np.nonzero(diff)[0]
+        cov = [i for i in idx if C[after, i]]
+        unc = [i for i in idx if not C[after, i]]
+        types = tuple(_cell_type(p[i, 0], p[i, 1], True) for i in cov) + tuple(
+            _cell_type(p[i, 0], p[i, 1], False) for i in unc
+        )
+        transitions.append(
+            Transition(
+                angle=float(bnd[k]),
+                covered=tuple((float(p[i, 0]), float(p[i, 1])) for i in cov),
+                uncovered=tuple((float(p[i, 0]), float(p[i, 1])) for i in unc),
+                types=types,
+                c_before=float(c[before]),
+                c_after=float(c[after]),
+            )
+        )
+    transitions.sort(key=lambda tr: tr.angle)
+    eq = _equilibria(bnd, _signs(c, ky - kx))
+    return OrientabilityResult(
+        width=w,
+        height=h,
+        offset=(ox, oy),
+        k_sxx=kx,
+        k_syy=ky,
+        spacing=s,
+        boundaries=bnd,
+        c=c,
+        n_supports=C.sum(axis=1),
+        sum_xy=C.astype(float) @ (p[:, 0] * p[:, 1]),
+        all_transitions=transitions,
+        equilibria=eq,
+        _cells=p,
+    )
+
+
+def stability_flags(width: float, height: float, offset=(0.0, 0.0)) -> tuple[bool, bool]:
+    """``(locally_stable, globally_stable)`` without building the full result (for maps)."""
+    w, h, (ox, oy), _, _, _ = _validate(width, height, offset, -1.0, -2.0, 1.0)
+    _, bnd, _, c = _analyse_core(w, h, ox, oy)
+    eqs = _equilibria(bnd, _signs(c, -1.0))
+    main = next((e for e in eqs if e.contains(0.0, _ANGLE_TOL)), None)
+    local = main is not None and main.kind == "stable"
+    glob = (
+        local
+        and bool(np.all(np.isfinite(c)))
+        and all(e.kind == "unstable" for e in eqs if e is not main)
+    )
+    return local, glob
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def cli_main(args) -> int:
+    """``mdms analyse orientability --width W --height H [--offset OX OY] [--json]``."""
+    res = orientability(args.width, args.height, tuple(getattr(args, "offset", (0.0, 0.0))))
+    if getattr(args, "json", False):
+        print(res.to_json(indent=2))
+    else:
+        print(res)
+    return 0

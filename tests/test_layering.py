@@ -1,0 +1,51 @@
+"""The layering of DESIGN.md, checked on the import statements of every module.
+
+supervisor ──► firmware ──► cellnet, supervisor ──► plant; plant imports none of the
+others and never trio; nothing imports supervisor. Checked on the AST, so an import
+inside a function counts too.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("plant", "cellnet", "firmware", "supervisor")
+FORBIDDEN = {
+    "plant": {"trio", "cellnet", "firmware", "supervisor"},
+    "cellnet": {"plant", "firmware", "supervisor"},
+    "firmware": {"plant", "supervisor"},
+    "supervisor": set(),
+}
+
+
+def imported_roots(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    roots: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            roots.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            roots.add(node.module.split(".")[0])
+    return roots
+
+
+def modules():
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            yield pytest.param(pkg, path, id=str(path.relative_to(ROOT)))
+
+
+@pytest.mark.parametrize(("pkg", "path"), list(modules()))
+def test_imports_follow_the_layers(pkg: str, path: Path) -> None:
+    bad = imported_roots(path) & FORBIDDEN[pkg]
+    assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)} against DESIGN.md layering"
+
+
+def test_the_checker_sees_a_violation(tmp_path: Path) -> None:
+    bad = tmp_path / "m.py"
+    bad.write_text("def f():\n    import trio\n    from supervisor.cli import main\n")
+    assert imported_roots(bad) >= {"trio", "supervisor"}
