@@ -1,1 +1,92 @@
-"""The network between cells: messages, framing, serial links, topology, broadcast, faults."""
+"""The network between cells: messages, framing, serial links, topology, broadcast, faults.
+
+``cellnet`` knows nothing of wheels or boxes (it never imports plant, firmware or
+supervisor). Modules, bottom up: :mod:`cellnet.streams` (named random streams),
+:mod:`cellnet.messages` (typed messages), :mod:`cellnet.codec` (msgpack wire format),
+:mod:`cellnet.framing` (COBS + CRC-16), :mod:`cellnet.topology` (four-neighbour lattice with
+mounting rotations), :mod:`cellnet.flooding` (duplicate suppression), :mod:`cellnet.faults`
+(fault records and decisions) and :mod:`cellnet.network` (links, gateway, the event queue,
+the endpoints). Each module's docstring is its theory of operation.
+"""
+
+from .codec import SCHEMA_VERSION, decode, encode
+from .errors import FrameError, MessageError
+from .faults import DELAY_DISTRIBUTIONS, FAULT_KINDS, Cut, Fault, LinkFaults, corrupt_wire
+from .flooding import FloodFilter
+from .framing import Deframer, crc16, frame, unframe
+from .messages import (
+    GATEWAY,
+    MESSAGE_TYPES,
+    SUPERVISOR,
+    Command,
+    Flood,
+    Gateway,
+    Heartbeat,
+    LocAck,
+    LocAnnounce,
+    LocRequest,
+    Message,
+    Port,
+    Report,
+    ReportKind,
+    RotMode,
+    Upcast,
+    UserMessage,
+)
+from .network import (
+    COUNTER_NAMES,
+    EXTRA_COUNTER_NAMES,
+    CellEndpoint,
+    Delivery,
+    Network,
+    SupervisorEndpoint,
+)
+from .streams import rng
+from .topology import Link, Topology, array_direction, own_port
+
+__all__ = [
+    "COUNTER_NAMES",
+    "DELAY_DISTRIBUTIONS",
+    "EXTRA_COUNTER_NAMES",
+    "FAULT_KINDS",
+    "GATEWAY",
+    "MESSAGE_TYPES",
+    "SCHEMA_VERSION",
+    "SUPERVISOR",
+    "CellEndpoint",
+    "Command",
+    "Cut",
+    "Deframer",
+    "Delivery",
+    "Fault",
+    "Flood",
+    "FloodFilter",
+    "FrameError",
+    "Gateway",
+    "Heartbeat",
+    "Link",
+    "LinkFaults",
+    "LocAck",
+    "LocAnnounce",
+    "LocRequest",
+    "Message",
+    "MessageError",
+    "Network",
+    "Port",
+    "Report",
+    "ReportKind",
+    "RotMode",
+    "SupervisorEndpoint",
+    "Topology",
+    "Upcast",
+    "UserMessage",
+    "array_direction",
+    "corrupt_wire",
+    "crc16",
+    "decode",
+    "encode",
+    "frame",
+    "own_port",
+    "rng",
+    "unframe",
+]

@@ -1,0 +1,98 @@
+"""msgpack encoding of messages as compact positional arrays.
+
+Theory of operation: a message is written as the msgpack array
+``[SCHEMA_VERSION, TAG, field0, field1, ...]`` in the order of its class's ``_SCHEMA`` —
+no field names on the wire. Tuples become arrays, floats are msgpack float32 (message
+constructors already round every float to single precision, so a round trip is exact and a
+pose costs 15 bytes, not 27, on a 9600-baud line), bytes are msgpack ``bin``. The network-layer wrappers (:class:`Flood`,
+:class:`Upcast`) carry their inner message as a nested array of the same form.
+
+Decoding never trusts its input: ``msgpack.unpackb`` runs with small size limits and with
+extension types refused; any exception it raises becomes :class:`MessageError`; then the
+version, the type tag and the arity are checked, and the fields are handed to the message
+constructor, which validates types and ranges (``cellnet.messages``). So whatever bytes
+arrive, :func:`decode` either returns a valid message or raises :class:`MessageError` —
+the receiver counts it (``decode_errors``) and carries on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import msgpack
+
+from .errors import MessageError
+from .messages import MESSAGE_TYPES, Flood, Message, Upcast
+
+__all__ = ["SCHEMA_VERSION", "MessageError", "decode", "encode"]
+
+SCHEMA_VERSION = 1
+_MAX_LEN = 4096
+
+
+def _to_wire(msg: Message) -> list[Any]:
+    out: list[Any] = [SCHEMA_VERSION, msg.TAG]
+    for name, kind in msg._SCHEMA:
+        v = getattr(msg, name)
+        out.append(_to_wire(v) if kind == "msg" else v)
+    return out
+
+
+def encode(msg: Message) -> bytes:
+    """The msgpack bytes of ``msg``."""
+    if not isinstance(msg, Message):
+        raise ValueError(f"msg must be a cellnet message, got {type(msg).__name__}")
+    return msgpack.packb(_to_wire(msg), use_bin_type=True, use_single_float=True)
+
+
+def _ext_hook(code: int, data: bytes) -> Any:
+    raise MessageError(f"msgpack extension type {code} not allowed")
+
+
+def _from_wire(obj: Any, depth: int) -> Message:
+    if not isinstance(obj, list) or len(obj) < 2:
+        raise MessageError("message must be an array [version, tag, ...]")
+    version, tag = obj[0], obj[1]
+    if type(version) is not int or version != SCHEMA_VERSION:
+        raise MessageError(f"unknown schema version {version!r}")
+    cls = MESSAGE_TYPES.get(tag) if type(tag) is int else None
+    if cls is None:
+        raise MessageError(f"unknown message type tag {tag!r}")
+    schema = cls._SCHEMA
+    if len(obj) != 2 + len(schema):
+        raise MessageError(f"{cls.__name__} needs {len(schema)} fields, got {len(obj) - 2}")
+    args = obj[2:]
+    if cls is Flood or cls is Upcast:
+        if depth > 0:
+            raise MessageError(f"{cls.__name__} cannot be nested")
+        args[-1] = _from_wire(args[-1], depth + 1)
+    try:
+        return cls(*args)
+    except MessageError:
+        raise
+    except (TypeError, ValueError) as exc:  # pragma: no cover - constructors raise MessageError
+        raise MessageError(f"{cls.__name__}: {exc}") from None
+
+
+def decode(data: bytes) -> Message:
+    """The message encoded in ``data``; raises :class:`MessageError` for anything else."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise MessageError(f"data must be bytes, got {type(data).__name__}")
+    try:
+        obj = msgpack.unpackb(
+            data,
+            raw=False,
+            use_list=True,
+            strict_map_key=True,
+            ext_hook=_ext_hook,
+            max_str_len=_MAX_LEN,
+            max_bin_len=_MAX_LEN,
+            max_array_len=_MAX_LEN,
+            max_map_len=_MAX_LEN,
+            max_ext_len=_MAX_LEN,
+        )
+    except MessageError:
+        raise
+    except Exception as exc:  # msgpack raises many types (ExtraData, FormatError, ...)
+        raise MessageError(f"not a msgpack message: {type(exc).__name__}") from None
+    return _from_wire(obj, 0)

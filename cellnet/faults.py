@@ -1,0 +1,304 @@
+"""Fault injection: faults as plain records, and the sans-io per-link-direction decisions.
+
+Theory of operation: a :class:`Fault` is a plain, validated record that a scenario's
+``[[faults]]`` table maps onto one-to-one (:meth:`Fault.from_dict`; the keys are the field
+names). It applies to a set of ``links`` — ``"all"`` (every cell-to-cell link and the
+gateway link), ``"gateway"``, a list of ``[[r, c], [r, c]]`` neighbour pairs, or a
+:class:`Cut` (the links whose two cell centres lie strictly on opposite sides of the
+infinite line through two points given in (row, col) grid coordinates, e.g.
+``{cut = [[0, 2.5], [2, 2.5]]}``) — in both directions, during ``start <= t < end``.
+
+Kinds (parameters):
+
+- ``drop``: ``model = "bernoulli"`` loses each frame with probability ``p``;
+  ``model = "gilbert_elliott"`` runs a two-state Markov chain per link direction (per frame:
+  good -> bad with ``p_gb``, bad -> good with ``p_bg``; then loss with ``loss_good`` or
+  ``loss_bad``), stationary loss ``(p_gb*loss_bad + p_bg*loss_good) / (p_gb + p_bg)``.
+- ``delay``: adds ``delay`` seconds plus jitter drawn from ``distribution`` with scale
+  ``jitter``: ``"uniform"`` U(0, jitter), ``"exponential"`` mean jitter, ``"normal"``
+  |N(0, jitter^2)| (half-normal). Unequal delays reorder frames naturally.
+- ``duplicate``: with probability ``p`` the frame is sent twice back to back (a link-level
+  retransmission: the copy occupies the line for another frame time).
+- ``reorder``: with probability ``p`` the frame is held back ``delay`` seconds (default three
+  of its frame times), so the frames behind it overtake it.
+- ``corrupt``: with probability ``p``, ``bits`` (1..16) distinct bits are flipped within one
+  16-bit window of the frame's payload + CRC (before byte stuffing), i.e. an error burst of
+  at most 16 bits, which the CRC-16 is guaranteed to catch (``cellnet.framing``).
+- ``link_down``: both directions dead — every frame whose transmission overlaps
+  [start, end) is lost; a set of them is a partition; it heals at ``end``.
+- ``crash``: cell-level (``cells``: list of [r, c]); reserved for the firmware, which
+  calls ``endpoint.up = False`` at ``start`` and ``endpoint.up = True`` at ``end``
+  (:meth:`cellnet.network.Network.crash_schedule`); the network itself does not apply it.
+
+Decisions are taken when a frame starts transmission, from one random stream per
+(fault number, link direction) — ``rng(seed, f"fault:{i}:{direction name}")`` — and a
+stream is only drawn from for frames inside its fault's window, so adding a fault or a link
+never shifts another stream (DESIGN.md, Determinism). :class:`LinkFaults` is that
+decision-maker for one link direction; it knows nothing of trio or of the event queue.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from cobs import cobs
+
+from .framing import frame_body
+
+__all__ = [
+    "DELAY_DISTRIBUTIONS",
+    "FAULT_KINDS",
+    "Cut",
+    "Fault",
+    "LinkFaults",
+    "corrupt_wire",
+]
+
+FAULT_KINDS = ("drop", "delay", "duplicate", "reorder", "corrupt", "link_down", "crash")
+DELAY_DISTRIBUTIONS = ("uniform", "exponential", "normal")
+DROP_MODELS = ("bernoulli", "gilbert_elliott")
+
+
+@dataclass(frozen=True)
+class Cut:
+    """The infinite line through ``p0`` and ``p1``, points in (row, col) grid coordinates."""
+
+    p0: tuple[float, float]
+    p1: tuple[float, float]
+
+    def side(self, rc: tuple[float, float]) -> float:
+        (r0, c0), (r1, c1) = self.p0, self.p1
+        return (r1 - r0) * (rc[1] - c0) - (c1 - c0) * (rc[0] - r0)
+
+    def cuts(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        return self.side(a) * self.side(b) < 0
+
+
+def _num(name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(float(v)):
+        raise ValueError(f"{name} must be a number, got {v!r}")
+    return float(v)
+
+
+def _prob(name: str, v: Any) -> float:
+    f = _num(name, v)
+    if not 0.0 <= f <= 1.0:
+        raise ValueError(f"{name} must be a probability in [0, 1], got {f}")
+    return f
+
+
+def _rc(name: str, v: Any, integral: bool = True) -> tuple:
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise ValueError(f"{name} must be a [row, col] pair, got {v!r}")
+    if integral:
+        if not all(isinstance(x, numbers.Integral) and not isinstance(x, bool) for x in v):
+            raise ValueError(f"{name} must be a [row, col] pair of ints, got {v!r}")
+        return (int(v[0]), int(v[1]))
+    return (_num(f"{name}[0]", v[0]), _num(f"{name}[1]", v[1]))
+
+
+def _links(v: Any) -> Any:
+    if isinstance(v, str):
+        if v not in ("all", "gateway"):
+            raise ValueError(f'links must be "all", "gateway", a list of pairs or a cut, got {v!r}')
+        return v
+    if isinstance(v, Cut):
+        return Cut(_rc("links.cut[0]", v.p0, False), _rc("links.cut[1]", v.p1, False))
+    if isinstance(v, dict):
+        if set(v) != {"cut"}:
+            raise ValueError(f"links table must have exactly the key 'cut', got {sorted(v)}")
+        pts = v["cut"]
+        if not isinstance(pts, (list, tuple)) or len(pts) != 2:
+            raise ValueError("links.cut must be two [row, col] points")
+        cut = Cut(_rc("links.cut[0]", pts[0], False), _rc("links.cut[1]", pts[1], False))
+        if cut.p0 == cut.p1:
+            raise ValueError("links.cut points must differ")
+        return cut
+    if isinstance(v, (list, tuple)):
+        out = []
+        for i, pair in enumerate(v):
+            if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+                raise ValueError(f"links[{i}] must be a pair [[r, c], [r, c]], got {pair!r}")
+            out.append((_rc(f"links[{i}][0]", pair[0]), _rc(f"links[{i}][1]", pair[1])))
+        return tuple(out)
+    raise ValueError(f'links must be "all", "gateway", a list of pairs or a cut, got {v!r}')
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault record (see the module docstring for the kinds and their parameters).
+    ``end = None`` or ``inf`` means "until the end of the run"."""
+
+    kind: str
+    links: Any = "all"
+    start: float = 0.0
+    end: float | None = None
+    p: float = 0.0
+    model: str = "bernoulli"
+    p_gb: float = 0.0
+    p_bg: float = 1.0
+    loss_good: float = 0.0
+    loss_bad: float = 1.0
+    delay: float = 0.0
+    jitter: float = 0.0
+    distribution: str = "uniform"
+    bits: int = 1
+    cells: tuple = field(default=())
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"kind must be one of {FAULT_KINDS}, got {self.kind!r}")
+        s(self, "links", _links(self.links))
+        start = _num("start", self.start)
+        if not (math.isfinite(start) and start >= 0.0):
+            raise ValueError(f"start must be a finite time >= 0, got {start}")
+        end = math.inf if self.end is None else _num("end", self.end)
+        if not end > start:
+            raise ValueError(f"end must be greater than start ({start}), got {end}")
+        s(self, "start", start)
+        s(self, "end", end)
+        for name in ("p", "p_gb", "p_bg", "loss_good", "loss_bad"):
+            s(self, name, _prob(name, getattr(self, name)))
+        if self.model not in DROP_MODELS:
+            raise ValueError(f"model must be one of {DROP_MODELS}, got {self.model!r}")
+        if self.model == "gilbert_elliott" and self.p_gb + self.p_bg <= 0:
+            raise ValueError("p_gb + p_bg must be > 0 for the gilbert_elliott model")
+        for name in ("delay", "jitter"):
+            v = _num(name, getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite time >= 0, got {v}")
+            s(self, name, v)
+        if self.distribution not in DELAY_DISTRIBUTIONS:
+            raise ValueError(
+                f"distribution must be one of {DELAY_DISTRIBUTIONS}, got {self.distribution!r}"
+            )
+        if (
+            isinstance(self.bits, bool)
+            or not isinstance(self.bits, numbers.Integral)
+            or not 1 <= self.bits <= 16
+        ):
+            raise ValueError(f"bits must be an int in [1, 16], got {self.bits!r}")
+        if not isinstance(self.cells, (list, tuple)):
+            raise ValueError(f"cells must be a list of [row, col], got {self.cells!r}")
+        s(self, "cells", tuple(_rc(f"cells[{i}]", c) for i, c in enumerate(self.cells)))
+        if self.kind == "crash" and not self.cells:
+            raise ValueError("cells must list at least one [row, col] for a crash fault")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Fault:
+        """The fault described by a scenario ``[[faults]]`` table (keys = field names)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a fault must be a table, got {type(d).__name__}")
+        known = {f.name for f in fields(cls)}
+        for k in d:
+            if k not in known:
+                raise ValueError(f"{k}: unknown fault key (known: {', '.join(sorted(known))})")
+        if "kind" not in d:
+            raise ValueError("kind: missing")
+        return cls(**d)
+
+    def active(self, t0: float, t1: float | None = None) -> bool:
+        """Whether a frame transmitted over [t0, t1] is affected (start time for all kinds,
+        overlap of the whole transmission for ``link_down``)."""
+        if self.kind == "link_down" and t1 is not None:
+            return t0 < self.end and t1 > self.start
+        return self.start <= t0 < self.end
+
+
+class _Entry:
+    __slots__ = ("bad", "fault", "rng")
+
+    def __init__(self, fault: Fault, rng: np.random.Generator) -> None:
+        self.fault = fault
+        self.rng = rng
+        self.bad = False  # Gilbert-Elliott state
+
+
+class LinkFaults:
+    """Sans-io fault decisions for one link direction.
+
+    ``decide(start, end)`` for a frame transmitted over [start, end] returns ``None`` if the
+    frame is lost (``self.last_reason`` says ``"drop"`` or ``"link_down"``), else a list with
+    one entry per copy (two when duplicated): ``(extra_delay, corruption)``, corruption being
+    ``None`` or a ``(window_fraction, pattern)`` pair for :func:`corrupt_wire`."""
+
+    def __init__(self, entries: Sequence[tuple[Fault, np.random.Generator]]) -> None:
+        self.entries = [_Entry(f, g) for f, g in entries if f.kind != "crash"]
+        self.last_reason = ""
+
+    def __bool__(self) -> bool:
+        return bool(self.entries)
+
+    def decide(self, start: float, end: float) -> list[tuple[float, Any]] | None:
+        tx = end - start
+        copies = 1
+        extra = 0.0
+        hold = 0.0
+        corrupt_entries: list[_Entry] = []
+        for e in self.entries:
+            f = e.fault
+            if not f.active(start, end):
+                continue
+            k = f.kind
+            if k == "link_down":
+                self.last_reason = "link_down"
+                return None
+            if k == "drop":
+                if f.model == "bernoulli":
+                    if e.rng.random() < f.p:
+                        self.last_reason = "drop"
+                        return None
+                else:
+                    u = e.rng.random()
+                    e.bad = (u >= f.p_bg) if e.bad else (u < f.p_gb)
+                    if e.rng.random() < (f.loss_bad if e.bad else f.loss_good):
+                        self.last_reason = "drop"
+                        return None
+            elif k == "duplicate":
+                if e.rng.random() < f.p:
+                    copies = 2
+            elif k == "delay":
+                extra += f.delay + _jitter(e.rng, f.distribution, f.jitter)
+            elif k == "reorder":
+                if e.rng.random() < f.p:
+                    hold = max(hold, f.delay if f.delay > 0 else 3.0 * tx)
+            elif k == "corrupt":
+                corrupt_entries.append(e)
+        out: list[tuple[float, Any]] = []
+        for i in range(copies):
+            corruption = None
+            for e in corrupt_entries:
+                if e.rng.random() < e.fault.p:
+                    frac = float(e.rng.random())
+                    positions = e.rng.choice(16, size=e.fault.bits, replace=False)
+                    corruption = (frac, int(sum(1 << int(b) for b in positions)))
+                    break
+            out.append((extra + (hold if i == 0 else 0.0), corruption))
+        return out
+
+
+def _jitter(g: np.random.Generator, dist: str, scale: float) -> float:
+    if scale <= 0:
+        return 0.0
+    if dist == "uniform":
+        return float(g.uniform(0.0, scale))
+    if dist == "exponential":
+        return float(g.exponential(scale))
+    return abs(float(g.normal(0.0, scale)))
+
+
+def corrupt_wire(wire: bytes, corruption: tuple[float, int]) -> bytes:
+    """``wire`` (a good frame) with the 16-bit window ``pattern`` XORed into its
+    payload + CRC at bit offset ``floor(window_fraction * (nbits - 15))``, re-stuffed."""
+    frac, pattern = corruption
+    body = frame_body(wire)
+    nbits = 8 * len(body)
+    offset = min(int(frac * (nbits - 15)), nbits - 16)
+    n = int.from_bytes(body, "big") ^ (pattern << (nbits - 16 - offset))
+    return cobs.encode(n.to_bytes(len(body), "big")) + b"\x00"

@@ -1,0 +1,343 @@
+"""Typed, immutable messages exchanged by cells and the supervisor.
+
+Theory of operation: every message is a frozen dataclass whose class carries a wire
+``TAG`` and a ``_SCHEMA`` — the ordered list of its fields with a *kind* each (``u8``,
+``u32``, ``f32``, ``port``, ``coord`` ...). The constructor checks and normalises every field
+against its kind (ints must be ints and in range, floats finite, tuples of the right length,
+ports 0..3; floats are rounded to single precision, the wire format, so that a round trip
+is exact) and raises :class:`~cellnet.errors.MessageError` (a ``ValueError``) naming the
+field. ``cellnet.codec`` uses the same schema to write a message as a positional msgpack
+array ``[SCHEMA_VERSION, TAG, field0, field1, ...]`` and, on decoding, hands the fields back
+to the constructor, so decoding validates exactly as construction does.
+
+Application messages: :class:`LocAnnounce`, :class:`LocAck`, :class:`LocRequest` (the
+localisation exchange), :class:`Command` (the supervisor's broadcast: sequence number,
+object id and pose, desired uniform-field velocity, rotational command — paper §4, eq. 53,
+59, 65, 67-70), :class:`Report` (a cell's report: presence change, localisation result,
+counters), :class:`Heartbeat` and :class:`UserMessage` (an opaque application payload for
+user protocols).
+
+Network-layer wrappers, handled by the endpoints themselves and never seen by firmware:
+:class:`Flood` (broadcast from the gateway, duplicate-suppressed by ``(origin, seq)``) and
+:class:`Upcast` (convergecast from a cell to the supervisor along the flood tree).
+
+``Port`` is a cell's OWN port label (N, E, S, W in its mounting frame). ``GATEWAY`` is the
+pseudo-port through which the gateway cell talks to the supervisor; it is not a ``Port``
+member, so ``for p in Port`` visits only the four neighbour ports.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any, ClassVar
+
+from .errors import MessageError
+
+__all__ = [
+    "GATEWAY",
+    "MESSAGE_TYPES",
+    "SUPERVISOR",
+    "Command",
+    "Flood",
+    "Gateway",
+    "Heartbeat",
+    "LocAck",
+    "LocAnnounce",
+    "LocRequest",
+    "Message",
+    "Port",
+    "Report",
+    "ReportKind",
+    "RotMode",
+    "Upcast",
+    "UserMessage",
+]
+
+U8 = (0, 0xFF)
+U16 = (0, 0xFFFF)
+U32 = (0, 0xFFFFFFFF)
+I32 = (-(2**31), 2**31 - 1)
+MAX_PAYLOAD = 1024  # bytes in a UserMessage payload
+MAX_COUNTERS = 32  # entries in Report.counters
+SUPERVISOR = -1  # the ``origin`` of floods sent by the supervisor
+
+
+class Port(IntEnum):
+    """A cell's own port label, in its own mounting frame."""
+
+    N = 0
+    E = 1
+    S = 2
+    W = 3
+
+
+class Gateway(IntEnum):
+    """The pseudo-port of the gateway link (supervisor <-> gateway cell)."""
+
+    GATEWAY = 4
+
+
+GATEWAY = Gateway.GATEWAY
+
+
+class ReportKind(IntEnum):
+    PRESENCE = 0  # presence-sensor change: ``present``
+    LOCALISATION = 1  # localisation result: ``coord``, ``heading``
+    COUNTERS = 2  # fault / network counters: ``counters``
+    USER = 3  # anything else: ``counters`` as the application likes
+
+
+class RotMode(IntEnum):
+    NONE = 0  # translation only (uniform field, eq. 53)
+    COMPUTED = 1  # computed rotational field (eq. 59)
+    KINEMATIC = 2  # kinematic rotational field (eq. 65)
+
+
+def _int(name: str, v: Any, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        raise MessageError(f"{name} must be an int, got {type(v).__name__}")
+    v = int(v)
+    if not lo <= v <= hi:
+        raise MessageError(f"{name} must be in [{lo}, {hi}], got {v}")
+    return v
+
+
+_F32 = struct.Struct("<f")
+
+
+def _float(name: str, v: Any) -> float:
+    """A finite float, rounded to the nearest single-precision value (the wire format)."""
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        raise MessageError(f"{name} must be a float, got {type(v).__name__}")
+    f = float(v)
+    if not math.isfinite(f):
+        raise MessageError(f"{name} must be finite, got {f}")
+    try:
+        return _F32.unpack(_F32.pack(f))[0]
+    except OverflowError:
+        raise MessageError(f"{name} out of single-precision range, got {f}") from None
+
+
+def _seq(name: str, v: Any, n: int | None, maxlen: int = 0) -> tuple:
+    if not isinstance(v, (tuple, list)):
+        raise MessageError(f"{name} must be a tuple, got {type(v).__name__}")
+    if n is not None and len(v) != n:
+        raise MessageError(f"{name} must have {n} elements, got {len(v)}")
+    if n is None and len(v) > maxlen:
+        raise MessageError(f"{name} must have at most {maxlen} elements, got {len(v)}")
+    return tuple(v)
+
+
+def _check(kind: str, name: str, v: Any) -> Any:
+    if kind == "u8":
+        return _int(name, v, *U8)
+    if kind == "u16":
+        return _int(name, v, *U16)
+    if kind == "u32":
+        return _int(name, v, *U32)
+    if kind == "i32":
+        return _int(name, v, *I32)
+    if kind == "origin":
+        return _int(name, v, SUPERVISOR, I32[1])
+    if kind == "f32":
+        return _float(name, v)
+    if kind == "bool":
+        if not isinstance(v, bool):
+            raise MessageError(f"{name} must be a bool, got {type(v).__name__}")
+        return v
+    if kind == "port":
+        return Port(_int(name, v, 0, 3))
+    if kind == "heading":
+        return _int(name, v, 0, 3)
+    if kind == "coord":
+        t = _seq(name, v, 2)
+        return (_int(f"{name}[0]", t[0], *I32), _int(f"{name}[1]", t[1], *I32))
+    if kind == "pose":
+        t = _seq(name, v, 3)
+        return tuple(_float(f"{name}[{i}]", x) for i, x in enumerate(t))
+    if kind == "vec2":
+        t = _seq(name, v, 2)
+        return tuple(_float(f"{name}[{i}]", x) for i, x in enumerate(t))
+    if kind == "counters":
+        t = _seq(name, v, None, MAX_COUNTERS)
+        return tuple(_int(f"{name}[{i}]", x, *U32) for i, x in enumerate(t))
+    if kind == "bytes":
+        if not isinstance(v, (bytes, bytearray, memoryview)):
+            raise MessageError(f"{name} must be bytes, got {type(v).__name__}")
+        b = bytes(v)
+        if len(b) > MAX_PAYLOAD:
+            raise MessageError(f"{name} must be at most {MAX_PAYLOAD} bytes, got {len(b)}")
+        return b
+    if kind == "msg":
+        if not isinstance(v, Message) or isinstance(v, (Flood, Upcast)):
+            raise MessageError(f"{name} must be an application message, got {type(v).__name__}")
+        return v
+    raise AssertionError(kind)  # pragma: no cover
+
+
+class Message:
+    """Base class of all messages (frozen dataclasses with a ``TAG`` and a ``_SCHEMA``)."""
+
+    __slots__ = ()
+    TAG: ClassVar[int]
+    _SCHEMA: ClassVar[tuple[tuple[str, str], ...]]
+
+    def __post_init__(self) -> None:
+        cls = type(self).__name__
+        for name, kind in self._SCHEMA:
+            object.__setattr__(self, name, _check(kind, f"{cls}.{name}", getattr(self, name)))
+
+
+@dataclass(frozen=True, slots=True)
+class LocAnnounce(Message):
+    """Localisation: "I am at ``coord``, mounted with rotation ``heading``, talking on my own
+    port ``port``" (``epoch`` distinguishes localisation rounds)."""
+
+    coord: tuple[int, int]
+    heading: int
+    port: Port
+    epoch: int = 0
+    TAG: ClassVar[int] = 1
+    _SCHEMA: ClassVar = (
+        ("coord", "coord"),
+        ("heading", "heading"),
+        ("port", "port"),
+        ("epoch", "u32"),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LocAck(Message):
+    """Localisation: acknowledge an announce from ``coord`` received on my own port ``port``."""
+
+    coord: tuple[int, int]
+    port: Port
+    epoch: int = 0
+    TAG: ClassVar[int] = 2
+    _SCHEMA: ClassVar = (("coord", "coord"), ("port", "port"), ("epoch", "u32"))
+
+
+@dataclass(frozen=True, slots=True)
+class LocRequest(Message):
+    """Localisation: "where are you?" from an unlocalised (e.g. rebooted) cell."""
+
+    epoch: int = 0
+    TAG: ClassVar[int] = 3
+    _SCHEMA: ClassVar = (("epoch", "u32"),)
+
+
+@dataclass(frozen=True, slots=True)
+class Command(Message):
+    """The supervisor's command broadcast (paper §4, eq. 67-70): sequence number, the object
+    and its measured pose (x, y, theta; m, rad) at time ``t``, the desired uniform-field
+    velocity (vx, vy; m/s, eq. 53) and the rotational command (``rot_mode`` a
+    :class:`RotMode`; ``rot_command`` the torque of eq. 59 or the desired rate of eq. 65)."""
+
+    seq: int
+    object_id: int
+    pose: tuple[float, float, float]
+    velocity: tuple[float, float]
+    rot_mode: int = RotMode.NONE
+    rot_command: float = 0.0
+    t: float = 0.0
+    TAG: ClassVar[int] = 4
+    _SCHEMA: ClassVar = (
+        ("seq", "u32"),
+        ("object_id", "u8"),
+        ("pose", "pose"),
+        ("velocity", "vec2"),
+        ("rot_mode", "u8"),
+        ("rot_command", "f32"),
+        ("t", "f32"),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Report(Message):
+    """A cell's report to the supervisor. ``kind`` is a :class:`ReportKind`; the fields that
+    do not apply to the kind keep their defaults."""
+
+    cell: int
+    kind: int
+    present: bool = False
+    coord: tuple[int, int] = (0, 0)
+    heading: int = 0
+    counters: tuple[int, ...] = ()
+    t: float = 0.0
+    TAG: ClassVar[int] = 5
+    _SCHEMA: ClassVar = (
+        ("cell", "u32"),
+        ("kind", "u8"),
+        ("present", "bool"),
+        ("coord", "coord"),
+        ("heading", "heading"),
+        ("counters", "counters"),
+        ("t", "f32"),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat(Message):
+    """Liveness: cell ``cell`` is up; ``counter`` increments per heartbeat."""
+
+    cell: int
+    counter: int = 0
+    t: float = 0.0
+    TAG: ClassVar[int] = 6
+    _SCHEMA: ClassVar = (("cell", "u32"), ("counter", "u32"), ("t", "f32"))
+
+
+@dataclass(frozen=True, slots=True)
+class UserMessage(Message):
+    """An application-defined message: ``kind`` (0..65535) and an opaque ``payload``
+    (at most 1024 bytes)."""
+
+    kind: int
+    payload: bytes = b""
+    TAG: ClassVar[int] = 7
+    _SCHEMA: ClassVar = (("kind", "u16"), ("payload", "bytes"))
+
+
+@dataclass(frozen=True, slots=True)
+class Flood(Message):
+    """Network layer: a broadcast flooded from ``origin`` (``SUPERVISOR`` = -1), numbered
+    ``seq``, having crossed ``hops`` links so far, carrying ``inner``."""
+
+    origin: int
+    seq: int
+    hops: int
+    inner: Message
+    TAG: ClassVar[int] = 16
+    _SCHEMA: ClassVar = (("origin", "origin"), ("seq", "u32"), ("hops", "u16"), ("inner", "msg"))
+
+
+@dataclass(frozen=True, slots=True)
+class Upcast(Message):
+    """Network layer: ``inner`` travelling from cell ``origin`` to the supervisor along the
+    flood tree, having crossed ``hops`` links so far."""
+
+    origin: int
+    hops: int
+    inner: Message
+    TAG: ClassVar[int] = 17
+    _SCHEMA: ClassVar = (("origin", "origin"), ("hops", "u16"), ("inner", "msg"))
+
+
+MESSAGE_TYPES: dict[int, type[Message]] = {
+    c.TAG: c
+    for c in (
+        LocAnnounce,
+        LocAck,
+        LocRequest,
+        Command,
+        Report,
+        Heartbeat,
+        UserMessage,
+        Flood,
+        Upcast,
+    )
+}
