@@ -1,1 +1,50 @@
-"""Physics of objects riding on a discrete actuator array (paper §2). numpy only, no trio."""
+"""Physics of objects riding on a discrete actuator array (paper §2). numpy only, no trio.
+
+Theory of operation
+-------------------
+- :mod:`plant.layout` — where the cells are (:class:`ArrayLayout`), with a bucket grid
+  so that the cells under an object are found at a cost independent of array size.
+- :mod:`plant.shapes` — object outlines (:class:`Shape`) and rigid objects
+  (:class:`RigidObject`: mass, centre of mass, inertia).
+- :mod:`plant.supports` — which cells lie under an object (:func:`supports`).
+- :mod:`plant.normal_forces` — normal forces on spring supports, eq. 8-13, with
+  lift-off (:func:`normal_forces`, :class:`TipOffError`).
+- :mod:`plant.traction` — traction per cell (viscous eq. 14, Coulomb eq. 24, no-slip
+  eq. 27-28), the per-cell reference wrench (:func:`wrench`, :func:`cell_forces`) and
+  the lifted constants of motion of eq. 18 and 23 (:class:`ConstantsOfMotion`).
+- :mod:`plant.motion` — the integrator (:class:`Plant`, :func:`simulate`,
+  :class:`Trajectory`), recomputing constants only when the supports change (§3.5).
+- :mod:`plant.motor` — wheel and DC-motor dynamics, presence sensing
+  (:class:`MotorParams`, :class:`WheelBank`, :func:`presence`; owned by the firmware
+  package, re-exported here).
+"""
+
+from .layout import ArrayLayout
+from .motion import Plant, Trajectory, simulate
+from .motor import MotorParams, WheelBank, presence
+from .normal_forces import TipOffError, normal_forces
+from .shapes import GRAVITY, RigidObject, Shape
+from .supports import SUPPORT_TOL, supports
+from .traction import FRICTION_MODELS, ConstantsOfMotion, NoSlipMotor, cell_forces, wrench
+
+__all__ = [
+    "FRICTION_MODELS",
+    "GRAVITY",
+    "SUPPORT_TOL",
+    "ArrayLayout",
+    "ConstantsOfMotion",
+    "MotorParams",
+    "NoSlipMotor",
+    "Plant",
+    "RigidObject",
+    "Shape",
+    "TipOffError",
+    "Trajectory",
+    "WheelBank",
+    "cell_forces",
+    "normal_forces",
+    "presence",
+    "simulate",
+    "supports",
+    "wrench",
+]

@@ -1,0 +1,153 @@
+"""Plant benchmark: lifted constants of motion vs per-cell reference; step cost vs array size.
+
+Run: .venv/bin/python bench/plant_bench.py
+
+(a) The same 5 s elliptic-field run (mdms18 array, paper §3.5) integrated by
+    plant.simulate (lifted constants, recomputed only when the supports change, switch
+    times located) and by a naive reference: fixed-step RK4 whose right-hand side does
+    the per-cell work at every stage (plant.supports + plant.normal_forces with lift-off
+    + plant.wrench). Prints the speed ratio and the largest state deviation.
+(b) Cost of one Plant.step for an object held at an equilibrium on square arrays of
+    100, 1,000 and 10,000 cells, with a constant field and with a field that changes at
+    every step (closed loop). The ratio largest/smallest should stay near 1.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
+
+import plant
+from plant import (
+    ArrayLayout,
+    Plant,
+    RigidObject,
+    Shape,
+    normal_forces,
+    simulate,
+    supports,
+    wrench,
+)
+
+MU = 5.0
+DT = 1e-3
+
+
+def reference_rk4(layout, obj, pose, V, duration, dt):
+    P = layout.positions
+
+    def acc(s):
+        u = supports(layout, obj, s[:3])
+        N = normal_forces(P[u], s[:2], obj.weight)
+        f, tau = wrench(P[u], N, V[u], s[:2], s[3:5], s[5], MU)
+        return np.array([s[3], s[4], s[5], f[0] / obj.mass, f[1] / obj.mass, tau / obj.J])
+
+    s = np.array([*pose, 0.0, 0.0, 0.0])
+    out = [s]
+    for _ in range(round(duration / dt)):
+        k1 = acc(s)
+        k2 = acc(s + 0.5 * dt * k1)
+        k3 = acc(s + 0.5 * dt * k2)
+        k4 = acc(s + dt * k3)
+        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append(s)
+    return np.array(out)
+
+
+def bench_a():
+    layout = ArrayLayout.mdms18()
+    obj = RigidObject("box", Shape.rectangle(0.37, 0.25), 1.0)
+    c = np.array([0.3, 0.12])
+    V = (layout.positions - c) @ np.diag([-0.5, -1.0]).T  # discrete elliptic field
+    pose = (0.22, 0.10, 0.3)
+    T = 5.0
+    t0 = time.perf_counter()
+    tr = simulate(layout, [obj], [pose], V, T, MU, dt=DT)
+    t_lifted = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ref = reference_rk4(layout, obj, pose, V, T, DT)
+    t_ref = time.perf_counter() - t0
+    dev = np.abs(tr.states[:, 0, :] - ref).max(axis=0)
+    tr_fine = simulate(layout, [obj], [pose], V, T, MU, dt=DT / 4)
+    dev_fine = np.abs(tr.states[-1, 0] - tr_fine.states[-1, 0])
+    print("(a) lifted constants vs per-cell reference, elliptic field, mdms18, 5 s, dt=1e-3")
+    print(
+        f"    lifted (plant.simulate):   {t_lifted:7.3f} s  ({t_lifted / len(ref) * 1e6:6.1f} us/step)"
+    )
+    print(f"    per-cell reference RK4:    {t_ref:7.3f} s  ({t_ref / len(ref) * 1e6:6.1f} us/step)")
+    print(f"    speed ratio reference/lifted: {t_ref / t_lifted:6.1f}x")
+    print(f"    support-set changes: {int(tr.n_support_changes[0])}")
+    print(
+        "    max |lifted - reference| over the run: "
+        f"pos {dev[:2].max():.2e} m, theta {dev[2]:.2e} rad, "
+        f"vel {dev[3:5].max():.2e} m/s, omega {dev[5]:.2e} rad/s"
+    )
+    print("      (the reference switches supports only at step ends: O(dt) at switches)")
+    # the wrench itself along the lifted trajectory: constants of motion vs per-cell sum
+    p = Plant(layout, [obj], [pose], MU, dt=DT)
+    P = layout.positions
+    worst = 0.0
+    for _ in range(int(T / DT)):
+        p.step(V)
+        s = p.state[0]
+        f1, t1 = p.constants(0).wrench(s[:2], s[3:5], s[5])
+        u = supports(layout, obj, s[:3])
+        N = normal_forces(P[u], s[:2], obj.weight)
+        f2, t2 = wrench(P[u], N, V[u], s[:2], s[3:5], s[5], MU)
+        scale = np.abs(f2).max() + abs(t2)
+        worst = max(worst, (np.abs(f1 - f2).max() + abs(t1 - t2)) / scale)
+    print(f"    max relative wrench deviation (constants vs per-cell) along the run: {worst:.2e}")
+    print(
+        "    lifted dt=1e-3 vs dt=2.5e-4 at t=5 s: "
+        f"pos {dev_fine[:2].max():.2e} m, theta {dev_fine[2]:.2e} rad"
+    )
+
+
+def bench_b():
+    print("(b) one Plant.step, object at equilibrium, square arrays (spacing 0.1 m)")
+    obj = RigidObject("box", Shape.rectangle(0.37, 0.25), 1.0)
+    res = {}
+    for side in (10, 32, 100):
+        layout = ArrayLayout.grid(side, side, 0.1)
+        c = np.array([0.45, 0.45])
+        V1 = (layout.positions - c) @ np.diag([-0.5, -1.0]).T
+        V2 = V1 * 1.0000001
+        row = []
+        for _label, Vs in (("constant field", (V1, V1)), ("field changes every step", (V1, V2))):
+            p = Plant(layout, [obj], [(0.45, 0.45, 0.05)], MU, dt=DT)
+            for i in range(200):
+                p.step(Vs[i % 2])
+            n = 3000
+            best = np.inf
+            for _ in range(3):
+                t0 = time.perf_counter()
+                for i in range(n):
+                    p.step(Vs[i % 2])
+                best = min(best, (time.perf_counter() - t0) / n)
+            row.append(best)
+            assert p.status == ["moving"]
+        res[layout.n_cells] = row
+        print(
+            f"    {layout.n_cells:6d} cells: constant field {row[0] * 1e6:6.1f} us/step, "
+            f"changing field {row[1] * 1e6:6.1f} us/step"
+        )
+    a, b = res[min(res)], res[max(res)]
+    print(
+        f"    ratio {max(res)} / {min(res)} cells: constant {b[0] / a[0]:.2f}, "
+        f"changing {b[1] / a[1]:.2f}"
+    )
+
+
+def main():
+    print(f"plant benchmark (numpy {np.__version__}, plant from {plant.__file__})")
+    bench_a()
+    bench_b()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,860 @@
+"""The integrator: objects moving on the array (paper §2 dynamics, §3.5 simulator).
+
+Theory of operation
+-------------------
+Each object has the state ``(x, y, theta, vx, vy, omega)`` of its CM and obeys
+
+    m Xddot_cm = f(X_cm, Xdot_cm, omega),    J omegadot = tau(X_cm, Xdot_cm, omega)
+
+with the net force and torque of :mod:`plant.traction`. While the set of supports does
+not change, f and tau are the low-order polynomials of eq. 18 and 23 whose coefficients
+are the constants of motion; they do not depend on theta. As in the paper's simulator
+(§3.5 pseudocode, "Check for Change of Supports and Recalculation", Fig. 14) the
+constants are recomputed only when the supports change; each step does only the
+integration and the support check.
+
+One step of length dt for one object:
+
+1. integrate with fixed-step classical RK4 on the lifted right-hand side (pure float
+   arithmetic: a few hundred flops, no per-cell work);
+2. find the cells under the object at the new pose (:func:`plant.supports`: a
+   bucket-grid lookup, independent of array size) and check, with the cached
+   ``B_G (B_A B_A^T)^-1`` (one (n, 3) @ (3,) product), that the supports that carry
+   load still have N_i >= 0 and that no lifted cell is pressed by the plane of the
+   object's bottom again (eq. 7);
+3. if anything changed, the switching time inside the step is located by bisection
+   (to ``dt * 2^-30``), the object is advanced to it, the normal forces are re-solved
+   with lift-off (:func:`plant.normal_forces`), the constants recomputed and the rest of
+   the step integrated (several switches per step are handled in turn).
+
+Supports switch discontinuously (a cell entering under the edge takes load at once),
+so locating the switch keeps the scheme's accuracy at the switches instead of
+degrading it to first order. Everything that depends only on the support set
+(``B``, ``(B B^T)^-1``, ``calX M``) is cached per set, so a closed-loop field that
+changes V at every step only costs two (2 x n) @ (n x 3) products per step.
+
+Integration error. Between switches the scheme is classical RK4 (global error
+O(dt^4)); switches are located to dt * 2^-30. Measured at dt = 1e-3 s, mu = 5 s/m
+(tests/test_plant_motion.py): against ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-13,
+atol 1e-15) on the per-cell right-hand side (supports + normal forces with lift-off +
+per-cell traction at every evaluation), over 1.5 s with support changes and lift-off,
+the largest deviation is 1e-11 m in position, 1.4e-11 rad in angle, 5e-10 m/s and
+3e-10 rad/s (the test asserts < 1e-9 m, < 1e-8 rad, < 1e-8 m/s, < 1e-7 rad/s; the
+reference itself is limited by its stepping across the switches). Against the closed
+form of the uniform field (time constant m / (mu W) = 20 ms, i.e. dt / tau = 0.05)
+the velocity error is below 2e-8 of the wheel speed and the position error below
+1e-10 m; on the elliptic field (mass-spring-damper) below 5e-9 m.
+
+When a cell sits on the edge of the object and the dynamics push it alternately on
+and off (a sliding mode along a support boundary), locating every switch would be
+Zeno. On such a ping-pong (A -> B -> A within a step) the object is integrated for
+the next 50 steps the paper's way (§3.5: a whole step, then the support check), which
+is first order at those switches.
+
+Stability: RK4 needs ``lambda dt < 2.78`` on the damping rate
+``lambda = max(mu g, mu W rho^2 / J)`` (rho: largest CM-to-vertex distance); Plant
+raises ``ValueError`` naming ``dt`` if ``lambda dt > 2.5``. For no-slip friction the rate
+is ``n b^N / m``; keep ``n b^N dt / m`` well below 2.78.
+
+Objects do not interact (no collisions). An object stops (``status`` becomes
+``"left_array"`` or ``"tipped_off"``, ``stop_reason`` says why, ``stop_time`` when) when
+its supports cannot carry it: ``"left_array"`` if no cell is under it or its CM is
+outside (or at the edge of) the convex hull of the array, ``"tipped_off"`` otherwise (fewer than 3
+supports, colinear supports, CM outside their convex hull). Its state then stays frozen
+at the switching instant.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .layout import ArrayLayout
+from .normal_forces import TipOffError, _solve_normal_forces
+from .shapes import GRAVITY, RigidObject
+from .supports import _outline, _supports_with_clearance, _supports_xyt
+from .traction import (
+    ConstantsOfMotion,
+    NoSlipMotor,
+    _friction,
+    _motor_law,
+    _mu,
+    _SupportGeometry,
+)
+
+__all__ = ["Plant", "Trajectory", "simulate"]
+
+_CHECK_TOL = 1e-12  # per unit weight: slack of the lift-off / re-engagement check
+_BISECT_ITERS = 30
+_MAX_SWITCHES_PER_STEP = 16
+_CHATTER_STEPS = 50  # steps of §3.5-style stepping after a ping-pong between two sets
+_CACHE_MAX = 4096
+
+
+class _SupportSet:
+    """One support configuration: cells under the object and those carrying load."""
+
+    __slots__ = ("Q", "active", "active_mask", "geom", "qnorm", "under")
+
+    def __init__(self, P_under: np.ndarray, under: np.ndarray, mask: np.ndarray) -> None:
+        self.under = under
+        self.active_mask = mask
+        self.active = under[mask]
+        P_A = P_under[mask]
+        self.geom = _SupportGeometry(P_A)
+        o = self.geom.origin
+        Bt = np.empty((len(under), 3))
+        Bt[:, 0] = 1.0
+        Bt[:, 1:] = P_under - o
+        BA = Bt[mask]
+        H = BA.T @ BA
+        # Q @ [1, X - o] = N_i / W on carrying cells, would-be compression on lifted ones
+        self.Q = np.linalg.solve(H, Bt.T).T
+
+        self.qnorm = float(np.hypot(self.Q[:, 1], self.Q[:, 2]).max())
+
+    def slack(self, x: float, y: float) -> float:
+        """How far the lift-off / re-engagement conditions are from switching (>= 0 iff
+        consistent): min over cells of N_i/W + tol (carrying) and tol - compression/W
+        (lifted). Changes by at most ``qnorm * |dX|`` when the CM moves by dX."""
+        o = self.geom.origin
+        vals = self.Q @ np.array([1.0, x - o[0], y - o[1]])
+        m = self.active_mask
+        s = float(vals[m].min()) + _CHECK_TOL
+        if not m.all():
+            s = min(s, _CHECK_TOL - float(vals[~m].max()))
+        return s
+
+
+def _hull_halfplanes(points: np.ndarray):
+    """Inward unit normals and offsets of the convex hull edges (None if degenerate)."""
+    pts = sorted({(float(p[0]), float(p[1])) for p in points})
+    if len(pts) < 3:
+        return None
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    hull = np.array(lower[:-1] + upper[:-1])  # counter-clockwise
+    if len(hull) < 3:
+        return None
+    e = np.roll(hull, -1, axis=0) - hull
+    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    return nrm, (nrm * hull).sum(axis=1)
+
+
+def _rk4(s, h, c):
+    """One classical RK4 step on the lifted right-hand side (pure floats)."""
+    (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, ox, oy, im, iJ) = c
+
+    def acc(x, y, vx, vy, w):
+        X = x - ox
+        Y = y - oy
+        Fx = k00 * X + k01 * Y + f0
+        Fy = k10 * X + k11 * Y + f1
+        Lx = l0 - l2 * X
+        Ly = l1 - l2 * Y
+        ax = (Fx - bt * vx + w * Ly) * im
+        ay = (Fy - bt * vy - w * Lx) * im
+        al = (
+            t0
+            + q0 * X
+            + q1 * Y
+            - (X * Fy - Y * Fx)
+            - (Lx * vy - Ly * vx)
+            - w * (e0 + ex * X + ey * Y + e2 * (X * X + Y * Y))
+        ) * iJ
+        return ax, ay, al
+
+    x, y, th, vx, vy, w = s
+    h2 = 0.5 * h
+    a1, b1, c1 = acc(x, y, vx, vy, w)
+    x2, y2, vx2, vy2, w2 = x + h2 * vx, y + h2 * vy, vx + h2 * a1, vy + h2 * b1, w + h2 * c1
+    a2, b2, c2 = acc(x2, y2, vx2, vy2, w2)
+    x3, y3, vx3, vy3, w3 = x + h2 * vx2, y + h2 * vy2, vx + h2 * a2, vy + h2 * b2, w + h2 * c2
+    a3, b3, c3 = acc(x3, y3, vx3, vy3, w3)
+    x4, y4, vx4, vy4, w4 = x + h * vx3, y + h * vy3, vx + h * a3, vy + h * b3, w + h * c3
+    a4, b4, c4 = acc(x4, y4, vx4, vy4, w4)
+    h6 = h / 6.0
+    return (
+        x + h6 * (vx + 2 * vx2 + 2 * vx3 + vx4),
+        y + h6 * (vy + 2 * vy2 + 2 * vy3 + vy4),
+        th + h6 * (w + 2 * w2 + 2 * w3 + w4),
+        vx + h6 * (a1 + 2 * a2 + 2 * a3 + a4),
+        vy + h6 * (b1 + 2 * b2 + 2 * b3 + b4),
+        w + h6 * (c1 + 2 * c2 + 2 * c3 + c4),
+    )
+
+
+def _rk4_stages(s, h, acc):
+    """RK4 with a generic acceleration function; returns (new state, 4 stage states)."""
+    x, y, th, vx, vy, w = s
+    h2 = 0.5 * h
+    st1 = s
+    a1 = acc(st1)
+    st2 = (x + h2 * vx, y + h2 * vy, th + h2 * w, vx + h2 * a1[0], vy + h2 * a1[1], w + h2 * a1[2])
+    a2 = acc(st2)
+    st3 = (
+        x + h2 * st2[3],
+        y + h2 * st2[4],
+        th + h2 * st2[5],
+        vx + h2 * a2[0],
+        vy + h2 * a2[1],
+        w + h2 * a2[2],
+    )
+    a3 = acc(st3)
+    st4 = (
+        x + h * st3[3],
+        y + h * st3[4],
+        th + h * st3[5],
+        vx + h * a3[0],
+        vy + h * a3[1],
+        w + h * a3[2],
+    )
+    a4 = acc(st4)
+    h6 = h / 6.0
+    new = (
+        x + h6 * (vx + 2 * st2[3] + 2 * st3[3] + st4[3]),
+        y + h6 * (vy + 2 * st2[4] + 2 * st3[4] + st4[4]),
+        th + h6 * (w + 2 * st2[5] + 2 * st3[5] + st4[5]),
+        vx + h6 * (a1[0] + 2 * a2[0] + 2 * a3[0] + a4[0]),
+        vy + h6 * (a1[1] + 2 * a2[1] + 2 * a3[1] + a4[1]),
+        w + h6 * (a1[2] + 2 * a2[2] + 2 * a3[2] + a4[2]),
+    )
+    return new, (st1, st2, st3, st4)
+
+
+class _Body:
+    """Integrator state of one object (private)."""
+
+    def __init__(self, obj: RigidObject, state) -> None:
+        self.obj = obj
+        self.outline = _outline(obj)
+        self.m = obj.mass
+        self.J = obj.J
+        self.W = obj.weight
+        self.s = tuple(float(v) for v in state)
+        self.status = "moving"
+        self.stop_reason: str | None = None
+        self.stop_time: float | None = None
+        self.sset: _SupportSet | None = None
+        self.cache: dict = {}
+        self.consts: ConstantsOfMotion | None = None
+        self.coeffs = None
+        self.V_A: np.ndarray | None = None
+        self.n_changes = 0
+        self.switches: list = []  # last switches (step, old set, new set)
+        self.anchor = None  # (x, y, theta, clearance, under) of the last full support check
+        self.lift_anchor = None  # (x, y, slack, support set) of the last lift-off check
+        rho = float(np.sqrt(((obj.shape.vertices - obj.cm) ** 2).sum(axis=1).max()))
+        self.reach = rho
+        self.chatter_until = 0
+        self.n_chatter_steps = 0
+        self.substeps: list = []  # (sset, coeffs, V_A, start state, h) of the last step
+
+
+class Plant:
+    """Step-wise integrator of objects on an array (used by simulate() and the orchestrator).
+
+    Parameters
+    ----------
+    layout : ArrayLayout
+    objects : list of RigidObject
+    poses : (k, 3) initial CM poses ``(x, y, theta)``
+    mu : friction coefficient (viscous: s/m, eq. 14; Coulomb: dimensionless, eq. 24;
+        unused for no-slip)
+    friction : "viscous" | "coulomb" | "no-slip"
+    dt : time step, s
+    motor : motor constants for no-slip (eq. 27), :class:`plant.NoSlipMotor` (its
+        defaults if None)
+    velocities : (k, 3) initial ``(vx, vy, omega)``, default 0
+
+    ``step(V)`` advances all objects by ``dt`` with wheel surface velocities ``V``
+    ((n_cells, 2), world axes; no-slip: reference speeds), held constant over the step.
+    """
+
+    def __init__(
+        self,
+        layout: ArrayLayout,
+        objects: Sequence[RigidObject],
+        poses,
+        mu: float,
+        friction: str = "viscous",
+        dt: float = 1e-3,
+        motor=None,
+        velocities=None,
+    ) -> None:
+        if not isinstance(layout, ArrayLayout):
+            raise ValueError(f"layout: must be a plant.ArrayLayout, got {type(layout).__name__}")
+        if isinstance(objects, RigidObject):
+            objects = [objects]
+        objects = list(objects)
+        if not objects or not all(isinstance(o, RigidObject) for o in objects):
+            raise ValueError("objects: must be a non-empty list of plant.RigidObject")
+        k = len(objects)
+        try:
+            P = np.array(poses, dtype=float).reshape(k, 3) if k else None
+        except (TypeError, ValueError):
+            raise ValueError(f"poses: must be a ({k}, 3) array of (x, y, theta)") from None
+        if np.asarray(poses, dtype=float).size != 3 * k or not np.all(np.isfinite(P)):
+            raise ValueError(f"poses: must be a ({k}, 3) array of finite (x, y, theta)")
+        if velocities is None:
+            Vel = np.zeros((k, 3))
+        else:
+            try:
+                Vel = np.asarray(velocities, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"velocities: must be a ({k}, 3) array") from None
+            if Vel.size != 3 * k or not np.all(np.isfinite(Vel)):
+                raise ValueError(f"velocities: must be a ({k}, 3) array of finite numbers")
+            Vel = Vel.reshape(k, 3)
+        self.friction = _friction(friction)
+        self.mu = _mu(mu) if self.friction != "no-slip" else float(mu or 0.0)
+        if self.friction == "no-slip" and motor is None:
+            motor = NoSlipMotor()  # documented defaults (plant.NoSlipMotor)
+        self.motor = motor
+        self._law = _motor_law(motor) if self.friction == "no-slip" else None
+        try:
+            self.dt = float(dt)
+        except (TypeError, ValueError):
+            raise ValueError(f"dt: must be a number, got {dt!r}") from None
+        if not np.isfinite(self.dt) or self.dt <= 0:
+            raise ValueError(f"dt: must be positive and finite, got {dt!r}")
+        if self.friction == "viscous":
+            for o in objects:
+                rho2 = float(((o.shape.vertices - o.cm) ** 2).sum(axis=1).max())
+                lam = max(self.mu * GRAVITY, self.mu * o.weight * rho2 / o.J)
+                if lam * self.dt > 2.5:
+                    raise ValueError(
+                        f"dt: {self.dt:g} s is too large for RK4 stability with mu={self.mu:g} "
+                        f"(damping rate {lam:.3g} 1/s for {o.name!r}; need dt < {2.5 / lam:.3g})"
+                    )
+        self.layout = layout
+        self.objects = objects
+        self._hull = _hull_halfplanes(layout.positions)
+        self._margin = 0.5 * layout.spacing
+        self._n_steps = 0
+        self._t0 = 0.0
+        self._bodies = [_Body(o, (*P[i], *Vel[i])) for i, o in enumerate(objects)]
+        for b in self._bodies:
+            # candidate cells lie within (rho + margin) * sqrt(2) of the CM
+            b.reach = 1.5 * (b.reach + self._margin)
+        self._cf = np.zeros((layout.n_cells, 2))
+        self._cf_idx = np.empty(0, dtype=np.int64)
+        self._cf_valid = True
+        self._cf.setflags(write=False)
+        self._last_V = None
+        for b in self._bodies:
+            self._resolve(b)
+
+    # ------------------------------------------------------------------ public state
+    @property
+    def t(self) -> float:
+        """Current time, s."""
+        return self._t0 + self._n_steps * self.dt
+
+    @property
+    def state(self) -> np.ndarray:
+        """(k, 6) array ``x, y, theta, vx, vy, omega`` of each object's CM (a copy)."""
+        return np.array([b.s for b in self._bodies], dtype=float)
+
+    @property
+    def supports(self) -> list[np.ndarray]:
+        """Per object, sorted indices of the cells carrying it (after lift-off)."""
+        return [
+            b.sset.active.copy() if b.sset is not None else np.empty(0, dtype=np.int64)
+            for b in self._bodies
+        ]
+
+    @property
+    def under(self) -> list[np.ndarray]:
+        """Per object, all cells under its outline (:func:`plant.supports`)."""
+        return [
+            b.sset.under.copy() if b.sset is not None else np.empty(0, dtype=np.int64)
+            for b in self._bodies
+        ]
+
+    @property
+    def n_supports(self) -> np.ndarray:
+        """(k,) number of cells carrying each object (0 once it has stopped)."""
+        return np.array(
+            [len(b.sset.active) if b.sset is not None else 0 for b in self._bodies], dtype=int
+        )
+
+    @property
+    def status(self) -> list[str]:
+        """Per object: "moving" | "left_array" | "tipped_off"."""
+        return [b.status for b in self._bodies]
+
+    @property
+    def stop_reason(self) -> list[str | None]:
+        return [b.stop_reason for b in self._bodies]
+
+    @property
+    def stop_time(self) -> list[float | None]:
+        return [b.stop_time for b in self._bodies]
+
+    @property
+    def n_support_changes(self) -> np.ndarray:
+        """(k,) number of support-set changes (constants recomputed) so far."""
+        return np.array([b.n_changes for b in self._bodies], dtype=int)
+
+    def normal_forces(self, k: int) -> np.ndarray:
+        """Normal forces on ``supports[k]`` at the current state (eq. 13)."""
+        b = self._bodies[k]
+        if b.sset is None:
+            return np.empty(0)
+        o = b.sset.geom.origin
+        return b.W * (b.sset.geom.M @ np.array([1.0, b.s[0] - o[0], b.s[1] - o[1]]))
+
+    def constants(self, k: int) -> ConstantsOfMotion | None:
+        """Constants of motion of object k used in the last step (None before a step or
+        once the object has stopped)."""
+        b = self._bodies[k]
+        if b.consts is None and b.sset is not None and b.V_A is not None:
+            b.consts = ConstantsOfMotion._from_geometry(
+                b.sset.geom, b.V_A, b.W, self.mu, self.friction, self._law
+            )
+        return b.consts
+
+    @property
+    def cell_forces(self) -> np.ndarray:
+        """(n_cells, 2) traction each cell applied to the objects, averaged over the last
+        step (RK4 weights, so ``sum == m * dv / dt``); the wheels feel minus this."""
+        if not self._cf_valid:
+            self._compute_cell_forces()
+        return self._cf
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, V) -> None:
+        """Advance every moving object by dt with wheel velocities V (n_cells, 2)."""
+        V = np.asarray(V, dtype=float)
+        if V.shape != (self.layout.n_cells, 2):
+            raise ValueError(f"V: must have shape ({self.layout.n_cells}, 2), got {V.shape}")
+        t_start = self.t
+        self._last_V = V
+        for b in self._bodies:
+            b.substeps = []
+            if b.status == "moving":
+                self._advance(b, V, t_start)
+        self._n_steps += 1
+        self._cf_valid = False
+
+    def _advance(self, b: _Body, V: np.ndarray, t_start: float) -> None:
+        h_left = self.dt
+        s0 = b.s
+        if self._n_steps < b.chatter_until:
+            # Sliding along a support boundary (a cell at the edge of the object that
+            # is alternately taken on and lifted): locating every switch would be Zeno.
+            # Fall back to the paper's scheme (§3.5): integrate the whole step, then
+            # check the supports and recompute the constants if they changed.
+            self._set_velocities(b, V)
+            s1 = self._integrate(b, s0, h_left)
+            b.substeps.append((b.sset, b.coeffs, b.V_A, s0, h_left))
+            b.s = s1
+            if self._changed(b, s1):
+                old = b.sset
+                if not self._resolve(b):
+                    b.stop_time = t_start + h_left
+                    return
+                self._note_switch(b, old)
+            return
+        elapsed = 0.0
+        for _ in range(_MAX_SWITCHES_PER_STEP):
+            self._set_velocities(b, V)
+            s1 = self._integrate(b, s0, h_left)
+            if not self._changed(b, s1):
+                b.substeps.append((b.sset, b.coeffs, b.V_A, s0, h_left))
+                b.s = s1
+                return
+            lo, hi = 0.0, h_left
+            s_hi = s1
+            for _ in range(_BISECT_ITERS):
+                mid = 0.5 * (lo + hi)
+                s_mid = self._integrate(b, s0, mid)
+                if self._changed(b, s_mid):
+                    hi, s_hi = mid, s_mid
+                else:
+                    lo = mid
+            b.substeps.append((b.sset, b.coeffs, b.V_A, s0, hi))
+            s0 = s_hi
+            elapsed += hi
+            h_left -= hi
+            old = b.sset
+            b.s = s0
+            if not self._resolve(b):
+                b.stop_time = t_start + elapsed
+                return
+            if b.sset is old or h_left <= 0.0 or self._note_switch(b, old):
+                break
+        # finish the step on the current supports without further switching
+        if h_left > 0.0 and b.status == "moving":
+            self._set_velocities(b, V)
+            s1 = self._integrate(b, s0, h_left)
+            b.substeps.append((b.sset, b.coeffs, b.V_A, s0, h_left))
+            b.s = s1
+
+    def _note_switch(self, b: _Body, old: _SupportSet) -> bool:
+        """Record a switch old -> b.sset; True (and chatter mode) on a ping-pong A->B->A
+        within one or two steps."""
+        if b.sset is old:
+            return False
+        step = self._n_steps
+        hist = b.switches
+        pingpong = bool(hist) and hist[-1][2] is old and hist[-1][1] is b.sset
+        pingpong = pingpong and step - hist[-1][0] <= 1
+        hist.append((step, old, b.sset))
+        if len(hist) > 2:
+            del hist[0]
+        if pingpong:
+            b.chatter_until = step + _CHATTER_STEPS
+            b.n_chatter_steps += 1
+        return pingpong
+
+    def _integrate(self, b: _Body, s, h: float):
+        if self.friction == "coulomb":
+            return _rk4_stages(s, h, self._coulomb_acc(b))[0]
+        return _rk4(s, h, b.coeffs)
+
+    def _changed(self, b: _Body, s) -> bool:
+        """Has the support set (cells under the object, or lift-off) changed at state s?
+
+        Cheap certificates avoid most of the work: the geometric supports cannot change
+        while every point of the object moved less than the clearance found at the last
+        full check (``|dX| + R |dtheta|``), and the lift-off conditions are linear in
+        X_cm with a known Lipschitz bound.
+        """
+        x, y, th = s[0], s[1], s[2]
+        a = b.anchor
+        if a is not None:
+            d = abs(x - a[0]) + abs(y - a[1]) + b.reach * abs(th - a[2])
+            if d >= a[3]:
+                a = None
+        if a is None:
+            under, clear = _supports_with_clearance(self.layout, b.outline, x, y, th, self._margin)
+            a = (x, y, th, min(clear, self._margin), under)
+            b.anchor = a
+        if a[4] is not b.sset.under and not np.array_equal(a[4], b.sset.under):
+            return True
+        la = b.lift_anchor
+        if (
+            la is not None
+            and la[3] is b.sset
+            and (abs(x - la[0]) + abs(y - la[1])) * (b.sset.qnorm) < la[2]
+        ):
+            return False
+        slack = b.sset.slack(x, y)
+        b.lift_anchor = (x, y, slack, b.sset)
+        return slack < 0.0
+
+    def _resolve(self, b: _Body) -> bool:
+        """Recompute the support set at the body's state; False if the object stopped."""
+        x, y, th = b.s[0], b.s[1], b.s[2]
+        under = _supports_xyt(self.layout, b.outline, x, y, th)
+        if under.size == 0:
+            self._stop(b, "left_array", "left the array: no cell under the object")
+            return False
+        P = self.layout.positions[under]
+        try:
+            _, mask = _solve_normal_forces(P, np.array([x, y]), b.W)
+        except TipOffError as e:
+            if self._off_array(x, y):
+                self._stop(b, "left_array", f"left the array: CM is off the array ({e.reason})")
+            else:
+                self._stop(b, "tipped_off", e.reason)
+            return False
+        key = (under.tobytes(), mask.tobytes())
+        sset = b.cache.get(key)
+        if sset is None:
+            if len(b.cache) >= _CACHE_MAX:
+                b.cache.clear()
+            sset = _SupportSet(P, under, mask)
+            b.cache[key] = sset
+        if sset is not b.sset:
+            b.n_changes += b.sset is not None
+            b.sset = sset
+            b.consts = None
+            b.coeffs = None
+            b.V_A = None
+        return True
+
+    def _off_array(self, x: float, y: float) -> bool:
+        """CM outside, or within 1e-6 spacing of the edge of, the array's convex hull."""
+        if self._hull is None:
+            return True
+        nrm, off = self._hull
+        sd = nrm @ np.array([x, y]) - off
+        return bool(sd.min() <= 1e-6 * self.layout.spacing)
+
+    def _stop(self, b: _Body, status: str, reason: str) -> None:
+        b.status = status
+        b.stop_reason = reason
+        if b.stop_time is None:
+            b.stop_time = self.t
+        b.sset = None
+
+    def _set_velocities(self, b: _Body, V: np.ndarray) -> None:
+        V_A = V[b.sset.active]
+        if b.coeffs is not None and np.array_equal(V_A, b.V_A):
+            return
+        if not np.all(np.isfinite(V_A)):
+            raise ValueError("V: wheel velocities must be finite")
+        b.V_A = V_A
+        b.consts = None  # built on demand by constants()
+        geom = b.sset.geom
+        o0, o1 = geom.origin.tolist()
+        if self.friction == "viscous":
+            # eq. 18 / 23 directly from the cached M = B^T (B B^T)^-1 (hot path)
+            c = self.mu * b.W
+            G = (c * (V_A.T @ geom.M)).tolist()
+            Pc = geom.Pc
+            R = Pc[:, 0] * V_A[:, 1] - Pc[:, 1] * V_A[:, 0]
+            h0, h1, h2 = (c * (R @ geom.M)).tolist()
+            x0, x1, x2 = (c * geom.calX_M).tolist()
+            b.coeffs = (
+                *G[0][1:],
+                *G[1][1:],
+                G[0][0],
+                G[1][0],
+                h1,
+                h2,
+                h0,
+                c,
+                x0,
+                x1,
+                x2,
+                -c,
+                0.0,
+                0.0,
+                0.0,
+                o0,
+                o1,
+                1.0 / b.m,
+                1.0 / b.J,
+            )
+            return
+        cm = ConstantsOfMotion._from_geometry(geom, V_A, b.W, self.mu, self.friction, self._law)
+        b.consts = cm
+        ks, fo, kst, tauo, bt, e0, e, e2, L0, L1 = cm._local
+        b.coeffs = (
+            *ks[0].tolist(),
+            *ks[1].tolist(),
+            *fo.tolist(),
+            *kst.tolist(),
+            float(tauo),
+            float(bt),
+            float(e0),
+            *e.tolist(),
+            float(e2),
+            *np.asarray(L0, float).tolist(),
+            float(L1),
+            o0,
+            o1,
+            1.0 / b.m,
+            1.0 / b.J,
+        )
+
+    def _coulomb_acc(self, b: _Body) -> Callable:
+        return _coulomb_acc(b.sset.geom, b.V_A, self.mu * b.W, b.m, b.J)
+
+    # ------------------------------------------------------------------ cell forces
+    def _per_cell(self, b: _Body, geom, V_A: np.ndarray, s) -> np.ndarray:
+        P, o = geom.P, geom.origin
+        x, y, _, vx, vy, w = s
+        u = np.empty_like(P)
+        u[:, 0] = vx + w * (y - P[:, 1])
+        u[:, 1] = vy + w * (P[:, 0] - x)
+        if self.friction == "no-slip":
+            kf, bn = self._law
+            return kf * V_A - bn * u
+        N = b.W * (geom.M @ np.array([1.0, x - o[0], y - o[1]]))
+        if self.friction == "viscous":
+            return self.mu * (V_A - u) * N[:, None]
+        return self.mu * np.sign(V_A - u) * N[:, None]
+
+    def _compute_cell_forces(self) -> None:
+        cf = self._cf
+        cf.setflags(write=True)
+        cf[self._cf_idx] = 0.0
+        written = []
+        for b in self._bodies:
+            for sset, coeffs, V_A, s0, h in b.substeps:
+                if h <= 0.0:
+                    continue
+                geom = sset.geom
+                if self.friction == "coulomb":
+                    acc = _coulomb_acc(geom, V_A, self.mu * b.W, b.m, b.J)
+                else:
+                    acc = _lifted_acc(coeffs)
+                _, st = _rk4_stages(s0, h, acc)
+                f = self._per_cell(b, geom, V_A, st[0]) + self._per_cell(b, geom, V_A, st[3])
+                f += 2.0 * (
+                    self._per_cell(b, geom, V_A, st[1]) + self._per_cell(b, geom, V_A, st[2])
+                )
+                f *= h / (6.0 * self.dt)
+                np.add.at(cf, sset.active, f)
+                written.append(sset.active)
+        self._cf_idx = np.unique(np.concatenate(written)) if written else np.empty(0, np.int64)
+        cf.setflags(write=False)
+        self._cf_valid = True
+
+
+def _coulomb_acc(geom, V_A: np.ndarray, cW: float, m: float, J: float) -> Callable:
+    """Coulomb RHS (eq. 24): cached eq. 13 matrix, slip signs evaluated at every stage."""
+    P, M, o = geom.P, geom.M, geom.origin
+    im, iJ = 1.0 / m, 1.0 / J
+
+    def acc(s):
+        x, y, _, vx, vy, w = s
+        N = M @ np.array([1.0, x - o[0], y - o[1]])
+        rx = P[:, 0] - x
+        ry = P[:, 1] - y
+        fx = cW * np.sign(V_A[:, 0] - (vx - w * ry)) * N
+        fy = cW * np.sign(V_A[:, 1] - (vy + w * rx)) * N
+        return (float(fx.sum()) * im, float(fy.sum()) * im, float(rx @ fy - ry @ fx) * iJ)
+
+    return acc
+
+
+def _lifted_acc(c) -> Callable:
+    """The lifted right-hand side of :func:`_rk4` as a function of a state tuple."""
+    (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, ox, oy, im, iJ) = c
+
+    def acc(s):
+        x, y, _, vx, vy, w = s
+        X = x - ox
+        Y = y - oy
+        Fx = k00 * X + k01 * Y + f0
+        Fy = k10 * X + k11 * Y + f1
+        Lx = l0 - l2 * X
+        Ly = l1 - l2 * Y
+        return (
+            (Fx - bt * vx + w * Ly) * im,
+            (Fy - bt * vy - w * Lx) * im,
+            (
+                t0
+                + q0 * X
+                + q1 * Y
+                - (X * Fy - Y * Fx)
+                - (Lx * vy - Ly * vx)
+                - w * (e0 + ex * X + ey * Y + e2 * (X * X + Y * Y))
+            )
+            * iJ,
+        )
+
+    return acc
+
+
+@dataclass
+class Trajectory:
+    """Result of :func:`simulate`.
+
+    t : (T,) times; states : (T, k, 6) ``x, y, theta, vx, vy, omega``;
+    n_supports : (T, k) cells carrying each object; status, stop_reason, stop_time :
+    per object (see :class:`Plant`); n_support_changes : (k,) how often the constants
+    were recomputed; names : object names; wall_time : seconds spent integrating.
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    n_supports: np.ndarray
+    status: list[str]
+    stop_reason: list[str | None]
+    stop_time: list[float | None]
+    n_support_changes: np.ndarray
+    names: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def final(self) -> np.ndarray:
+        """(k, 6) final states."""
+        return self.states[-1]
+
+
+def simulate(
+    layout: ArrayLayout,
+    objects: Sequence[RigidObject],
+    poses,
+    wheel_velocities,
+    duration: float,
+    mu: float,
+    friction: str = "viscous",
+    dt: float = 1e-3,
+    motor=None,
+    velocities=None,
+    record_every: int = 1,
+) -> Trajectory:
+    """Simulate whole runs (paper §3.5).
+
+    ``wheel_velocities`` is an (n_cells, 2) array (constant field: the constants of
+    motion are computed once per support set) or ``callable(t, state) -> (n_cells, 2)``
+    called at the start of every step with the (k, 6) state. ``record_every`` keeps
+    every n-th step in the trajectory (the last state is always kept).
+    """
+    plant = Plant(layout, objects, poses, mu, friction, dt, motor, velocities)
+    try:
+        T = float(duration)
+    except (TypeError, ValueError):
+        raise ValueError(f"duration: must be a number, got {duration!r}") from None
+    if not np.isfinite(T) or T < 0:
+        raise ValueError(f"duration: must be non-negative and finite, got {duration!r}")
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise ValueError(f"record_every: must be a positive integer, got {record_every!r}")
+    n_steps = int(np.ceil(T / plant.dt - 1e-9))
+    if callable(wheel_velocities):
+        field_fn = wheel_velocities
+        V_const = None
+    else:
+        V_const = np.array(wheel_velocities, dtype=float)
+        if V_const.shape != (layout.n_cells, 2):
+            raise ValueError(
+                f"wheel_velocities: must have shape ({layout.n_cells}, 2) or be a callable, "
+                f"got {V_const.shape}"
+            )
+        if not np.all(np.isfinite(V_const)):
+            raise ValueError("wheel_velocities: must be finite")
+        V_const.setflags(write=False)
+    k = len(plant.objects)
+    rec = list(range(0, n_steps + 1, record_every))
+    if rec[-1] != n_steps:
+        rec.append(n_steps)
+    ts = np.empty(len(rec))
+    states = np.empty((len(rec), k, 6))
+    nsup = np.empty((len(rec), k), dtype=int)
+    ts[0], states[0], nsup[0] = plant.t, plant.state, plant.n_supports
+    j = 1
+    t_wall = time.perf_counter()
+    for i in range(1, n_steps + 1):
+        V = field_fn(plant.t, plant.state) if V_const is None else V_const
+        plant.step(V)
+        if j < len(rec) and rec[j] == i:
+            ts[j], states[j], nsup[j] = plant.t, plant.state, plant.n_supports
+            j += 1
+    wall = time.perf_counter() - t_wall
+    return Trajectory(
+        t=ts,
+        states=states,
+        n_supports=nsup,
+        status=plant.status,
+        stop_reason=plant.stop_reason,
+        stop_time=plant.stop_time,
+        n_support_changes=plant.n_support_changes,
+        names=[o.name for o in plant.objects],
+        wall_time=wall,
+    )

@@ -1,0 +1,237 @@
+"""Normal forces on spring supports, eq. 8-13, with lift-off.
+
+Theory of operation
+-------------------
+Each supporting cell is a linear spring under a rigid, flat-bottomed object (paper
+§2.2). Vertical and tipping equilibrium (eq. 3-5) plus the compatibility of the
+spring compressions with the plane of the bottom (eq. 6-7) give the linear system
+eq. 8, ``A [N; c; b; a] = [0; W; W x_cm; W y_cm]``, whose solution is eq. 13:
+
+    N^T = B^T (B B^T)^-1 W [1; x_cm; y_cm],     B = [1 ... 1; x_1 ... x_n; y_1 ... y_n]
+
+(eq. 10). We evaluate it in coordinates centred on the CM (``X_i - X_cm``), where the
+right-hand side is ``W [1; 0; 0]``: the result is the same (eq. 13 is translation
+invariant) and much better conditioned on large arrays.
+
+Lift-off (remark after eq. 13): a spring cannot pull, so cells with N_i < 0 are removed
+and the rest re-solved until all forces are non-negative. A removed cell is re-engaged
+if the plane of the bottom of the object (eq. 7: ``N_i = -(c + b x_i + a y_i)`` is the
+would-be compression) comes down on it again. The consistent support set is exactly
+the minimiser of the convex function
+``F(p) = 1/2 sum_i max(0, -B_i p)^2 + [W, 0, 0] p`` over the plane parameters
+``p = (c, b, a)`` (its gradient is eq. 3-5 with N_i = max(0, -B_i p)); we minimise it
+by Newton's method on the active set (the "remove negatives, re-solve, re-engage"
+loop) with a backtracking line search, which terminates in a few iterations.
+
+A solution with N >= 0 exists iff the CM lies in the convex hull of the supports
+(Farkas); this is checked first. :class:`TipOffError` (a ``ValueError``) is raised,
+with a ``.reason``, for fewer than 3 supports, colinear supports (B of rank < 3,
+eq. 12) or a CM outside (or on the edge of) the convex hull of the supports: in all
+of these the object is not carried and tips off. A ``LinAlgError`` never escapes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["TipOffError", "normal_forces"]
+
+_COLINEAR_RTOL = 1e-9  # smallest/largest principal extent below which supports are colinear
+_HULL_ATOL = 1e-12  # m; CM must be at least this far inside the hull (angular test)
+
+
+class TipOffError(ValueError):
+    """The supports cannot carry the object; ``.reason`` says why, ``.kind`` is one of
+    ``"too_few"``, ``"colinear"``, ``"outside_hull"``."""
+
+    def __init__(self, reason: str, kind: str = "outside_hull") -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.kind = kind
+
+
+def _as_cells(cells, name: str = "cells") -> np.ndarray:
+    try:
+        P = np.asarray(cells, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be an (n, 2) array of cell positions") from None
+    if P.ndim != 2 or P.shape[1] != 2:
+        raise ValueError(f"{name}: must have shape (n, 2), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise ValueError(f"{name}: must be finite")
+    return P
+
+
+def _as_vec2(v, name: str) -> np.ndarray:
+    try:
+        a = np.asarray(v, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be a 2-vector, got {v!r}") from None
+    if a.shape != (2,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: must be two finite numbers, got {v!r}")
+    return a
+
+
+def _as_weight(weight) -> float:
+    try:
+        w = float(weight)
+    except (TypeError, ValueError):
+        raise ValueError(f"weight: must be a number, got {weight!r}") from None
+    if not np.isfinite(w) or w <= 0.0:
+        raise ValueError(f"weight: must be positive and finite, got {weight!r}")
+    return w
+
+
+def _check_carriable(Pc: np.ndarray) -> None:
+    """Raise TipOffError unless the origin (the CM) is strictly inside the hull of ``Pc``."""
+    n = len(Pc)
+    if n < 3:
+        raise TipOffError(f"fewer than 3 supports (n={n}): the object tips off", "too_few")
+    d = Pc - Pc.mean(axis=0)
+    sxx, syy, sxy = (d[:, 0] ** 2).sum(), (d[:, 1] ** 2).sum(), (d[:, 0] * d[:, 1]).sum()
+    tr = sxx + syy
+    disc = np.sqrt(max(0.25 * (sxx - syy) ** 2 + sxy * sxy, 0.0))
+    lmax = 0.5 * tr + disc
+    lmin = 0.5 * tr - disc
+    if lmax <= 0.0 or lmin <= (_COLINEAR_RTOL**2) * lmax:
+        raise TipOffError(
+            f"the {n} supports are colinear (B has rank < 3, eq. 12): the object tips off",
+            "colinear",
+        )
+    r = np.hypot(Pc[:, 0], Pc[:, 1])
+    # A support directly below the CM does not decide by itself: the CM is strictly
+    # inside the hull iff it is strictly inside the hull of the other supports, or that
+    # cell is interior; the gap test on the other supports covers both.
+    far = r > _HULL_ATOL
+    if far.sum() < 2:
+        raise TipOffError(
+            "centre of mass is at a corner of the convex hull of the supports: the object tips off",
+            "outside_hull",
+        )
+    Pc, r = Pc[far], r[far]
+    ang = np.sort(np.arctan2(Pc[:, 1], Pc[:, 0]))
+    gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
+    # The CM is strictly inside the hull iff every closed half-plane through it holds a
+    # support, i.e. the largest angular gap between supports seen from it is < pi.
+    # The margin keeps the final support set well conditioned (distance ~ r * margin).
+    margin = _HULL_ATOL / float(r.max())
+    if gaps.max() >= np.pi - margin:
+        raise TipOffError(
+            "centre of mass is outside (or on the edge of) the convex hull of the "
+            "supports: the object tips off",
+            "outside_hull",
+        )
+
+
+def _plane_solve(Bt: np.ndarray, mask: np.ndarray, W: float) -> np.ndarray:
+    """Plane parameters p = -(B_A B_A^T)^-1 W e1 for the active rows (eq. 12, lower part)."""
+    BA = Bt[mask]
+    H = BA.T @ BA
+    rhs = np.array([W, 0.0, 0.0])
+    if BA.shape[0] >= 3:
+        try:
+            cond = np.linalg.cond(H)
+            if np.isfinite(cond) and cond < 1e14:
+                return -np.linalg.solve(H, rhs)
+        except np.linalg.LinAlgError:
+            pass
+    return -np.linalg.lstsq(H + 1e-300 * np.eye(3), rhs, rcond=None)[0]
+
+
+def _hinge_objective(Bt: np.ndarray, p: np.ndarray, W: float) -> float:
+    pen = np.maximum(-(Bt @ p), 0.0)
+    return 0.5 * float(pen @ pen) + W * float(p[0])
+
+
+def _active_set(Pc: np.ndarray, W: float) -> np.ndarray:
+    """Boolean mask of the supports that carry load (positions relative to the CM).
+
+    Assumes :func:`_check_carriable` has passed. Newton on the active set with line
+    search (module docstring).
+    """
+    n = len(Pc)
+    Bt = np.empty((n, 3))
+    Bt[:, 0] = 1.0
+    Bt[:, 1:] = Pc
+    mask = np.ones(n, dtype=bool)
+    p = _plane_solve(Bt, mask, W)  # the paper's eq. 13 solution on all supports
+    exact = True  # p is the exact minimiser of the quadratic on `mask`
+    thr = 1e-14 * W / n
+    e1 = np.array([W, 0.0, 0.0])
+    for _ in range(200):
+        pen = -(Bt @ p)  # would-be compressions (eq. 7)
+        new_mask = pen > thr
+        if exact and np.array_equal(new_mask, mask):
+            return mask
+        if not new_mask.any():
+            break
+        p_new = _plane_solve(Bt, new_mask, W)
+        # backtracking (Armijo) line search on the convex hinge objective
+        d = p_new - p
+        f0 = _hinge_objective(Bt, p, W)
+        slope = min(float((e1 - np.maximum(pen, 0.0) @ Bt) @ d), 0.0)
+        t = 1.0
+        while t > 1e-12 and _hinge_objective(Bt, p + t * d, W) > f0 + 1e-4 * t * slope:
+            t *= 0.5
+        p = p + t * d
+        mask = new_mask
+        exact = t == 1.0
+    raise TipOffError(  # pragma: no cover - not reached for carriable configurations
+        "normal forces did not settle on a consistent set of supports", "outside_hull"
+    )
+
+
+def _support_matrix(Pc: np.ndarray) -> np.ndarray:
+    """M = B^T (B B^T)^-1 for positions relative to a reference point (n x 3).
+
+    ``N = W M [1; X_cm - X_ref]`` is eq. 13 in those coordinates.
+    """
+    n = len(Pc)
+    Bt = np.empty((n, 3))
+    Bt[:, 0] = 1.0
+    Bt[:, 1:] = Pc
+    H = Bt.T @ Bt
+    return np.linalg.solve(H, Bt.T).T
+
+
+def _solve_normal_forces(P: np.ndarray, cm: np.ndarray, W: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, active mask) without argument validation; raises TipOffError."""
+    Pc = P - cm
+    _check_carriable(Pc)
+    mask = _active_set(Pc, W)
+    PA = Pc[mask]
+    if mask.sum() < 3:  # pragma: no cover - excluded by the hull test
+        raise TipOffError("fewer than 3 supports carry the object", "too_few")
+    M = _support_matrix(PA)
+    N = np.zeros(len(P))
+    N[mask] = W * M[:, 0]
+    np.maximum(N, 0.0, out=N)
+    return N, mask
+
+
+def normal_forces(cells, cm, weight) -> np.ndarray:
+    """Normal force on each support, eq. 8-13, with lift-off.
+
+    Parameters
+    ----------
+    cells : (n, 2) positions of the cells under the object, metres (array frame)
+    cm : (2,) position of the object's centre of mass
+    weight : the object's weight W, newtons (> 0)
+
+    Returns
+    -------
+    N : (n,) non-negative normal forces in newtons, ``sum(N) == W`` and
+        ``sum(N_i X_i) == W X_cm`` (eq. 3-5). Cells the object lifts off get 0.
+
+    Raises
+    ------
+    TipOffError
+        fewer than 3 supports, colinear supports, or CM not strictly inside their
+        convex hull.
+    ValueError
+        bad arguments.
+    """
+    P = _as_cells(cells)
+    c = _as_vec2(cm, "cm")
+    W = _as_weight(weight)
+    return _solve_normal_forces(P, c, W)[0]
