@@ -1,1 +1,86 @@
-"""What runs on one cell's MC68HC11: sans-io logic plus a thin trio task per cell."""
+"""What runs on one cell's MC68HC11: sans-io logic plus a thin trio task per cell.
+
+- :mod:`firmware.fields` — the field laws (eq. 35-65), vectorised over cell positions;
+- :mod:`firmware.hal` — double-buffered registers (encoders, duty, presence);
+- :mod:`firmware.pi` — the PI wheel-speed loop, 16-bit fixed point or float;
+- :mod:`firmware.localisation` — the localisation protocol (sans-io) and its tracker;
+- :mod:`firmware.api` — the pluggable firmware interface; :mod:`firmware.builtin` the
+  built-in firmware; :mod:`firmware.task` — the shared RTI tick and the cell tasks.
+"""
+
+from . import fields
+from .api import DEFAULT_FIRMWARE, CellConfig, CellContext, CellFirmware, load_firmware
+from .builtin import BuiltinFirmware, LocalisationDriver, make_loc_poll, make_seed, parse_report
+from .fields import (
+    computed_rotational,
+    elliptic,
+    kinematic_rotational,
+    pseudoinverse_force_torque,
+    radial,
+    squeeze,
+    uniform,
+    uniform_open,
+)
+from .hal import DUTY_MAX, HalBank, Registers, encoder_delta
+from .localisation import (
+    LocalisationTracker,
+    Localiser,
+    ReportConflict,
+    ReportResult,
+    SendAck,
+    SendAnnounce,
+    SendRequest,
+    neighbour_claim,
+)
+from .pi import FixedPI, FloatPI, WheelPI
+from .task import (
+    CellRuntime,
+    SharedTick,
+    crash_schedule,
+    make_runtimes,
+    run_cell,
+    start_cells,
+)
+
+__all__ = [
+    "DEFAULT_FIRMWARE",
+    "DUTY_MAX",
+    "BuiltinFirmware",
+    "CellConfig",
+    "CellContext",
+    "CellFirmware",
+    "CellRuntime",
+    "FixedPI",
+    "FloatPI",
+    "HalBank",
+    "LocalisationDriver",
+    "LocalisationTracker",
+    "Localiser",
+    "Registers",
+    "ReportConflict",
+    "ReportResult",
+    "SendAck",
+    "SendAnnounce",
+    "SendRequest",
+    "SharedTick",
+    "WheelPI",
+    "computed_rotational",
+    "crash_schedule",
+    "elliptic",
+    "encoder_delta",
+    "fields",
+    "kinematic_rotational",
+    "load_firmware",
+    "make_loc_poll",
+    "make_runtimes",
+    "make_seed",
+    "neighbour_claim",
+    "parse_report",
+    "pseudoinverse_force_torque",
+    "radial",
+    "run_cell",
+    "squeeze",
+    "start_cells",
+    "uniform",
+    "uniform_open",
+]

@@ -1,0 +1,147 @@
+"""The cell's hardware abstraction layer: double-buffered registers sampled at tick boundaries.
+
+Theory of operation
+-------------------
+A real MDMS cell's MC68HC11 sees its hardware through a few registers: two 16-bit encoder
+counters (timer input captures counting quadrature edges of the x- and y-wheel motors), two
+signed PWM duty registers (8-bit magnitude + direction bit to the H-bridges) and one port bit
+for the presence sensor. This module emulates exactly that interface and nothing else.
+
+All cells share one :class:`HalBank`, whose backing store is a handful of numpy arrays with
+one row per cell, so that 10,000 cells cost a few vector copies per tick. Every register is
+*double buffered* (DESIGN.md, Time):
+
+* plant → firmware: the orchestrator writes the sampled hardware into the *pending* input
+  buffers (:meth:`HalBank.write_inputs`); :meth:`HalBank.latch` copies them to the *latched*
+  inputs that firmware reads during the tick;
+* firmware → plant: a cell writes its duty into the *pending* output row
+  (:meth:`Registers.set_duty`); :meth:`HalBank.latch` copies the pending outputs to the
+  *applied* duty that the plant uses over the next tick period.
+
+So during a tick firmware only reads latched inputs and writes pending outputs, the plant only
+reads applied outputs and writes pending inputs, and the values exchanged never depend on
+the order in which trio runs the cell tasks: a duty computed in tick k is applied from the
+boundary of tick k+1 (one RTI period of transport delay, like a register written in the RTI
+handler and picked up by the PWM generator at its next period).
+
+Orchestrator, per tick boundary (time ``t_k``)::
+
+    hal.write_inputs(wheels.encoder_counts, presence(layout, objects, poses))
+    hal.latch()                 # firmware now sees samples at t_k; plant gets duty of tick k-1
+    tick.fire()                 # every cell task runs its tick (firmware.task.SharedTick)
+    ... for each plant step in [t_k, t_k+1):
+        wheels.step(hal.duty_fraction(), plant.cell_forces, dt); plant.step(wheels.surface_velocity)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["DUTY_MAX", "ENCODER_MODULUS", "HalBank", "Registers", "encoder_delta"]
+
+#: Full-scale PWM duty register value (8-bit magnitude; sign = direction bit).
+DUTY_MAX = 255
+#: Encoder counters are 16-bit and wrap.
+ENCODER_MODULUS = 1 << 16
+
+
+def encoder_delta(new: int, old: int) -> int:
+    """Signed difference of two 16-bit wrapping counter values (what the MCU computes)."""
+    return ((int(new) - int(old) + 0x8000) & 0xFFFF) - 0x8000
+
+
+class HalBank:
+    """Registers of ``n_cells`` cells in shared numpy arrays (row i = cell i).
+
+    Attributes (read-only views for the orchestrator; firmware uses :meth:`registers`):
+
+    * ``encoder`` (n, 2) int16 — latched encoder counters (x-wheel, y-wheel, cell frame)
+    * ``presence`` (n,) bool — latched presence bit
+    * ``duty`` (n, 2) int16 — applied duty registers in [-DUTY_MAX, DUTY_MAX]
+    * ``ticks`` — number of latches so far
+    """
+
+    def __init__(self, n_cells: int) -> None:
+        if not isinstance(n_cells, int | np.integer) or n_cells < 0:
+            raise ValueError(f"n_cells must be a non-negative int, got {n_cells!r}")
+        n = int(n_cells)
+        self.n_cells = n
+        self._encoder_pending = np.zeros((n, 2), dtype=np.int16)
+        self._presence_pending = np.zeros(n, dtype=bool)
+        self.encoder = np.zeros((n, 2), dtype=np.int16)
+        self.presence = np.zeros(n, dtype=bool)
+        self.duty_pending = np.zeros((n, 2), dtype=np.int16)
+        self.duty = np.zeros((n, 2), dtype=np.int16)
+        self.ticks = 0
+        # Python-int mirrors of the latched inputs: per-cell reads stay cheap (no numpy
+        # scalar boxing per access) for 10,000 cells.
+        self._encoder_list: list[list[int]] = self.encoder.tolist()
+        self._presence_list: list[bool] = self.presence.tolist()
+
+    # --- plant side ----------------------------------------------------------------------
+    def write_inputs(self, encoder_counts=None, presence=None) -> None:
+        """Store the hardware sampled at this boundary in the pending input buffers."""
+        if encoder_counts is not None:
+            enc = np.asarray(encoder_counts)
+            if enc.shape != (self.n_cells, 2):
+                raise ValueError(f"encoder_counts must have shape ({self.n_cells}, 2)")
+            self._encoder_pending[:] = enc
+        if presence is not None:
+            pres = np.asarray(presence, dtype=bool)
+            if pres.shape != (self.n_cells,):
+                raise ValueError(f"presence must have shape ({self.n_cells},)")
+            self._presence_pending[:] = pres
+
+    def latch(self) -> None:
+        """Tick boundary: pending inputs → latched inputs, pending duty → applied duty."""
+        self.encoder[:] = self._encoder_pending
+        self.presence[:] = self._presence_pending
+        self.duty[:] = self.duty_pending
+        self._encoder_list = self.encoder.tolist()
+        self._presence_list = self.presence.tolist()
+        self.ticks += 1
+
+    def duty_fraction(self) -> np.ndarray:
+        """Applied duty as a float (n, 2) array in [-1, 1] (input of ``WheelBank.step``)."""
+        return self.duty.astype(float) / DUTY_MAX
+
+    def registers(self, cell: int) -> Registers:
+        """The register view of one cell."""
+        if not (0 <= int(cell) < self.n_cells):
+            raise ValueError(f"cell must be in [0, {self.n_cells}), got {cell!r}")
+        return Registers(self, int(cell))
+
+
+class Registers:
+    """One cell's view of the HAL: encoder counts in, signed duty out, presence bit in."""
+
+    __slots__ = ("_bank", "cell")
+
+    def __init__(self, bank: HalBank, cell: int) -> None:
+        self._bank = bank
+        self.cell = cell
+
+    @property
+    def encoder_counts(self) -> tuple[int, int]:
+        """Latched (x, y) encoder counters, 16-bit wrapping."""
+        row = self._bank._encoder_list[self.cell]
+        return row[0], row[1]
+
+    @property
+    def presence(self) -> bool:
+        """Latched presence-sensor bit."""
+        return self._bank._presence_list[self.cell]
+
+    def set_duty(self, dx: int, dy: int) -> None:
+        """Write the (x, y) duty registers; saturated to ±DUTY_MAX like the 8-bit hardware."""
+        dx = max(-DUTY_MAX, min(DUTY_MAX, int(dx)))
+        dy = max(-DUTY_MAX, min(DUTY_MAX, int(dy)))
+        row = self._bank.duty_pending[self.cell]
+        row[0] = dx
+        row[1] = dy
+
+    @property
+    def duty(self) -> tuple[int, int]:
+        """The pending (last written) duty registers."""
+        row = self._bank.duty_pending[self.cell]
+        return int(row[0]), int(row[1])

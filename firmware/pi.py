@@ -1,0 +1,239 @@
+"""PI wheel-speed loop of one wheel: 16-bit fixed-point (as the MC68HC11 does it) or float.
+
+Theory of operation
+-------------------
+Paper §2.5.2: "a proportional plus integral feedback controller is used on the cell's motors
+to maintain a constant speed", so that the wheels slip on the object at the commanded speed
+and the viscous traction model holds. Once per RTI tick of period ``T`` the loop
+
+1. estimates the wheel's surface speed from the encoder: ``y = Δcounts`` over the last tick
+   (a backward difference, i.e. the mean speed over the previous period, in counts/tick);
+2. forms the error ``e = r − y`` with the reference ``r`` in the same units;
+3. outputs ``u = Kp·e + I`` saturated to the duty range ``[−u_max, u_max]``;
+4. updates the integrator ``I ← I + Ki·T·e`` with **conditional integration** (clamping)
+   anti-windup: the integrator is frozen whenever the output is saturated *and* the error
+   would push it further into saturation, and it is itself clamped to ``±u_max``.
+   ``anti_windup=False`` integrates unconditionally (for comparison; in fixed point the
+   integrator then still stops at the 16-bit limits, as an unprotected MCU routine would).
+
+Gains are given in SI units: ``kp`` in duty fraction per m/s and ``ki`` in duty fraction per
+metre (per (m/s)·s). :class:`FloatPI` implements the law in double precision, with ``u`` a duty
+fraction in [−1, 1]. :class:`FixedPI` implements the same law in the integer arithmetic of an
+8-bit MCU with 16-bit accumulators:
+
+* speed and reference in **Q4** counts/tick (1/16 count per tick resolution), int16;
+* output and integrator in **Q7** duty counts (duty register × 128; DUTY_MAX = 255 fits int16);
+* gains as int16 with ``GAIN_FRAC = 8`` fraction bits: ``kp_q = round(Kp_c · 2^(7−4+8))``
+  where ``Kp_c = kp·DUTY_MAX/(cpm·T)`` duty counts per (count/tick) and
+  ``Ki_c = ki·DUTY_MAX/cpm`` duty counts per (count/tick) per tick (``cpm`` = encoder counts
+  per metre of wheel surface);
+* products 16×16→32 bits then a rounding arithmetic shift right by 8 and saturation to 16
+  bits; every sum saturates to 16 bits (no wrap-around).
+
+The duty register written to the HAL is ``round(u_q7 / 128)``. Fixed-point error sources:
+the Q4 reference (≤ 1/32 count per tick), gain rounding (relative ≤ 2⁻¹²·2¹¹/kp_q), and the
+integer duty (±0.5/255 of full scale); the encoder quantisation (±1 count per tick on ``y``)
+affects both modes equally. A gain too large for int16 raises ValueError.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "GAIN_FRAC",
+    "OUT_FRAC",
+    "SPEED_FRAC",
+    "FixedPI",
+    "FloatPI",
+    "WheelPI",
+    "sat16",
+]
+
+SPEED_FRAC = 4  # Q4 counts/tick
+OUT_FRAC = 7  # Q7 duty counts
+GAIN_FRAC = 8
+INT16_MIN = -0x8000
+INT16_MAX = 0x7FFF
+_HALF_GAIN = 1 << (GAIN_FRAC - 1)
+_HALF_OUT = 1 << (OUT_FRAC - 1)
+
+
+def sat16(x: int) -> int:
+    """Saturate a Python int to the signed 16-bit range."""
+    return INT16_MIN if x < INT16_MIN else INT16_MAX if x > INT16_MAX else x
+
+
+def _rshift_round(x: int, s: int) -> int:
+    """Arithmetic shift right by s with rounding (add half, then floor shift)."""
+    return (x + (1 << (s - 1))) >> s
+
+
+def _check_positive(name: str, value) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _check_nonneg(name: str, value) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+class FloatPI:
+    """The PI law in double precision. ``update(r, y) -> u`` with r, y in m/s, u in [−1, 1]."""
+
+    def __init__(
+        self, kp: float, ki: float, period: float, u_max: float = 1.0, anti_windup: bool = True
+    ) -> None:
+        self.kp = _check_nonneg("kp", kp)
+        self.ki = _check_nonneg("ki", ki)
+        self.period = _check_positive("period", period)
+        self.u_max = _check_positive("u_max", u_max)
+        self.anti_windup = bool(anti_windup)
+        self.integrator = 0.0
+        self.saturated = False
+
+    def reset(self) -> None:
+        self.integrator = 0.0
+        self.saturated = False
+
+    def update(self, r: float, y: float) -> float:
+        e = r - y
+        p = self.kp * e
+        inc = self.ki * self.period * e
+        u_max = self.u_max
+        if self.anti_windup:
+            cand = min(u_max, max(-u_max, self.integrator + inc))
+            u_try = p + cand
+            if (u_try > u_max and inc > 0) or (u_try < -u_max and inc < 0):
+                cand = self.integrator  # conditional integration: freeze
+            self.integrator = cand
+        else:
+            self.integrator += inc
+        u = p + self.integrator
+        self.saturated = abs(u) > u_max
+        return min(u_max, max(-u_max, u))
+
+
+class FixedPI:
+    """The PI law in Q-format 16-bit integers. ``update(r_q4, delta_counts) -> duty register``.
+
+    Parameters: ``kp``, ``ki`` (SI, as :class:`FloatPI`), ``period`` T [s],
+    ``counts_per_metre`` of the encoder at the wheel surface, ``duty_max`` (register full scale).
+    """
+
+    def __init__(
+        self,
+        kp: float,
+        ki: float,
+        period: float,
+        counts_per_metre: float,
+        duty_max: int = 255,
+        anti_windup: bool = True,
+    ) -> None:
+        kp = _check_nonneg("kp", kp)
+        ki = _check_nonneg("ki", ki)
+        self.period = _check_positive("period", period)
+        self.counts_per_metre = _check_positive("counts_per_metre", counts_per_metre)
+        if not (isinstance(duty_max, int) and 0 < duty_max <= (INT16_MAX >> OUT_FRAC)):
+            raise ValueError(f"duty_max must be an int in [1, {INT16_MAX >> OUT_FRAC}]")
+        self.duty_max = duty_max
+        self.anti_windup = bool(anti_windup)
+        scale = 1 << (OUT_FRAC - SPEED_FRAC + GAIN_FRAC)
+        kp_c = kp * duty_max / (self.counts_per_metre * self.period)
+        ki_c = ki * duty_max / self.counts_per_metre
+        self.kp_q = round(kp_c * scale)
+        self.ki_q = round(ki_c * scale)
+        for name, q in (("kp", self.kp_q), ("ki", self.ki_q)):
+            if q > INT16_MAX:
+                raise ValueError(
+                    f"{name} too large for the 16-bit fixed-point PI at this period and encoder "
+                    f"resolution (scaled gain {q} > {INT16_MAX})"
+                )
+        self.u_max_q = duty_max << OUT_FRAC
+        self.integrator = 0  # Q7 duty counts
+        self.saturated = False
+        # speed -> Q4 counts/tick conversion for references given in m/s
+        self._ref_scale = self.counts_per_metre * self.period * (1 << SPEED_FRAC)
+
+    def reset(self) -> None:
+        self.integrator = 0
+        self.saturated = False
+
+    def reference_q4(self, speed: float) -> int:
+        """A reference speed in m/s as Q4 counts per tick (saturated to int16)."""
+        return sat16(round(speed * self._ref_scale))
+
+    def update(self, r_q4: int, delta_counts: int) -> int:
+        # sat16 inlined (this runs twice per cell per tick): lo/hi clamps on Python ints
+        y = delta_counts << SPEED_FRAC
+        y = INT16_MIN if y < INT16_MIN else INT16_MAX if y > INT16_MAX else y
+        e = r_q4 - y
+        e = INT16_MIN if e < INT16_MIN else INT16_MAX if e > INT16_MAX else e
+        p = (self.kp_q * e + _HALF_GAIN) >> GAIN_FRAC
+        p = INT16_MIN if p < INT16_MIN else INT16_MAX if p > INT16_MAX else p
+        inc = (self.ki_q * e + _HALF_GAIN) >> GAIN_FRAC
+        inc = INT16_MIN if inc < INT16_MIN else INT16_MAX if inc > INT16_MAX else inc
+        u_max = self.u_max_q
+        integ = self.integrator
+        cand = integ + inc
+        cand = INT16_MIN if cand < INT16_MIN else INT16_MAX if cand > INT16_MAX else cand
+        if self.anti_windup:
+            cand = u_max if cand > u_max else -u_max if cand < -u_max else cand
+            u_try = p + cand
+            u_try = INT16_MIN if u_try < INT16_MIN else INT16_MAX if u_try > INT16_MAX else u_try
+            if not ((u_try > u_max and inc > 0) or (u_try < -u_max and inc < 0)):
+                integ = cand
+        else:
+            integ = cand
+        self.integrator = integ
+        u = p + integ
+        u = INT16_MIN if u < INT16_MIN else INT16_MAX if u > INT16_MAX else u
+        self.saturated = u > u_max or u < -u_max
+        u = u_max if u > u_max else -u_max if u < -u_max else u
+        return (u + _HALF_OUT) >> OUT_FRAC
+
+
+class WheelPI:
+    """One wheel's speed loop as the firmware uses it: reference in m/s, encoder counts in,
+    duty register out. ``mode`` is ``"fixed"`` (default, :class:`FixedPI`) or ``"float"``
+    (:class:`FloatPI`, output rounded to the integer duty register)."""
+
+    __slots__ = ("_float", "_q", "_ref", "_ref_q", "counts_per_metre", "duty_max", "mode", "period")
+
+    def __init__(
+        self,
+        kp: float,
+        ki: float,
+        period: float,
+        counts_per_metre: float,
+        duty_max: int = 255,
+        mode: str = "fixed",
+        anti_windup: bool = True,
+    ) -> None:
+        if mode not in ("fixed", "float"):
+            raise ValueError(f"mode must be 'fixed' or 'float', got {mode!r}")
+        self.mode = mode
+        self.period = _check_positive("period", period)
+        self.counts_per_metre = _check_positive("counts_per_metre", counts_per_metre)
+        self.duty_max = duty_max
+        self._q = FixedPI(kp, ki, period, counts_per_metre, duty_max, anti_windup)
+        self._float = FloatPI(kp, ki, period, 1.0, anti_windup)
+        self._ref = 0.0
+        self._ref_q = 0
+
+    def reset(self) -> None:
+        self._q.reset()
+        self._float.reset()
+
+    def update(self, ref_speed: float, delta_counts: int) -> int:
+        """One tick: reference [m/s], encoder counts moved since last tick → duty register."""
+        if self.mode == "fixed":
+            if ref_speed != self._ref:  # the MCU converts a new reference once
+                self._ref = ref_speed
+                self._ref_q = self._q.reference_q4(ref_speed)
+            return self._q.update(self._ref_q, delta_counts)
+        y = delta_counts / (self.counts_per_metre * self.period)
+        return round(self._float.update(ref_speed, y) * self.duty_max)

@@ -1,0 +1,285 @@
+"""The thin trio layer: one shared RTI tick, one task per cell, crash and reboot.
+
+Theory of operation
+-------------------
+Every cell's microcontroller runs its RTI handler every ``rti_period``. A periodic
+``trio.sleep`` in each of N cell tasks would cost N timer-heap operations per tick; instead
+:class:`SharedTick` holds one ``trio.Event`` per tick that *all* cell tasks wait on, and a
+single ticker (the orchestrator, or :meth:`SharedTick.run`) fires it at the tick boundary
+(DESIGN.md, Time: ~7× cheaper). Firing swaps in a fresh event and sets the old one, so every
+waiting cell wakes exactly once per tick.
+
+:class:`CellRuntime` is the sans-trio per-cell executive (testable without trio): on each
+tick it handles the crash schedule, delivers the messages the endpoint received strictly
+before the tick time (``endpoint.poll(before=now)``, in the network's deterministic order),
+reports a presence-bit edge, and calls the firmware's ``on_tick``. :func:`run_cell` is the
+trio task around it: ``await tick.wait(); runtime.step(...)``, forever.
+
+Determinism: during a tick a cell reads only its latched HAL inputs and messages that
+arrived before the tick, and writes only its own pending HAL outputs and its own ports, so
+the order in which trio runs the woken cell tasks cannot change any result.
+
+Crash and reboot (fault kind ``crash``, a cell-level fault): at ``start`` the cell's MCU
+stops — ``endpoint.up = False`` (the network drops everything to and from it, so it no longer
+forwards floods or convergecasts), its duty registers are zeroed (wheels coast to a stop),
+its firmware object is discarded (RAM lost). At ``end`` it reboots: ``endpoint.up = True``,
+receive buffer flushed, a *new* firmware object with ``reset_cause = "reboot"`` (the
+built-in firmware then re-localises by asking its neighbours).
+
+Orchestrator contract, per tick boundary at time t_k (virtual or real clock)::
+
+    hal.write_inputs(wheels.encoder_counts, plant.motor.presence(layout, objects, poses))
+    hal.latch()
+    tick.fire(t_k)          # wakes every run_cell task; they run before time advances
+    # then plant steps over [t_k, t_k + rti_period) with hal.duty_fraction()
+
+and at start-up ``start_cells(nursery, runtimes, tick)`` (or one ``run_cell`` per runtime),
+with ``runtimes = make_runtimes(...)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import trio
+
+from .api import CellConfig, CellContext, CellFirmware, load_firmware
+
+__all__ = [
+    "CellRuntime",
+    "SharedTick",
+    "crash_schedule",
+    "make_runtimes",
+    "run_cell",
+    "start_cells",
+]
+
+
+class SharedTick:
+    """One RTI tick shared by every cell task.
+
+    ``count`` ticks have fired so far; ``now`` is the time of the last one. Cells call
+    ``seen = await tick.wait(seen)``; the ticker calls :meth:`fire` (or runs :meth:`run`).
+    """
+
+    def __init__(self, period: float, t0: float = 0.0) -> None:
+        if not (isinstance(period, int | float) and math.isfinite(period) and period > 0):
+            raise ValueError(f"period must be a finite number > 0, got {period!r}")
+        self.period = float(period)
+        self.t0 = float(t0)
+        self.count = 0
+        self.now = self.t0
+        self._event = trio.Event()
+
+    def fire(self, now: float | None = None) -> None:
+        """Start tick number ``count + 1`` at time ``now`` (default: trio's clock)."""
+        self.count += 1
+        self.now = trio.current_time() if now is None else float(now)
+        event, self._event = self._event, trio.Event()
+        event.set()
+
+    async def wait(self, seen: int) -> int:
+        """Wait until a tick newer than ``seen`` has fired; return its number."""
+        while self.count <= seen:
+            await self._event.wait()
+        return self.count
+
+    async def run(
+        self,
+        ticks: int | None = None,
+        before: Callable[[int, float], Any] | None = None,
+    ) -> None:
+        """Fire at ``t0 + k·period`` (k = 0, 1, ...; absolute times: no drift), calling
+        ``before(k, t)`` first (e.g. the HAL latch), ``ticks`` times or forever."""
+        k = 0
+        while ticks is None or k < ticks:
+            t = self.t0 + k * self.period
+            await trio.sleep_until(t)
+            if before is not None:
+                before(k, t)
+            self.fire(t)
+            k += 1
+
+
+class CellRuntime:
+    """Per-cell executive: crash schedule, message delivery, sensor edges, ``on_tick``.
+
+    firmware_cls : a CellFirmware subclass; config : the cell's CellConfig;
+    hal : its firmware.hal.Registers; endpoint : its cellnet CellEndpoint (or None);
+    crashes : [(start, end_or_None)] crash windows [s].
+    """
+
+    __slots__ = (
+        "_crash_i",
+        "_last_presence",
+        "_next_crash",
+        "_up_at",
+        "boots",
+        "crashed",
+        "crashes",
+        "ctx",
+        "firmware",
+        "firmware_cls",
+    )
+
+    def __init__(
+        self,
+        firmware_cls: type[CellFirmware],
+        config: CellConfig,
+        hal,
+        endpoint=None,
+        crashes: Iterable[tuple[float, float | None]] = (),
+    ) -> None:
+        self.firmware_cls = load_firmware(firmware_cls)
+        self.ctx = CellContext(config, hal, endpoint)
+        self.firmware: CellFirmware | None = None
+        windows = []
+        for w in crashes:
+            start, end = w
+            if end is not None and end <= start:
+                raise ValueError(f"crashes: window {w!r} must have end > start")
+            windows.append((float(start), None if end is None else float(end)))
+        self.crashes = sorted(windows, key=lambda w: w[0])
+        self._crash_i = 0
+        self._next_crash = self.crashes[0][0] if self.crashes else math.inf
+        self._up_at = math.inf
+        self.crashed = False
+        self.boots = 0
+        self._last_presence = False
+
+    def _boot(self, cause: str) -> None:
+        ctx = self.ctx
+        ctx.reset_cause = cause
+        ep = ctx.endpoint
+        if ep is not None and cause == "reboot":
+            ep.up = True
+            ep.poll(ctx.now)  # flush the receive buffer: RAM (and the UART FIFO) cleared
+        self.firmware = self.firmware_cls(ctx.config)
+        self.boots += 1
+        self._last_presence = ctx.hal.presence
+        self.firmware.on_boot(ctx)
+
+    def _crash(self) -> None:
+        ctx = self.ctx
+        _start, end = self.crashes[self._crash_i]
+        self._crash_i += 1
+        self._next_crash = (
+            self.crashes[self._crash_i][0] if self._crash_i < len(self.crashes) else math.inf
+        )
+        self._up_at = math.inf if end is None else end
+        self.crashed = True
+        self.firmware = None
+        ctx.hal.set_duty(0, 0)
+        if ctx.endpoint is not None:
+            ctx.endpoint.up = False
+
+    def step(self, now: float, tick: int = 0) -> None:
+        """Run this cell's tick at time ``now``."""
+        ctx = self.ctx
+        ctx.now = now
+        ctx.tick = tick
+        if self.crashed:
+            if now < self._up_at:
+                return
+            self.crashed = False
+            self._boot("reboot")
+        elif now >= self._next_crash:
+            self._crash()
+            return
+        fw = self.firmware
+        if fw is None:
+            self._boot("power_on")
+            fw = self.firmware
+        ep = ctx.endpoint
+        if ep is not None:
+            for port, msg in ep.poll(now):
+                fw.on_message(ctx, port, msg)
+        present = ctx.hal.presence
+        if present != self._last_presence:
+            self._last_presence = present
+            fw.on_sensor(ctx, present)
+        fw.on_tick(ctx)
+
+
+async def run_cell(runtime: CellRuntime, tick: SharedTick, seen: int | None = None) -> None:
+    """The trio task of one cell: wake on every shared tick, run the cell's tick. Forever.
+
+    ``seen``: the last tick already handled (default: ``tick.count`` when the task first
+    runs). :func:`start_cells` passes the count at the moment it is called, so a tick fired
+    before trio gets round to starting the task is not missed.
+    """
+    if seen is None:
+        seen = tick.count
+    while True:
+        seen = await tick.wait(seen)
+        runtime.step(tick.now, seen)
+
+
+def start_cells(nursery: trio.Nursery, runtimes: Sequence[CellRuntime], tick: SharedTick) -> None:
+    """Start one :func:`run_cell` task per runtime in ``nursery``; every cell handles every
+    tick fired from now on (even one fired before the tasks get to run)."""
+    seen = tick.count
+    for rt in runtimes:
+        nursery.start_soon(run_cell, rt, tick, seen)
+
+
+def make_runtimes(
+    n_cells: int,
+    firmware,
+    hal_bank,
+    endpoints: Sequence | Callable[[int], Any] | None,
+    config: CellConfig | Callable[[int], CellConfig] | None = None,
+    crashes: Mapping[int, Sequence[tuple[float, float | None]]] | None = None,
+) -> list[CellRuntime]:
+    """Build the runtimes of cells ``0..n_cells-1``.
+
+    firmware : "module:Class" spec or class (see :func:`firmware.api.load_firmware`)
+    hal_bank : firmware.hal.HalBank; endpoints : list/callable cell -> endpoint (or None)
+    config : a template CellConfig (its ``cell`` is replaced per cell) or cell -> CellConfig
+    crashes : cell -> [(start, end)] (see :func:`crash_schedule`)
+    """
+    cls = load_firmware(firmware)
+    if config is None:
+        config = CellConfig(cell=0)
+    out = []
+    for i in range(int(n_cells)):
+        cfg = config(i) if callable(config) else dataclasses.replace(config, cell=i)
+        if endpoints is None:
+            ep = None
+        elif callable(endpoints):
+            ep = endpoints(i)
+        else:
+            ep = endpoints[i]
+        out.append(CellRuntime(cls, cfg, hal_bank.registers(i), ep, (crashes or {}).get(i, ())))
+    return out
+
+
+def crash_schedule(faults: Iterable[Any], indices) -> dict[int, list[tuple[float, float | None]]]:
+    """Crash windows per cell from fault records of kind ``"crash"``.
+
+    Each record (an object with attributes or a dict) has ``kind``, ``cells`` (list of
+    ``(row, col)``), ``start`` and ``end`` (None: never reboots). ``indices`` is the (n, 2)
+    (row, col) of every cell. Other kinds are ignored.
+    """
+    at = {(int(r), int(c)): i for i, (r, c) in enumerate(indices)}
+    out: dict[int, list[tuple[float, float | None]]] = {}
+
+    def get(rec, key, default=None):
+        return rec.get(key, default) if isinstance(rec, Mapping) else getattr(rec, key, default)
+
+    for rec in faults:
+        if get(rec, "kind") != "crash":
+            continue
+        cells = get(rec, "cells") or ()
+        start = float(get(rec, "start", 0.0) or 0.0)
+        end = get(rec, "end")
+        for rc in cells:
+            key = (int(rc[0]), int(rc[1]))
+            if key not in at:
+                raise ValueError(f"crash fault: cell {list(key)} is not in the array")
+            end_t = None if end is None or not math.isfinite(float(end)) else float(end)
+            out.setdefault(at[key], []).append((start, end_t))
+    return out
