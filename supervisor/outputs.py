@@ -1,0 +1,262 @@
+"""Writing a run's output directory: ``trace.csv``, ``summary.json``, plots and animation.
+
+Theory of operation: :func:`write_outputs` takes the :class:`~supervisor.result.RunResult`
+the orchestrator produced and renders the files of the DESIGN.md contract:
+
+- ``trace.csv`` — header ``t,object,x,y,theta,vx,vy,omega,n_supports`` then one row per
+  object per trace sample (samples in time order, objects in scenario order). SI units,
+  radians. Numbers are written with a fixed format (:data:`TIME_FORMAT` for ``t``,
+  :data:`STATE_FORMAT` for the state), ``-0`` is written as ``0``, and the line ending is
+  ``\\n``, so the bytes depend only on the values: same scenario + seed ⇒ same bytes.
+- ``summary.json`` — sorted keys, two-space indent, ``\\n`` line endings, no NaN (a
+  non-finite number becomes ``null``). It records ``trace_sha256``, the SHA-256 of the
+  exact bytes written to ``trace.csv``. Everything in it except ``wall_time_s`` is a pure
+  function of the run.
+- ``--plot``: ``overhead.png`` and ``timeseries.png`` (:mod:`supervisor.plots`);
+  ``--animate``: ``run.gif`` and, where ffmpeg is on the PATH, ``run.mp4``
+  (:mod:`supervisor.animation`).
+
+Every file goes through :mod:`supervisor.atomic` (temporary file in the same directory,
+fsync, ``os.replace``), so an interrupted or failed run leaves each file either absent,
+as it was, or complete. The trace is written before the summary that names its hash.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor import atomic
+from supervisor.result import RunResult
+
+__all__ = [
+    "NETWORK_KEYS",
+    "STATE_FORMAT",
+    "TIME_FORMAT",
+    "TRACE_HEADER",
+    "summary_dict",
+    "trace_bytes",
+    "write_outputs",
+    "write_summary",
+    "write_trace",
+]
+
+TRACE_HEADER = ("t", "object", "x", "y", "theta", "vx", "vy", "omega", "n_supports")
+TIME_FORMAT = "{:.6f}"  # s, microsecond resolution
+STATE_FORMAT = "{:.9f}"  # m, rad, m/s, rad/s: nanometre / nanoradian resolution
+NETWORK_KEYS = (
+    "sent",
+    "delivered",
+    "dropped",
+    "duplicated",
+    "corrupted",
+    "crc_rejected",
+    "overruns",
+)
+
+
+def _check(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    if not isinstance(result, RunResult):
+        raise ValueError(
+            f"result: must be a supervisor.result.RunResult, got {type(result).__name__}"
+        )
+    t = np.asarray(result.t, dtype=float).reshape(-1)
+    k = len(result.objects)
+    states = np.asarray(result.states, dtype=float)
+    if states.size == 0:
+        states = states.reshape(len(t), k, 6)
+    if states.shape != (len(t), k, 6):
+        raise ValueError(
+            f"result.states: must have shape (T, k, 6) = ({len(t)}, {k}, 6), got {states.shape}"
+        )
+    ns = np.asarray(result.n_supports)
+    if ns.size == 0:
+        ns = ns.reshape(len(t), k)
+    if ns.shape != (len(t), k):
+        raise ValueError(f"result.n_supports: must have shape ({len(t)}, {k}), got {ns.shape}")
+    names = [str(getattr(o, "name", f"object{i}")) for i, o in enumerate(result.objects)]
+    return t, states, ns.astype(np.int64), names
+
+
+def _num(fmt: str, v: float) -> str:
+    if v == 0.0:
+        v = 0.0  # no "-0.000000000"
+    s = fmt.format(v)
+    if s.startswith("-") and float(s) == 0.0:
+        s = s[1:]
+    return s
+
+
+def trace_bytes(result: RunResult) -> bytes:
+    """The exact bytes of ``trace.csv`` for ``result``."""
+    t, states, ns, names = _check(result)
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(TRACE_HEADER)
+    for i in range(len(t)):
+        ts = _num(TIME_FORMAT, float(t[i]))
+        for j, name in enumerate(names):
+            w.writerow(
+                [ts, name, *(_num(STATE_FORMAT, float(v)) for v in states[i, j]), int(ns[i, j])]
+            )
+    return buf.getvalue().encode("utf-8")
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if v is None or isinstance(v, str):
+        return v
+    if isinstance(v, Path):
+        return str(v)
+    return str(v)
+
+
+def _pose_dict(p) -> dict[str, float]:
+    return {"x": float(p[0]), "y": float(p[1]), "theta": float(p[2])}
+
+
+def summary_dict(result: RunResult, trace_sha256: str, scenario: Any = None) -> dict[str, Any]:
+    """The content of ``summary.json`` (before JSON encoding)."""
+    t, states, ns, names = _check(result)
+    final: dict[str, Any] = {}
+    objects: dict[str, Any] = {}
+    for j, name in enumerate(names):
+        if len(t):
+            s = states[-1, j]
+            final[name] = {
+                "x": float(s[0]),
+                "y": float(s[1]),
+                "theta": float(s[2]),
+                "vx": float(s[3]),
+                "vy": float(s[4]),
+                "omega": float(s[5]),
+                "n_supports": int(ns[-1, j]),
+            }
+        else:
+            final[name] = None
+        status = result.object_status[j] if j < len(result.object_status) else None
+        entry: dict[str, Any] = {"status": status}
+        if j < len(result.targets) and result.targets[j] is not None:
+            tgt = np.asarray(result.targets[j], dtype=float)
+            if tgt.ndim == 1 and tgt.shape == (3,):
+                entry["target"] = _pose_dict(tgt)
+            elif tgt.ndim == 2 and tgt.shape[1] == 3 and len(tgt):
+                entry["waypoints"] = [_pose_dict(w) for w in tgt]
+                entry["target"] = _pose_dict(tgt[-1])
+        if "target" in entry and final[name] is not None:
+            tx, ty, tth = entry["target"]["x"], entry["target"]["y"], entry["target"]["theta"]
+            f = final[name]
+            entry["position_error_m"] = math.hypot(f["x"] - tx, f["y"] - ty)
+            entry["theta_error_rad"] = math.remainder(f["theta"] - tth, 2 * math.pi)
+        objects[name] = entry
+    network = {k: 0 for k in NETWORK_KEYS}
+    network.update(result.network or {})
+    n_cells = getattr(result.layout, "n_cells", None)
+    localisation: dict[str, Any] = {
+        "cells_total": n_cells,
+        "cells_correct": None,
+        "converged_at_s": None,
+    }
+    localisation.update(result.localisation or {})
+    out: dict[str, Any] = dict(result.extra or {})
+    out.update(
+        {
+            "scenario": result.scenario,
+            "seed": int(result.seed),
+            "sim_time_s": float(result.sim_time_s),
+            "wall_time_s": float(result.wall_time_s),
+            "trace_sha256": trace_sha256,
+            "trace_samples": len(t),
+            "final": final,
+            "objects": objects,
+            "object_status": {
+                n: (result.object_status[j] if j < len(result.object_status) else None)
+                for j, n in enumerate(names)
+            },
+            "network": network,
+            "localisation": localisation,
+            "stop_reason": result.stop_reason,
+            "interrupted": bool(result.interrupted),
+        }
+    )
+    if scenario is not None:
+        out.setdefault("description", getattr(scenario, "description", ""))
+    return _jsonable(out)
+
+
+def write_trace(result: RunResult, out_dir: str | Path) -> tuple[Path, str]:
+    """Write ``trace.csv`` atomically; returns (path, SHA-256 hex digest of its bytes)."""
+    data = trace_bytes(result)
+    path = Path(out_dir) / "trace.csv"
+    atomic.write_bytes(path, data)
+    return path, hashlib.sha256(data).hexdigest()
+
+
+def write_summary(
+    result: RunResult, out_dir: str | Path, trace_sha256: str, scenario: Any = None
+) -> Path:
+    """Write ``summary.json`` atomically (sorted keys, stable formatting)."""
+    text = json.dumps(
+        summary_dict(result, trace_sha256, scenario),
+        sort_keys=True,
+        indent=2,
+        allow_nan=False,
+        ensure_ascii=False,
+    )
+    path = Path(out_dir) / "summary.json"
+    atomic.write_text(path, text + "\n")
+    return path
+
+
+def write_outputs(
+    result: RunResult,
+    out_dir: str | Path,
+    plot: bool = False,
+    animate: bool = False,
+    scenario: Any = None,
+) -> dict[str, Path]:
+    """Write the output directory of ``mdms run``; returns {file name: path} of what was written.
+
+    ``out_dir`` is created if needed. ``scenario`` (a :class:`supervisor.scenario.Scenario`,
+    optional) adds its description to the summary and the plot titles."""
+    if not isinstance(out_dir, (str, Path)):
+        raise ValueError(f"out_dir: must be a path, got {type(out_dir).__name__}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir: {out} exists and is not a directory")
+    _check(result)
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    trace_path, digest = write_trace(result, out)
+    written["trace.csv"] = trace_path
+    written["summary.json"] = write_summary(result, out, digest, scenario)
+    if plot:
+        from supervisor import plots
+
+        for p in plots.save_plots(result, out, scenario=scenario):
+            written[p.name] = p
+    if animate:
+        from supervisor import animation
+
+        for p in animation.save_animation(result, out, scenario=scenario):
+            written[p.name] = p
+    return written

@@ -1,0 +1,273 @@
+"""Scenario models: defaults, the mapping onto plant and cellnet, overrides, reference docs."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pydantic
+import pytest
+
+import plant
+from cellnet.faults import Fault
+from supervisor.errors import UserError
+from supervisor.scenario import (
+    SCENARIO_DIR,
+    ArraySection,
+    CellSection,
+    ControlSection,
+    FaultSpec,
+    NetworkSection,
+    ObjectSpec,
+    PlantSection,
+    RunSection,
+    Scenario,
+    ScenarioError,
+    SensingSection,
+    load_scenario,
+    loads_scenario,
+    scenario_reference,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+MINIMAL = """
+[array]
+rows = 4
+cols = 5
+[[object]]
+size = [0.3, 0.2]
+pose = [0.24, 0.18, 0.0]
+[control]
+target = [0.30, 0.20, 0.0]
+"""
+
+
+def test_minimal_scenario_defaults_match_design():
+    sc = loads_scenario(MINIMAL, name="mini")
+    assert sc.name == "mini"
+    assert sc.run.duration == 20.0 and sc.run.seed == 1 and sc.run.trace_rate == 100.0
+    assert sc.array.spacing == 0.12 and sc.array.holes == []
+    assert (sc.plant.friction, sc.plant.mu, sc.plant.dt, sc.plant.actuators) == (
+        "viscous",
+        5.0,
+        0.001,
+        "emulated",
+    )
+    o = sc.objects[0]
+    assert (o.name, o.shape, o.mass) == ("box", "rectangle", 1.0)
+    assert sc.control.mode == "closed-loop" and sc.control.field == "kinematic"
+    assert (sc.control.gains.kf, sc.control.gains.ktheta) == (40.0, 2.0)
+    assert sc.sensing.source == "camera" and sc.sensing.noise == (0.001, 0.001, 0.005)
+    assert sc.network.baud == 9600 and sc.network.gateway == (0, 0)
+    assert sc.network.gateway_baud == 9600
+    assert sc.faults == []
+    assert sc.cell.firmware == "firmware.builtin:BuiltinFirmware"
+
+
+def test_open_loop_default_field_is_elliptic_and_gateway_baud_follows_baud():
+    sc = loads_scenario(MINIMAL + '\nmode = "open-loop"\n[network]\nbaud = 19200\n')
+    assert sc.control.field == "elliptic"
+    assert sc.network.gateway_baud == 19200
+
+
+def test_models_are_frozen_and_forbid_extra():
+    sc = loads_scenario(MINIMAL)
+    with pytest.raises(pydantic.ValidationError):
+        sc.run.seed = 3
+    for model in (
+        RunSection,
+        ArraySection,
+        PlantSection,
+        ObjectSpec,
+        ControlSection,
+        SensingSection,
+        NetworkSection,
+        FaultSpec,
+        CellSection,
+        Scenario,
+    ):
+        assert model.model_config["extra"] == "forbid"
+
+
+def test_every_field_is_documented_with_a_description():
+    for model in (RunSection, ArraySection, PlantSection, ObjectSpec, ControlSection):
+        for name, f in model.model_fields.items():
+            assert f.description and len(f.description) >= 8, f"{model.__name__}.{name}"
+
+
+def test_grid_layout_matches_plant_and_design_coordinates():
+    sc = loads_scenario(MINIMAL.replace("cols = 5", "cols = 5\nholes = [[0, 4], [2, 1]]"))
+    layout = sc.layout()
+    assert isinstance(layout, plant.ArrayLayout)
+    idx = sc.array.cell_indices()
+    np.testing.assert_array_equal(layout.indices, idx)
+    np.testing.assert_allclose(layout.positions, sc.array.cell_positions())
+    # DESIGN.md: position = spacing * (col, row); holes are [row, col]
+    assert len(idx) == 4 * 5 - 2
+    assert not any((r, c) in {(0, 4), (2, 1)} for r, c in idx)
+    i = int(np.flatnonzero((idx == (3, 2)).all(axis=1))[0])
+    np.testing.assert_allclose(layout.positions[i], [0.24, 0.36])
+    assert sc.gateway_cell() == 0
+
+
+def test_explicit_positions_layout():
+    text = MINIMAL.replace(
+        "rows = 4\ncols = 5",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.0, 0.1], [0.1, 0.1], [0.2, 0.1]]",
+    ).replace("pose = [0.24, 0.18, 0.0]", "pose = [0.1, 0.05, 0.0]")
+    text = text.replace("target = [0.30, 0.20, 0.0]", "target = [0.12, 0.05, 0.0]")
+    sc = loads_scenario(text)
+    assert sc.array.effective_spacing() == pytest.approx(0.1)
+    layout = sc.layout()
+    np.testing.assert_allclose(layout.positions, sc.array.cell_positions())
+    np.testing.assert_array_equal(layout.indices, sc.array.cell_indices())
+    np.testing.assert_array_equal(sc.array.cell_indices()[4], [1, 1])
+
+
+def test_rigid_objects_mass_and_inertia():
+    sc = loads_scenario(MINIMAL.replace("size = [0.3, 0.2]", "size = [0.3, 0.2]\nmass = 2.0"))
+    (obj,) = sc.rigid_objects()
+    assert isinstance(obj, plant.RigidObject)
+    assert obj.mass == 2.0
+    # uniform rectangle about its centre: m (w^2 + h^2) / 12
+    expected_j = 2.0 * (0.3**2 + 0.2**2) / 12
+    assert abs(obj.J - expected_j) < 1e-12
+    sc2 = loads_scenario(MINIMAL.replace("size = [0.3, 0.2]", "size = [0.3, 0.2]\ninertia = 0.5"))
+    assert sc2.rigid_objects()[0].J == 0.5
+
+
+def test_polygon_object():
+    text = MINIMAL.replace(
+        "size = [0.3, 0.2]",
+        'shape = "polygon"\nvertices = [[-0.15, -0.1], [0.15, -0.1], [0.0, 0.2]]',
+    )
+    (obj,) = loads_scenario(text).rigid_objects()
+    assert obj.shape.area == pytest.approx(0.5 * 0.3 * 0.3)
+
+
+def test_goals_precedence():
+    text = (
+        MINIMAL
+        + """
+[[object]]
+name = "b"
+size = [0.3, 0.2]
+pose = [0.24, 0.2, 0.0]
+waypoints = [[0.3, 0.2, 0.0], [0.36, 0.24, 0.5]]
+"""
+    )
+    text = text.replace("pose = [0.24, 0.18, 0.0]", 'pose = [0.24, 0.18, 0.0]\nname = "a"')
+    sc = loads_scenario(text)
+    assert sc.goals() == [[(0.30, 0.20, 0.0)], [(0.3, 0.2, 0.0), (0.36, 0.24, 0.5)]]
+    assert sc.targets() == [(0.30, 0.20, 0.0), (0.36, 0.24, 0.5)]
+    np.testing.assert_allclose(sc.initial_poses(), [[0.24, 0.18, 0.0], [0.24, 0.2, 0.0]])
+
+
+def test_default_object_names_for_several_objects():
+    text = MINIMAL + "\n[[object]]\nsize = [0.3, 0.2]\npose = [0.3, 0.2, 0.0]\n"
+    sc = loads_scenario(text)
+    assert [o.name for o in sc.objects] == ["box0", "box1"]
+
+
+def test_faults_map_one_to_one_onto_cellnet_records():
+    path = SCENARIO_DIR / "localisation_faults.toml"
+    sc = load_scenario(path)
+    raw = tomllib.loads(path.read_text())["faults"]
+    records = sc.faults_records()
+    assert len(records) == len(raw) == 4
+    for rec, table in zip(records, raw, strict=True):
+        assert isinstance(rec, Fault)
+        assert rec == Fault.from_dict(table)
+    assert [r.kind for r in records] == ["drop", "duplicate", "corrupt", "link_down"]
+
+
+def test_fault_links_forms():
+    base = MINIMAL + '\n[[faults]]\nkind = "drop"\np = 0.2\n'
+    for links in ('"all"', '"gateway"', "[[[0, 0], [0, 1]]]", "{ cut = [[0, 2.5], [3, 2.5]] }"):
+        sc = loads_scenario(base + f"links = {links}\n")
+        assert sc.faults_records()[0].kind == "drop"
+    with pytest.raises(ScenarioError) as e:
+        loads_scenario(base + "links = [[[0, 0], [2, 2]]]\n")
+    assert any(p.startswith("faults[0].links") and "neighbours" in p for p in e.value.problems)
+    with pytest.raises(ScenarioError) as e:
+        loads_scenario(base + 'links = "al"\n')
+    assert "did you mean 'all'" in e.value.problems[0]
+
+
+def test_with_overrides_revalidates():
+    sc = load_scenario(None)
+    sc2 = sc.with_overrides(seed=42, duration=3.0)
+    assert (sc2.run.seed, sc2.run.duration) == (42, 3.0)
+    assert sc2.objects == sc.objects and sc2.name == sc.name
+    assert sc.run.seed == 1  # original untouched
+    with pytest.raises(ScenarioError) as e:
+        sc.with_overrides(duration=-1.0)
+    assert e.value.problems[0].startswith("--duration")
+
+
+def test_scenario_error_is_a_user_error_with_problems():
+    with pytest.raises(UserError) as e:
+        loads_scenario("[array]\nrows = 0\ncols = 2\n")
+    err = e.value
+    assert isinstance(err, ScenarioError)
+    assert any(p.startswith("array.rows: must be >= 1") for p in err.problems)
+    assert any(p.startswith("object: missing") for p in err.problems)
+    assert str(err).splitlines()[1:] == ["  " + p for p in err.problems]
+
+
+def test_missing_file_and_firmware_class():
+    with pytest.raises(ScenarioError, match="no such file"):
+        load_scenario("/nonexistent/x.toml")
+    cell = CellSection(firmware="supervisor.scenario:Scenario")
+    assert cell.firmware_class() is Scenario
+    with pytest.raises(ScenarioError, match=r"cell\.firmware"):
+        CellSection(firmware="no_such_module_xyz:Foo").firmware_class()
+
+
+def test_paper_dimensions_in_shipped_open_loop_scenarios():
+    ori = load_scenario(SCENARIO_DIR / "open_loop_elliptic_orientable.toml")
+    uno = load_scenario(SCENARIO_DIR / "open_loop_elliptic_unorientable.toml")
+    for sc, dims in ((ori, (3.1, 2.1)), (uno, (2.6, 2.1))):
+        w, h = sc.objects[0].size
+        assert (w / sc.array.spacing, h / sc.array.spacing) == pytest.approx(dims)
+        k_sxx, k_syy = sc.control.k
+        assert k_syy < k_sxx < 0  # paper: k_y < k_x < 0 (eq. 36)
+        assert sc.plant.actuators == "ideal" and sc.control.field == "elliptic"
+
+
+def test_shipped_wheel_speeds_plausible():
+    """Fields' peak wheel speeds over the cells under the start pose stay <= ~0.3 m/s."""
+    for path in SCENARIO_DIR.glob("open_loop_elliptic_*.toml"):
+        sc = load_scenario(path)
+        pos = sc.array.cell_positions()
+        ex, ey = sc.field_centre()
+        (obj,) = sc.rigid_objects()
+        mu_w = sc.plant.mu * obj.weight
+        k_sxx, k_syy = sc.control.k
+        v = np.c_[k_sxx * (pos[:, 0] - ex), k_syy * (pos[:, 1] - ey)] / mu_w  # eq. 35
+        assert np.abs(v).max() <= 0.3
+
+
+def test_reference_lists_every_key():
+    ref = scenario_reference()
+    for model in (
+        RunSection,
+        ArraySection,
+        PlantSection,
+        ObjectSpec,
+        ControlSection,
+        SensingSection,
+        NetworkSection,
+        FaultSpec,
+        CellSection,
+    ):
+        for name in model.model_fields:
+            assert f"| `{name}` |" in ref, name
+    doc = ROOT / "docs" / "reference.md"
+    assert doc.exists()
+    text = doc.read_text()
+    assert ref in text, "docs/reference.md is stale: regenerate with scenario_reference()"
+    for cmd in ("mdms run", "mdms validate", "trace.csv", "summary.json", "trace_sha256"):
+        assert cmd in text
