@@ -7,7 +7,6 @@ code 2 from ``mdms validate`` and ``mdms run``, without a traceback.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -21,7 +20,6 @@ from supervisor.scenario import SCENARIO_DIR, load_scenario, validate_file
 ROOT = Path(__file__).resolve().parents[1]
 CORPUS = sorted((Path(__file__).parent / "scenario_corpus").glob("*.toml"))
 SHIPPED = sorted(SCENARIO_DIR.glob("*.toml"))
-HAVE_RUN = importlib.util.find_spec("supervisor.run_cmd") is not None
 
 
 def _expect(path: Path) -> tuple[str, str]:
@@ -61,7 +59,6 @@ def test_corpus_validate_exit_2_names_key(path, capsys):
     assert validate_file(path) == lines
 
 
-@pytest.mark.skipif(not HAVE_RUN, reason="supervisor.run_cmd not written yet")
 @pytest.mark.parametrize("path", CORPUS, ids=lambda p: p.stem)
 def test_corpus_run_exit_2_names_key(path, capsys, tmp_path):
     key, _frag = _expect(path)
@@ -99,7 +96,6 @@ def test_subprocess_validate_no_traceback():
     assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.skipif(not HAVE_RUN, reason="supervisor.run_cmd not written yet")
 def test_subprocess_run_bad_scenario_no_traceback(tmp_path):
     path = next(p for p in CORPUS if p.stem == "negative_mass")
     proc = _subprocess("run", str(path), "--out", str(tmp_path), "--quiet")
