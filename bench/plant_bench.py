@@ -1,6 +1,6 @@
 """Plant benchmark: lifted constants of motion vs per-cell reference; step cost vs array size.
 
-Run: .venv/bin/python bench/plant_bench.py
+Run: .venv/bin/python bench/plant_bench.py [a] [b] [c]   (default: all)
 
 (a) The same 5 s elliptic-field run (mdms18 array, paper §3.5) integrated by
     plant.simulate (lifted constants, recomputed only when the supports change, switch
@@ -10,6 +10,11 @@ Run: .venv/bin/python bench/plant_bench.py
 (b) Cost of one Plant.step for an object held at an equilibrium on square arrays of
     100, 1,000 and 10,000 cells, with a constant field and with a field that changes at
     every step (closed loop). The ratio largest/smallest should stay near 1.
+(c) Open-loop elliptic runs (eq. 35, ideal actuators; the box of
+    scenarios/open_loop_elliptic_orientable.toml), 20 s at dt = 1e-3 on the mdms18 array
+    and on a 15 x 15 array: emulated seconds per wall second via n calls of Plant.step()
+    and via one Plant.advance() (issue 6 target: >= 1000), and the largest difference
+    between the two trajectories.
 """
 
 from __future__ import annotations
@@ -143,10 +148,54 @@ def bench_b():
     )
 
 
+def bench_c():
+    print("(c) open-loop elliptic field, 20 s at dt = 1e-3: emulated s per wall s")
+    obj = RigidObject("box", Shape.rectangle(0.372, 0.252), 1.0)
+    mu, T = 2.0, 20.0
+    n = round(T / DT)
+    cases = (
+        ("mdms18 (3 x 6)", ArrayLayout.mdms18(), (0.30, 0.12), (0.40, 0.14, 0.5)),
+        ("15 x 15", ArrayLayout.grid(15, 15, 0.12), (0.84, 0.84), (1.10, 1.02, 0.79)),
+    )
+    for name, layout, eq, pose in cases:
+        P = layout.positions
+        V = (P - eq) * np.array([-9.0, -12.0]) / (mu * obj.weight)  # eq. 35 / 37
+        p = Plant(layout, [obj], [pose], mu, dt=DT)
+        ref = np.empty((n, 6))
+        t0 = time.perf_counter()
+        for i in range(n):
+            p.step(V)
+            ref[i] = p._bodies[0].s
+        t_step = time.perf_counter() - t0
+        best = np.inf
+        for _ in range(3):
+            q = Plant(layout, [obj], [pose], mu, dt=DT)
+            t0 = time.perf_counter()
+            rec, _ = q.advance(V, n, record_every=1)
+            best = min(best, time.perf_counter() - t0)
+        q2 = Plant(layout, [obj], [pose], mu, dt=DT)
+        t0 = time.perf_counter()
+        q2.advance(V, n)
+        t_norec = time.perf_counter() - t0
+        dev = np.abs(rec[:, 0] - ref).max(axis=0)
+        print(
+            f"    {name:15s} step(): {T / t_step:8.0f} x real time ({t_step / n * 1e6:5.1f} us/step)"
+            f" | advance(): {T / best:8.0f} x ({best / n * 1e6:5.2f} us/step; "
+            f"no recording {T / t_norec:6.0f} x) | support changes {int(p.n_support_changes[0])}, "
+            f"status {q.status[0]}, max |advance - step| pos {dev[:2].max():.1e} m, "
+            f"theta {dev[2]:.1e} rad"
+        )
+
+
 def main():
     print(f"plant benchmark (numpy {np.__version__}, plant from {plant.__file__})")
-    bench_a()
-    bench_b()
+    only = sys.argv[1:]
+    if not only or "a" in only:
+        bench_a()
+    if not only or "b" in only:
+        bench_b()
+    if not only or "c" in only:
+        bench_c()
 
 
 if __name__ == "__main__":

@@ -51,6 +51,31 @@ Zeno. On such a ping-pong (A -> B -> A within a step) the object is integrated f
 the next 50 steps the paper's way (§3.5: a whole step, then the support check), which
 is first order at those switches.
 
+Lift-off at the boundary. The switch bisection stops with a cell within ``_CHECK_TOL``
+(1e-12 W) of lift-off; the normal-force solver (:mod:`plant.normal_forces`) accepts a
+cell within ``LIFTOFF_TOL`` (1e-13 W) of the boundary on either side, so the set it
+returns is always consistent for the check here, also when a whole lattice row reaches
+the boundary at the same instant (a lattice-aligned box).
+
+Fast multi-step (:meth:`Plant.advance`, used by :func:`simulate` for constant fields).
+With V constant and the supports fixed, the viscous translation (eq. 18) is linear and
+autonomous, so one RK4 step is an affine map ``z -> Phi z`` of
+``z = (X - o, Xdot, 1)``; its powers are kept per support set and the stage states
+are fixed linear maps of z. The rotation (eq. 23) is linear in omega with
+coefficients that depend on the stage positions only, so the RK4 step of omega is
+``omega' = alpha_k omega + beta_k`` and of theta ``theta' = theta + gamma_k omega +
+delta_k``, solved by a blocked scan. This is the same RK4 map as :meth:`Plant.step`,
+evaluated in bulk: the two agree to rounding (measured < 1e-13 m, < 1e-11 rad/s over
+8-20 s runs with switches; tests/test_plant_advance.py asserts 1e-12 and 1e-10). At
+every step end the lift-off slack of the cached set is evaluated (one small matrix
+product for the whole run) and the geometric supports are skipped while the
+clearance certificate holds (``|dx| + |dy| + R |dtheta|`` below the distance from the
+nearest cell to the outline at the anchor, the outline's motion bound); where it does
+not, the boundary rule is evaluated for a batch of poses. The first step at which
+anything may change is done by the single-step path (switch location, lift-off,
+sliding mode, stop), exactly as :meth:`Plant.step` does it. Coulomb and no-slip
+friction are stepped one step at a time.
+
 Stability: RK4 needs ``lambda dt < 2.78`` on the damping rate
 ``lambda = max(mu g, mu W rho^2 / J)`` (rho: largest CM-to-vertex distance); Plant
 raises ``ValueError`` naming ``dt`` if ``lambda dt > 2.5``. For no-slip friction the rate
@@ -75,7 +100,7 @@ import numpy as np
 from .layout import ArrayLayout
 from .normal_forces import TipOffError, _solve_normal_forces
 from .shapes import GRAVITY, RigidObject
-from .supports import _outline, _supports_with_clearance, _supports_xyt
+from .supports import SUPPORT_TOL, _outline, _supports_with_clearance, _supports_xyt
 from .traction import (
     ConstantsOfMotion,
     NoSlipMotor,
@@ -92,6 +117,10 @@ _BISECT_ITERS = 30
 _MAX_SWITCHES_PER_STEP = 16
 _CHATTER_STEPS = 50  # steps of §3.5-style stepping after a ping-pong between two sets
 _CACHE_MAX = 4096
+_ADV_CHUNK_MIN = 256  # advance(): first vectorised run of steps after a possible switch
+_ADV_CHUNK_MAX = 8192  # advance(): longest vectorised run
+_MAP_BLOCK = 512  # advance(): powers of the one-step map kept per support set
+_SCAN_BLOCK = 64  # block length of the omega recurrence scan (no underflow: alpha > 0.27)
 
 
 class _SupportSet:
@@ -264,6 +293,8 @@ class _Body:
         self.chatter_until = 0
         self.n_chatter_steps = 0
         self.substeps: list = []  # (sset, coeffs, V_A, start state, h) of the last step
+        self.adv_cache = None  # (coeffs, step-map powers, stage maps, torque coeffs)
+        self.rec_n = None
 
 
 class Plant:
@@ -453,6 +484,240 @@ class Plant:
         self._n_steps += 1
         self._cf_valid = False
 
+    # ------------------------------------------------------------------ multi-step
+    def advance(self, V, n_steps: int, record_every: int = 0):
+        """Advance every moving object by ``n_steps * dt`` with constant wheel velocities V.
+
+        The same trajectory as ``n_steps`` calls of :meth:`step` (to rounding: see the
+        module docstring, "Fast multi-step"), at a small fraction of the cost for the
+        viscous model: while the supports provably cannot change, whole runs of steps
+        are evaluated at once (the RK4 map of the constants-of-motion ODE, vectorised);
+        every step at which a support change could happen is handed to the ordinary
+        single-step path, so switches are located exactly as :meth:`step` locates them.
+        Coulomb and no-slip friction, and objects in a sliding mode along a support
+        boundary, are stepped one step at a time.
+
+        Parameters
+        ----------
+        V : (n_cells, 2) wheel surface velocities, held for all steps
+        n_steps : number of steps (>= 0)
+        record_every : if > 0, return the states and support counts after every
+            ``record_every``-th step: ``(states (R, k, 6), n_supports (R, k))`` with
+            ``R = n_steps // record_every``; else return None.
+        """
+        V = np.asarray(V, dtype=float)
+        if V.shape != (self.layout.n_cells, 2):
+            raise ValueError(f"V: must have shape ({self.layout.n_cells}, 2), got {V.shape}")
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+            raise ValueError(f"n_steps: must be a non-negative integer, got {n_steps!r}")
+        if (
+            isinstance(record_every, bool)
+            or not isinstance(record_every, (int, np.integer))
+            or record_every < 0
+        ):
+            raise ValueError(f"record_every: must be a non-negative integer, got {record_every!r}")
+        n = int(n_steps)
+        r = int(record_every)
+        k = len(self._bodies)
+        R = n // r if r else 0
+        rec_s = np.empty((R, k, 6)) if r else None
+        rec_n = np.empty((R, k), dtype=int) if r else None
+        if n == 0:
+            return (rec_s, rec_n) if r else None
+        if not np.all(np.isfinite(V)):
+            raise ValueError("V: wheel velocities must be finite")
+        self._last_V = V
+        base = self._n_steps
+        for i, b in enumerate(self._bodies):
+            self._advance_body(b, V, base, n, r, None if rec_s is None else rec_s[:, i])
+            if rec_n is not None:
+                rec_n[:, i] = b.rec_n
+            b.rec_n = None
+        self._n_steps = base + n
+        self._cf_valid = False
+        return (rec_s, rec_n) if r else None
+
+    def _advance_body(self, b: _Body, V, base: int, n: int, r: int, rec) -> None:
+        """Advance one body by n steps starting at step index ``base`` (see advance)."""
+        nsup = np.zeros(n // r if r else 0, dtype=int)
+        b.rec_n = nsup
+        done = 0
+        chunk = _ADV_CHUNK_MIN
+        while done < n:
+            if b.status != "moving":
+                # frozen: the remaining records repeat the final state
+                if r:
+                    j0 = done // r  # first record after step `done`
+                    if j0 < len(nsup):
+                        rec[j0:] = b.s
+                        nsup[j0:] = 0
+                return
+            fast = self.friction == "viscous" and base + done >= b.chatter_until
+            m = min(chunk, n - done) if fast else 0
+            j = 0
+            if m >= 2:
+                self._set_velocities(b, V)
+                Z = self._chunk(b, m)
+                j = self._first_unsafe(b, Z, m)  # Z[1..j-1] certified; j == m + 1: all
+                j = min(j - 1, m)
+                if j > 0:
+                    self._commit(b, Z, done, j, r, rec, nsup)
+                    b.substeps = [(b.sset, b.coeffs, b.V_A, tuple(Z[j - 1].tolist()), self.dt)]
+                    done += j
+                chunk = min(2 * chunk, _ADV_CHUNK_MAX) if j == m else _ADV_CHUNK_MIN
+                if j == m:
+                    continue
+            if done >= n:
+                break
+            # one ordinary step (a support change is possible in it)
+            self._n_steps = base + done
+            b.substeps = []
+            self._advance(b, V, self._t0 + (base + done) * self.dt)
+            done += 1
+            if r and done % r == 0:
+                rec[done // r - 1] = b.s
+                nsup[done // r - 1] = len(b.sset.active) if b.sset is not None else 0
+        self._n_steps = base
+
+    def _commit(self, b, Z, done, j, r, rec, nsup) -> None:
+        """Take states Z[1..j] (steps done+1 .. done+j) as integrated."""
+        b.s = tuple(Z[j].tolist())
+        if r:
+            first = -(-(done + 1) // r) * r  # first multiple of r in (done, done + j]
+            if first <= done + j:
+                idx = np.arange(first, done + j + 1, r)
+                rec[idx // r - 1] = Z[idx - done]
+                nsup[idx // r - 1] = len(b.sset.active)
+
+    def _chunk(self, b: _Body, m: int):
+        """States after 1..m RK4 steps on the current support set (viscous): (m+1, 6)."""
+        h = self.dt
+        hit = b.adv_cache
+        if hit is None or hit[0] is not b.coeffs:
+            hit = (b.coeffs, *_chunk_operators(b.coeffs, h, _MAP_BLOCK))
+            b.adv_cache = hit
+        _, Pk, S2, S3, S4, rot = hit
+        c = b.coeffs
+        ox, oy = c[17], c[18]
+        x, y, th, vx, vy, w = b.s
+        Zt = np.empty((m + 1, 5))
+        Zt[0] = (x - ox, y - oy, vx, vy, 1.0)
+        # translational states after 1..m steps (the exact RK4 map), in blocks
+        for i in range(0, m, _MAP_BLOCK):
+            k = min(_MAP_BLOCK, m - i)
+            Zt[i + 1 : i + 1 + k] = Pk[:k] @ Zt[i]
+        A = Zt[:-1]  # stage-1 states of steps 1..m
+        st = (A, A @ S2.T, A @ S3.T, A @ S4.T)
+        t0, q0, q1, k00, k01, k10, k11, f0, f1, e0, ex, ey, e2, iJ = rot
+        a = []
+        cc = []
+        for s_ in st:
+            X, Y = s_[:, 0], s_[:, 1]
+            Fx = k00 * X + k01 * Y + f0
+            Fy = k10 * X + k11 * Y + f1
+            a.append((t0 + q0 * X + q1 * Y - (X * Fy - Y * Fx)) * iJ)
+            cc.append((e0 + ex * X + ey * Y + e2 * (X * X + Y * Y)) * iJ)
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        # every RK4 stage of omega is affine in omega_k: (coefficient, constant)
+        k1 = (-cc[0], a[0])
+        w2 = (1.0 - h2 * cc[0], h2 * a[0])
+        k2 = (-cc[1] * w2[0], a[1] - cc[1] * w2[1])
+        w3 = (1.0 + h2 * k2[0], h2 * k2[1])
+        k3 = (-cc[2] * w3[0], a[2] - cc[2] * w3[1])
+        w4 = (1.0 + h * k3[0], h * k3[1])
+        k4 = (-cc[3] * w4[0], a[3] - cc[3] * w4[1])
+        alpha = 1.0 + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        beta = h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        gamma = h6 * (1.0 + 2.0 * w2[0] + 2.0 * w3[0] + w4[0])
+        delta = h6 * (2.0 * w2[1] + 2.0 * w3[1] + w4[1])
+        W = _linear_recurrence(alpha, beta, w)  # omega_0 .. omega_m
+        Z = np.empty((m + 1, 6))
+        Z[:, 0] = Zt[:, 0] + ox
+        Z[:, 1] = Zt[:, 1] + oy
+        Z[:, 3] = Zt[:, 2]
+        Z[:, 4] = Zt[:, 3]
+        Z[:, 5] = W
+        Z[0, 2] = th
+        np.cumsum(gamma * W[:-1] + delta, out=Z[1:, 2])
+        Z[1:, 2] += th
+        return Z
+
+    def _first_unsafe(self, b: _Body, Z: np.ndarray, m: int) -> int:
+        """Smallest j in 1..m at whose end the supports change (m + 1 if none), decided
+        as :meth:`_changed` decides it at every step end: lift-off / re-engagement slack
+        of the cached support set, and the geometric supports -- skipped while the
+        clearance certificate holds (no point of the object moved farther than the
+        distance from the nearest cell to the outline at the anchor), else the
+        boundary rule of :func:`plant.supports` evaluated for a batch of poses."""
+        ss = b.sset
+        o = ss.geom.origin
+        Q = ss.Q
+        vals = Q[:, 0] + np.outer(Z[1:, 0] - o[0], Q[:, 1]) + np.outer(Z[1:, 1] - o[1], Q[:, 2])
+        msk = ss.active_mask
+        slack = vals[:, msk].min(axis=1) + _CHECK_TOL
+        if not msk.all():
+            slack = np.minimum(slack, _CHECK_TOL - vals[:, ~msk].max(axis=1))
+        bad = ~(slack >= 0.0) | ~np.isfinite(Z[1:]).all(axis=1)
+        idx = np.flatnonzero(bad)
+        first = int(idx[0]) if idx.size else m
+        a = b.anchor
+        if a is None or not (a[4] is ss.under or np.array_equal(a[4], ss.under)):
+            a = self._anchor(b, b.s)
+            if not np.array_equal(a[4], ss.under):
+                return 1
+        d = np.abs(Z[1:, 0] - a[0]) + np.abs(Z[1:, 1] - a[1]) + b.reach * np.abs(Z[1:, 2] - a[2])
+        unc = np.flatnonzero(d[:first] >= a[3])
+        if unc.size:
+            lo, size = 0, 32
+            while lo < unc.size:
+                sel = unc[lo : lo + size]
+                ch = self._under_changed(b, Z[1 + sel])
+                if ch.any():
+                    first = int(sel[int(np.argmax(ch))])
+                    break
+                lo += size
+                size *= 2
+            # re-anchor at the last state that will be taken
+            if first > 0:
+                self._anchor(b, Z[first])
+        return first + 1
+
+    def _anchor(self, b: _Body, s):
+        x, y, th = float(s[0]), float(s[1]), float(s[2])
+        under, clear = _supports_with_clearance(self.layout, b.outline, x, y, th, self._margin)
+        b.anchor = (x, y, th, min(clear, self._margin), under)
+        return b.anchor
+
+    def _under_changed(self, b: _Body, S: np.ndarray) -> np.ndarray:
+        """For each state in S (k, 6): do the cells under the outline differ from the
+        current support set's? (The boundary rule of :func:`plant.supports`.)"""
+        ol = b.outline
+        ct = np.cos(S[:, 2])[:, None]
+        st = np.sin(S[:, 2])[:, None]
+        x = S[:, 0][:, None]
+        y = S[:, 1][:, None]
+        d = ol.a - ol.cm
+        wx = ct * d[:, 0] - st * d[:, 1] + x
+        wy = st * d[:, 0] + ct * d[:, 1] + y
+        tol = SUPPORT_TOL
+        cand = self.layout.cells_in_box(
+            wx.min() - tol, wy.min() - tol, wx.max() + tol, wy.max() + tol
+        )
+        ref = np.isin(cand, b.sset.under)
+        if ref.sum() != len(b.sset.under):
+            return np.ones(len(S), dtype=bool)  # a support outside the swept box: moved
+        if cand.size == 0:
+            return np.zeros(len(S), dtype=bool)
+        p = self.layout.positions[cand]
+        px = p[:, 0] - x
+        py = p[:, 1] - y
+        q = np.empty((len(S), cand.size, 2))
+        q[:, :, 0] = ct * px + st * py + ol.cm[0]
+        q[:, :, 1] = -st * px + ct * py + ol.cm[1]
+        inside = ol.inside(q.reshape(-1, 2)).reshape(len(S), cand.size)
+        return (inside != ref).any(axis=1)
+
     def _advance(self, b: _Body, V: np.ndarray, t_start: float) -> None:
         h_left = self.dt
         s0 = b.s
@@ -482,10 +747,11 @@ class Plant:
                 return
             lo, hi = 0.0, h_left
             s_hi = s1
+            changed = self._local_predicate(b, s0, s1)
             for _ in range(_BISECT_ITERS):
                 mid = 0.5 * (lo + hi)
                 s_mid = self._integrate(b, s0, mid)
-                if self._changed(b, s_mid):
+                if changed(s_mid):
                     hi, s_hi = mid, s_mid
                 else:
                     lo = mid
@@ -559,6 +825,44 @@ class Plant:
         slack = b.sset.slack(x, y)
         b.lift_anchor = (x, y, slack, b.sset)
         return slack < 0.0
+
+    def _local_predicate(self, b: _Body, s0, s1) -> Callable:
+        """:meth:`_changed` restricted to the states inside one step (for the switch
+        bisection): the candidate cells are found once, in the box swept by the outline
+        between s0 and s1 grown by twice the step's displacement bound; the predicate
+        then tests only those (same boundary rule, same lift-off slack)."""
+        ol = b.outline
+        dx = abs(s1[0] - s0[0]) + abs(s1[1] - s0[1]) + b.reach * abs(s1[2] - s0[2])
+        grow = 2.0 * dx + SUPPORT_TOL + 1e-9 * self.layout.spacing
+        d = ol.a - ol.cm
+        xs, ys = [], []
+        for s in (s0, s1):
+            ct, st = np.cos(s[2]), np.sin(s[2])
+            xs.append(ct * d[:, 0] - st * d[:, 1] + s[0])
+            ys.append(st * d[:, 0] + ct * d[:, 1] + s[1])
+        wx = np.concatenate(xs)
+        wy = np.concatenate(ys)
+        cand = self.layout.cells_in_box(
+            wx.min() - grow, wy.min() - grow, wx.max() + grow, wy.max() + grow
+        )
+        P = self.layout.positions[cand]
+        sset = b.sset
+        under0 = sset.under
+
+        def changed(s) -> bool:
+            x, y, th = s[0], s[1], s[2]
+            ct, st = np.cos(th), np.sin(th)
+            px = P[:, 0] - x
+            py = P[:, 1] - y
+            q = np.empty((cand.size, 2))
+            q[:, 0] = ct * px + st * py + ol.cm[0]
+            q[:, 1] = -st * px + ct * py + ol.cm[1]
+            under = cand[ol.inside(q)]
+            if not np.array_equal(under, under0):
+                return True
+            return sset.slack(x, y) < 0.0
+
+        return changed
 
     def _resolve(self, b: _Body) -> bool:
         """Recompute the support set at the body's state; False if the object stopped."""
@@ -712,6 +1016,71 @@ class Plant:
         self._cf_valid = True
 
 
+def _chunk_operators(c, h: float, m: int):
+    """Operators of m RK4 steps of the viscous constants-of-motion ODE (advance()).
+
+    Translation is linear and autonomous (eq. 18: ``m Xddot = k_s X + f_o - mu W Xdot``,
+    no omega or theta in it), so one RK4 step is the affine map
+    ``z -> Phi z`` on ``z = (X - o, Y - o, vx, vy, 1)`` with
+    ``Phi = I + h/6 A (S1 + 2 S2 + 2 S3 + S4)``, ``S1 = I``, ``S2 = I + h/2 A S1``,
+    ``S3 = I + h/2 A S2``, ``S4 = I + h A S3`` (the stage states are ``S_i z``).
+    Returns ``Phi^1 .. Phi^m`` (by doubling), ``S2, S3, S4`` and the torque coefficients.
+    """
+    (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, _ox, _oy, im, iJ) = c
+    if l0 or l1 or l2:  # pragma: no cover - only the viscous model is advanced in bulk
+        raise ValueError("friction: bulk advance needs the viscous model")
+    A = np.zeros((5, 5))
+    A[0, 2] = A[1, 3] = 1.0
+    A[2, :] = (k00 * im, k01 * im, -bt * im, 0.0, f0 * im)
+    A[3, :] = (k10 * im, k11 * im, 0.0, -bt * im, f1 * im)
+    eye = np.eye(5)
+    S2 = eye + 0.5 * h * A
+    S3 = eye + 0.5 * h * A @ S2
+    S4 = eye + h * A @ S3
+    Phi = eye + (h / 6.0) * A @ (eye + 2.0 * S2 + 2.0 * S3 + S4)
+    Pk = np.empty((m, 5, 5))
+    Pk[0] = Phi
+    size = 1
+    while size < m:
+        nxt = min(2 * size, m)
+        Pk[size:nxt] = Pk[size - 1] @ Pk[: nxt - size]
+        size = nxt
+    rot = (t0, q0, q1, k00, k01, k10, k11, f0, f1, e0, ex, ey, e2, iJ)
+    return Pk, S2, S3, S4, rot
+
+
+def _linear_recurrence(alpha: np.ndarray, beta: np.ndarray, w0: float) -> np.ndarray:
+    """``w[0] = w0, w[k+1] = alpha[k] w[k] + beta[k]`` for k < m; returns w (m + 1,).
+
+    Blocked scan: inside a block ``w = C (w_start + cumsum(beta / C))`` with
+    ``C = cumprod(alpha)`` (RK4's amplification factor of a damped mode is > 0.27, so
+    a block of 64 cannot underflow); the block start values are carried in a short
+    scalar loop.
+    """
+    m = len(alpha)
+    B = _SCAN_BLOCK
+    nb = -(-m // B)
+    a = np.ones(nb * B)
+    bb = np.zeros(nb * B)
+    a[:m] = alpha
+    bb[:m] = beta
+    a = a.reshape(nb, B)
+    bb = bb.reshape(nb, B)
+    C = np.cumprod(a, axis=1)
+    L = C * np.cumsum(bb / C, axis=1)  # block solution from a zero start
+    cl = C[:, -1].tolist()
+    ll = L[:, -1].tolist()
+    starts = [0.0] * nb
+    w = float(w0)
+    for i in range(nb):
+        starts[i] = w
+        w = cl[i] * w + ll[i]
+    out = np.empty(m + 1)
+    out[0] = w0
+    out[1:] = (C * np.array(starts)[:, None] + L).ravel()[:m]
+    return out
+
+
 def _coulomb_acc(geom, V_A: np.ndarray, cW: float, m: float, J: float) -> Callable:
     """Coulomb RHS (eq. 24): cached eq. 13 matrix, slip signs evaluated at every stage."""
     P, M, o = geom.P, geom.M, geom.origin
@@ -840,12 +1209,25 @@ def simulate(
     ts[0], states[0], nsup[0] = plant.t, plant.state, plant.n_supports
     j = 1
     t_wall = time.perf_counter()
-    for i in range(1, n_steps + 1):
-        V = field_fn(plant.t, plant.state) if V_const is None else V_const
-        plant.step(V)
-        if j < len(rec) and rec[j] == i:
+    if V_const is not None:
+        # constant field: Plant.advance (whole runs of steps at once between switches)
+        n_main = (n_steps // record_every) * record_every
+        if n_main:
+            s_rec, n_rec = plant.advance(V_const, n_main, record_every=record_every)
+            R = len(s_rec)
+            ts[1 : R + 1] = plant._t0 + np.arange(1, R + 1) * record_every * plant.dt
+            states[1 : R + 1] = s_rec
+            nsup[1 : R + 1] = n_rec
+            j = R + 1
+        if n_steps > n_main:
+            plant.advance(V_const, n_steps - n_main)
             ts[j], states[j], nsup[j] = plant.t, plant.state, plant.n_supports
-            j += 1
+    else:
+        for i in range(1, n_steps + 1):
+            plant.step(field_fn(plant.t, plant.state))
+            if j < len(rec) and rec[j] == i:
+                ts[j], states[j], nsup[j] = plant.t, plant.state, plant.n_supports
+                j += 1
     wall = time.perf_counter() - t_wall
     return Trajectory(
         t=ts,

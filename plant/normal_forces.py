@@ -21,7 +21,13 @@ the minimiser of the convex function
 ``F(p) = 1/2 sum_i max(0, -B_i p)^2 + [W, 0, 0] p`` over the plane parameters
 ``p = (c, b, a)`` (its gradient is eq. 3-5 with N_i = max(0, -B_i p)); we minimise it
 by Newton's method on the active set (the "remove negatives, re-solve, re-engage"
-loop) with a backtracking line search, which terminates in a few iterations.
+loop) with an exact line search on the derivative of F, which terminates in a few
+iterations. The stopping rule is the optimality test itself: the exact eq. 12 plane of
+a trial set leaves no carrying cell below ``-LIFTOFF_TOL W`` and compresses no lifted
+cell by more than that. (Comparing objective values, as an Armijo test does, cannot
+work near a lift-off boundary: the decrease of F there is far below the rounding of F,
+so a cell sitting exactly at N_i = 0 -- which is where the integrator's switch search
+stops -- used to make the loop run out and report a spurious tip-off.)
 
 A solution with N >= 0 exists iff the CM lies in the convex hull of the supports
 (Farkas); this is checked first. :class:`TipOffError` (a ``ValueError``) is raised,
@@ -38,6 +44,9 @@ __all__ = ["TipOffError", "normal_forces"]
 
 _COLINEAR_RTOL = 1e-9  # smallest/largest principal extent below which supports are colinear
 _HULL_ATOL = 1e-12  # m; CM must be at least this far inside the hull (angular test)
+LIFTOFF_TOL = 1e-13
+"""Per unit weight: a cell with ``|N_i| <= LIFTOFF_TOL * W`` is at the lift-off boundary
+and may be reported either carrying (N_i = 0) or lifted (the KKT test of the solver)."""
 
 
 class TipOffError(ValueError):
@@ -138,44 +147,89 @@ def _plane_solve(Bt: np.ndarray, mask: np.ndarray, W: float) -> np.ndarray:
     return -np.linalg.lstsq(H + 1e-300 * np.eye(3), rhs, rcond=None)[0]
 
 
-def _hinge_objective(Bt: np.ndarray, p: np.ndarray, W: float) -> float:
-    pen = np.maximum(-(Bt @ p), 0.0)
-    return 0.5 * float(pen @ pen) + W * float(p[0])
+def _line_search(Bt: np.ndarray, p: np.ndarray, d: np.ndarray, W: float) -> float:
+    """Exact line search on the convex hinge objective along ``p + t d``, ``t in (0, 1]``.
+
+    ``phi(t) = F(p + t d)`` is a convex piecewise quadratic; its derivative
+    ``phi'(t) = W d_0 - sum_i max(0, pen_i - t s_i) s_i`` (``pen = -B p``, ``s = B d``)
+    is non-decreasing and piecewise linear with breakpoints ``pen_i / s_i``. We return
+    1 if ``phi'(1) <= 0``, else the root of ``phi'`` (exact: linear between
+    breakpoints). Working on the derivative instead of comparing objective values
+    (an Armijo test) keeps the search exact when the steps are tiny: near a lift-off
+    boundary the decrease of F is far below the rounding error of F itself.
+    """
+    pen = -(Bt @ p)
+    s = Bt @ d
+
+    def dphi(t):
+        return W * d[0] - float(np.maximum(pen - t * s, 0.0) @ s)
+
+    g0 = dphi(0.0)
+    g1 = dphi(1.0)
+    # rounding level of phi' (its terms cancel at the minimiser)
+    eps = 1e-12 * (W * abs(float(d[0])) + float(np.abs(pen * s).sum()))
+    if g1 <= eps or g0 >= -eps:
+        return 1.0  # the whole Newton step (or no descent left at rounding level)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bp = pen / s
+    bp = np.unique(bp[np.isfinite(bp) & (bp > 0.0) & (bp < 1.0)])
+    ts = np.concatenate([[0.0], bp, [1.0]])
+    gs = np.array([dphi(t) for t in ts])
+    j = int(np.argmax(gs >= 0.0))  # first point with phi' >= 0 (j >= 1 as g0 < 0)
+    ta, tb, ga, gb = ts[j - 1], ts[j], gs[j - 1], gs[j]
+    t = tb if gb == ga else ta + (tb - ta) * (-ga) / (gb - ga)
+    return float(min(max(t, 1e-300), 1.0))
+
+
+def _kkt_violation(pen: np.ndarray, mask: np.ndarray) -> float:
+    """How far the exact plane of ``mask`` is from a consistent support set (N units):
+    the largest negative load on a carrying cell or compression of a lifted one."""
+    v = max(-float(pen[mask].min()), 0.0) if mask.any() else np.inf
+    if not mask.all():
+        v = max(v, float(pen[~mask].max()))
+    return v
 
 
 def _active_set(Pc: np.ndarray, W: float) -> np.ndarray:
     """Boolean mask of the supports that carry load (positions relative to the CM).
 
-    Assumes :func:`_check_carriable` has passed. Newton on the active set with line
-    search (module docstring).
+    Assumes :func:`_check_carriable` has passed. Newton on the active set with an exact
+    line search (module docstring). Termination is the optimality (KKT) test of the
+    consistent support set, applied to the exact plane of eq. 12 on every trial mask:
+    every carrying cell has ``N_i >= -tol`` and no lifted cell is compressed by more
+    than ``tol`` (``tol = LIFTOFF_TOL * W``). Cells within ``tol`` of lift-off (a cell
+    exactly on the lift-off boundary, or a whole lattice row reaching it at the same
+    instant) may be on either side: their load is zero to within ``tol``. Should
+    rounding keep the iteration from meeting ``tol`` (never seen), the best mask is
+    accepted if it is consistent to ``1e-9 W``.
     """
     n = len(Pc)
     Bt = np.empty((n, 3))
     Bt[:, 0] = 1.0
     Bt[:, 1:] = Pc
+    tol = LIFTOFF_TOL * W
     mask = np.ones(n, dtype=bool)
     p = _plane_solve(Bt, mask, W)  # the paper's eq. 13 solution on all supports
-    exact = True  # p is the exact minimiser of the quadratic on `mask`
-    thr = 1e-14 * W / n
-    e1 = np.array([W, 0.0, 0.0])
-    for _ in range(200):
-        pen = -(Bt @ p)  # would-be compressions (eq. 7)
-        new_mask = pen > thr
-        if exact and np.array_equal(new_mask, mask):
-            return mask
-        if not new_mask.any():
+    pen = -(Bt @ p)  # N_i on carrying cells, would-be compressions (eq. 7) elsewhere
+    best, best_v = mask, _kkt_violation(pen, mask)
+    if best_v <= tol:
+        return mask
+    for _ in range(100):
+        new_mask = pen > 0.0
+        if new_mask.sum() < 1:  # pragma: no cover - excluded by the hull test
             break
         p_new = _plane_solve(Bt, new_mask, W)
-        # backtracking (Armijo) line search on the convex hinge objective
-        d = p_new - p
-        f0 = _hinge_objective(Bt, p, W)
-        slope = min(float((e1 - np.maximum(pen, 0.0) @ Bt) @ d), 0.0)
-        t = 1.0
-        while t > 1e-12 and _hinge_objective(Bt, p + t * d, W) > f0 + 1e-4 * t * slope:
-            t *= 0.5
-        p = p + t * d
-        mask = new_mask
-        exact = t == 1.0
+        pen_new = -(Bt @ p_new)
+        v = _kkt_violation(pen_new, new_mask) if new_mask.sum() >= 3 else np.inf
+        if v < best_v:
+            best, best_v = new_mask, v
+        if v <= tol:
+            return new_mask
+        t = _line_search(Bt, p, p_new - p, W)
+        p = p_new if t == 1.0 else p + t * (p_new - p)
+        pen = -(Bt @ p)
+    if best_v <= 1e-9 * W:  # pragma: no cover - safety net against rounding
+        return best
     raise TipOffError(  # pragma: no cover - not reached for carriable configurations
         "normal forces did not settle on a consistent set of supports", "outside_hull"
     )

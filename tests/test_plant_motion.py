@@ -188,7 +188,9 @@ def test_callable_field_matches_array():
     V = (MDMS.positions - [0.3, 0.12]) @ np.diag([-1.0, -2.0]).T
     a = simulate(MDMS, [BOX], [(0.25, 0.1, 0.3)], V, 0.5, MU)
     b = simulate(MDMS, [BOX], [(0.25, 0.1, 0.3)], lambda t, s: V.copy(), 0.5, MU)
-    assert np.array_equal(a.states, b.states)
+    # the array path runs Plant.advance (the same RK4 map, evaluated in bulk): rounding
+    assert np.array_equal(a.t, b.t) and np.array_equal(a.n_supports, b.n_supports)
+    assert np.abs(a.states - b.states).max() < 1e-12
 
 
 def test_validation():
