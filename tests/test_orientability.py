@@ -82,6 +82,11 @@ def plant_c(w, h, off, theta, s=0.1):
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def _lexsorted(a):
+    a = np.asarray(a, dtype=float).reshape(-1, 2)
+    return a[np.lexsort((a[:, 1], a[:, 0]))]
+
+
 @given(
     st.floats(1.5, 5.5),
     st.floats(1.5, 5.5),
@@ -97,7 +102,10 @@ def test_support_intervals_and_torque_match_the_plant(w, h, off, data):
     c_plant, idx, layout, centre = plant_c(w, h, off, theta)
     got = r.supports_at(theta)
     want = (layout.positions[idx] - centre) / 0.1
-    assert sorted(map(tuple, np.round(got, 6))) == sorted(map(tuple, np.round(want, 6)))
+    assert len(got) == len(want)
+    # the same cells: lattice points differ by >= 1 spacing, so a lexicographic sort pairs
+    # them up; compare to rounding (rounding both sides can split a straddling value)
+    np.testing.assert_allclose(_lexsorted(got), _lexsorted(want), atol=1e-9)
     rel = got
     if len(rel) >= 3 and np.linalg.matrix_rank(np.c_[np.ones(len(rel)), rel]) == 3:
         B = np.vstack([np.ones(len(rel)), rel.T])
