@@ -98,6 +98,9 @@ def test_support_intervals_and_torque_match_the_plant(w, h, off, data):
     r = orientability(w, h, off)
     k = data.draw(st.integers(0, len(r.c) - 1))
     lo, hi = r.boundaries[k], r.boundaries[k + 1]
+    # The plant grows the outline by SUPPORT_TOL (1e-9 m = 1e-8 spacings here); the analysis
+    # uses the exact outline. They may only disagree on slivers of orientation that narrow.
+    assume(hi - lo > 1e-6)
     theta = 0.5 * (lo + hi)
     c_plant, idx, layout, centre = plant_c(w, h, off, theta)
     got = r.supports_at(theta)
