@@ -267,7 +267,12 @@ def test_every_reachable_cell_localises_under_30_percent_drop(layout) -> None:
     assert not tracker.conflicts
     assert (tracker.converged_at is not None) == (len(reach) == len(indices))
     c = net.counters
-    assert c["dropped"] > 0 and c["crc_rejected"] > 0
+    assert c["dropped"] > 0  # the faults were active...
+    # ...and corrupted frames were caught by the CRC (a small layout may see no corruption
+    # at all at p = 0.05, or its last corrupted frame may still be in flight at the end)
+    assert c["crc_rejected"] <= c["corrupted"]
+    if c["corrupted"] >= 3:
+        assert c["crc_rejected"] > 0
     sent = sum(sum(rt.firmware.loc.sent.values()) for rt in runtimes)
     RESULTS.append(
         {

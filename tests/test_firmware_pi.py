@@ -171,3 +171,31 @@ def test_gains_that_do_not_fit_16_bits_are_refused() -> None:
         WheelPI(1, 1, T, 1000.0, mode="double")
     with pytest.raises(ValueError, match="period"):
         FloatPI(1, 1, 0.0)
+
+
+@pytest.mark.parametrize("anti_windup", [True, False])
+@pytest.mark.parametrize(("kp", "ki"), [(KP, KI), (0.5, 5.0), (6.0, 300.0), (0.0, 0.0)])
+def test_fast_fixed_point_update_is_bit_exact_with_the_reference_transcription(
+    kp, ki, anti_windup
+) -> None:
+    """FixedPI.update skips int16 saturations it can prove are no-ops; it must agree with
+    FixedPI.update_reference (every sum and product saturated, step by step) bit for bit,
+    duty and integrator and saturation flag, over random and extreme inputs."""
+    rng = np.random.default_rng(7)
+    fast = FixedPI(kp, ki, T, P.counts_per_metre, anti_windup=anti_windup)
+    ref = FixedPI(kp, ki, T, P.counts_per_metre, anti_windup=anti_windup)
+    small = rng.integers(-40, 41, 3000)
+    big = rng.integers(-4000, 4001, 1000)
+    edge = np.array([-2049, -2048, -2047, 2046, 2047, 2048, 2049, -32768, 32767, 0] * 20)
+    deltas = np.concatenate([small, big, edge, small])
+    refs = rng.integers(-2500, 2501, len(deltas))
+    refs[rng.random(len(deltas)) < 0.05] = 32767
+    refs[rng.random(len(deltas)) < 0.05] = -32768
+    for r, d in zip(refs.tolist(), deltas.tolist(), strict=True):
+        assert fast.update(r, d) == ref.update_reference(r, d), (r, d)
+        assert fast.integrator == ref.integrator
+        assert fast.saturated == ref.saturated
+    # the fast bounds follow the gains when they are changed
+    fast.kp_q = ref.kp_q = 32767
+    for r, d in zip(refs[:500].tolist(), deltas[:500].tolist(), strict=True):
+        assert fast.update(r, d) == ref.update_reference(r, d)

@@ -1,0 +1,290 @@
+"""pytest plugin: an emulated MDMS array inside your test's trio run.
+
+Theory of operation
+-------------------
+The ``mdms_array`` fixture is a factory. ``await mdms_array(...)`` builds a
+:class:`supervisor.emulated.EmulatedArray` — every cell running your firmware (or the
+built-in one) on the shared RTI tick, the cellnet network with the faults you ask for, the
+supervisor seeding and tracking localisation — and starts its world task in the test's
+nursery (pytest-trio's ``nursery`` fixture), so it runs alongside your test code until the
+test ends. The handle it returns lets the test await conditions in *simulated* time
+(``await arr.wait_until(lambda: arr.localised, timeout=5.0)``; the world checks after each
+RTI tick), look at cell states and network counters, and talk to the cells through the
+supervisor's endpoint.
+
+Use it with pytest-trio's ``autojump_clock`` fixture so simulated time runs as fast as the
+CPU allows (without it the array runs on the wall clock, as ``mdms run --realtime``)::
+
+    async def test_my_protocol(mdms_array, autojump_clock):
+        arr = await mdms_array(rows=4, cols=5, firmware="mypkg.fw:MyFirmware",
+                               faults=[{"kind": "drop", "p": 0.2}])
+        await arr.wait_until(lambda: arr.localised, timeout=10.0)
+        assert arr.counters["dropped"] > 0
+        assert all(s["localised"] for s in arr.cell_states())
+
+Faults are the records of ``cellnet.Fault`` (or ``[[faults]]``-style dicts, or a scenario's
+faults) with their own time windows, so "drop 30 % during [1 s, 3 s)" or "crash cell
+(2, 3) from 1 s to 2 s" are scripted up front. A scenario (path or ``Scenario``) can be
+given instead of a layout; then its objects, plant and closed-loop control run too.
+
+Registered as the ``pytest11`` entry point ``mdms = "supervisor.pytest_plugin"``; without the
+installed entry point, put ``pytest_plugins = ["supervisor.pytest_plugin"]`` in a
+``conftest.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import trio
+import trio.testing
+
+from supervisor.runspec import RunSpec
+
+__all__ = ["ArrayHandle", "mdms_array", "start_array"]
+
+
+class ArrayHandle:
+    """A running emulated array (returned by ``await mdms_array(...)``)."""
+
+    def __init__(self, array, state, stop) -> None:
+        self.array = array  # supervisor.emulated.EmulatedArray
+        self._state = state
+        self._stop = stop
+
+    # --- time and conditions -----------------------------------------------------------
+    @property
+    def now(self) -> float:
+        """Simulated time, s."""
+        return self.array.now
+
+    async def wait_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> float:
+        """Wait (in simulated time) until ``predicate()`` holds after some RTI tick; returns
+        the simulated time. ``TimeoutError`` after ``timeout`` simulated seconds."""
+        if not (isinstance(timeout, int | float) and timeout > 0):
+            raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
+        start = self.now
+        while not predicate():
+            if self._state.stop_reason is not None:
+                raise RuntimeError(f"the emulation stopped: {self._state.stop_reason}")
+            if self.now - start >= timeout:
+                raise TimeoutError(
+                    f"condition not met within {timeout} simulated seconds "
+                    f"(t = {self.now:.3f} s, localised {len(self.array.tracker.results)}/"
+                    f"{self.array.n_cells})"
+                )
+            await self.array.next_tick()
+        return self.now
+
+    async def run_for(self, seconds: float) -> None:
+        """Let ``seconds`` of simulated time pass."""
+        end = self.now + float(seconds)
+        await self.wait_until(lambda: self.now >= end - 1e-12, timeout=float(seconds) + 1.0)
+
+    async def wait_localised(self, timeout: float = 10.0) -> float:
+        """Wait until the supervisor has every cell's localisation result."""
+        return await self.wait_until(lambda: self.array.localised, timeout)
+
+    # --- state --------------------------------------------------------------------------
+    @property
+    def localised(self) -> bool:
+        return self.array.localised
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Network counters (DESIGN.md names plus extras), totals over every link."""
+        return self.array.counters
+
+    @property
+    def link_counters(self) -> dict[str, dict[str, int]]:
+        return self.array.network.link_counters
+
+    @property
+    def localisation(self) -> dict[str, Any]:
+        """The summary.json ``localisation`` block as of now."""
+        return self.array.localisation_summary()
+
+    @property
+    def network(self):
+        return self.array.network
+
+    @property
+    def supervisor(self):
+        """The supervisor's cellnet endpoint (``broadcast``, ``send``, ``poll``, ``receive``).
+        Unless the array was started with ``supervise=False`` the built-in supervisor takes
+        what arrives there at its control rate: read it with :meth:`messages`."""
+        return self.array.supervisor
+
+    def messages(self) -> list:
+        """Every non-localisation message the built-in supervisor has received so far
+        (Reports of other kinds as parsed dicts, anything else as the message)."""
+        return self.array.messages()
+
+    def firmware(self, cell: int):
+        """Cell ``cell``'s firmware object (None while it is crashed)."""
+        return self.array.firmware(cell)
+
+    def cell_index(self, row: int, col: int) -> int:
+        i = self.array.layout.cell_at(row, col)
+        if i is None:
+            raise ValueError(f"no cell at (row, col) = ({row}, {col})")
+        return int(i)
+
+    def cell_states(self) -> list[dict[str, Any]]:
+        """Per cell: index, true (row, col), rotation, crashed, localised, coord, heading,
+        latched presence bit, applied duty, endpoint up."""
+        arr = self.array
+        out = []
+        for i, rt in enumerate(arr.runtimes):
+            fw = rt.firmware
+            loc = getattr(fw, "loc", None)
+            localised = bool(loc is not None and getattr(loc, "localised", False))
+            ep = arr.network.endpoint(i)
+            out.append(
+                {
+                    "cell": i,
+                    "index": tuple(int(v) for v in arr.layout.indices[i]),
+                    "rotation": int(arr.rotations[i]),
+                    "crashed": bool(rt.crashed),
+                    "localised": localised,
+                    "coord": tuple(loc.coord) if localised else None,
+                    "heading": int(loc.heading) if localised else None,
+                    "correct": localised
+                    and tuple(loc.coord) == tuple(int(v) for v in arr.layout.indices[i])
+                    and int(loc.heading) % 4 == int(arr.rotations[i]) % 4,
+                    "present": bool(arr.hal.presence[i]),
+                    "duty": tuple(int(v) for v in arr.hal.duty[i]),
+                    "up": bool(ep.up),
+                }
+            )
+        return out
+
+    @property
+    def plant(self):
+        return self.array.plant
+
+    def stop(self) -> None:
+        """Stop the world task at its next step (the fixture also does it at teardown)."""
+        self._stop.set("stopped")
+
+
+def _spec_from(
+    scenario=None,
+    *,
+    layout=None,
+    rows=None,
+    cols=None,
+    spacing=0.12,
+    holes=(),
+    rotations=None,
+    seed=0,
+    gateway=(0, 0),
+    baud=9600,
+    gateway_baud=None,
+    rti_period=0.01,
+    dt=0.001,
+    firmware=None,
+) -> RunSpec:
+    if scenario is not None:
+        if isinstance(scenario, str | Path):
+            from supervisor.scenario import load_scenario
+
+            scenario = load_scenario(scenario)
+        spec = RunSpec.from_scenario(scenario)
+        spec.duration = 1e9
+        if firmware is not None:
+            spec.firmware = firmware
+        return spec
+    import plant
+
+    if layout is None:
+        if rows is None or cols is None:
+            raise ValueError("give a scenario, a layout, or rows and cols")
+        layout = plant.ArrayLayout.grid(int(rows), int(cols), float(spacing), holes=list(holes))
+    if not isinstance(layout, plant.ArrayLayout):
+        raise ValueError(f"layout must be a plant.ArrayLayout, got {type(layout).__name__}")
+    return RunSpec(
+        name="pytest",
+        seed=int(seed),
+        duration=1e9,
+        layout=layout,
+        rotations=None if rotations is None else np.asarray(rotations, dtype=np.int64),
+        objects=[],
+        poses=np.zeros((0, 3)),
+        dt=float(dt),
+        actuators="emulated",
+        mode="none",
+        waypoints=[],
+        baud=float(baud),
+        gateway=(int(gateway[0]), int(gateway[1])),
+        gateway_baud=None if gateway_baud is None else float(gateway_baud),
+        firmware=firmware,
+        rti_period=float(rti_period),
+        control_rate=min(100.0, 1.0 / float(dt)),
+    )
+
+
+async def start_array(
+    nursery: trio.Nursery, scenario=None, *, faults=None, supervise: bool = True, **kw
+) -> ArrayHandle:
+    """Build an emulated array and start its world task in ``nursery`` (see the module doc).
+
+    ``faults``: cellnet Fault records or dicts (default: the scenario's, else none).
+    ``supervise=False``: no built-in supervisor (no localisation seed, no commands): the
+    test owns the supervisor endpoint, e.g. to drive its own protocol.
+    Keyword arguments: layout, rows, cols, spacing, holes, rotations, seed, gateway, baud,
+    gateway_baud, rti_period, dt, firmware ("module:Class", a class, or None = built-in).
+    """
+    from supervisor.emulated import EmulatedArray, emulated_world
+    from supervisor.orchestrator import StopFlag, _RunState
+    from supervisor.progress import Progress
+
+    spec = _spec_from(scenario, **kw)
+    if faults is not None:
+        from cellnet import Fault
+
+        faults = [
+            f
+            if isinstance(f, Fault)
+            else Fault.from_dict(f.record_dict() if hasattr(f, "record_dict") else dict(f))
+            for f in faults
+        ]
+    if not isinstance(trio.lowlevel.current_clock(), trio.testing.MockClock):
+        warnings.warn(
+            "mdms_array runs on the wall clock; request pytest-trio's autojump_clock fixture "
+            "to run the emulation in virtual time",
+            stacklevel=2,
+        )
+    state = _RunState(spec)
+    stop = StopFlag()
+    array = EmulatedArray(spec, faults=faults, control=spec.closed_loop, supervise=supervise)
+    progress = Progress(math.inf, enabled=False)
+
+    async def world():
+        await emulated_world(state, stop, progress, False, None, nursery, array=array)
+
+    nursery.start_soon(world)
+    await array.next_tick()  # the first tick (t = 0) has run: the array is live
+    return ArrayHandle(array, state, stop)
+
+
+@pytest.fixture
+async def mdms_array(nursery):
+    """Factory fixture: ``arr = await mdms_array(rows=3, cols=6, ...)`` (see the module doc)."""
+    handles: list[ArrayHandle] = []
+
+    async def factory(scenario=None, **kw) -> ArrayHandle:
+        h = await start_array(nursery, scenario, **kw)
+        handles.append(h)
+        return h
+
+    yield factory
+    for h in handles:
+        h.stop()
+    nursery.cancel_scope.cancel()

@@ -1,0 +1,78 @@
+"""``mdms run [SCENARIO] [--out DIR] [--seed N] [--duration S] [--realtime] [--plot]
+[--animate] [--quiet]`` — run one scenario and write its outputs.
+
+Theory of operation: load and validate the scenario (no scenario: the shipped demo
+``scenarios/mdms18_closed_loop.toml``); a bad one raises its
+:class:`~supervisor.scenario.ScenarioError` (a ``UserError``), which ``supervisor.cli`` prints
+as one line per problem with exit code 2 and no traceback. Then
+:func:`supervisor.orchestrator.run` does the emulation (virtual time unless ``--realtime``;
+a progress bar on a terminal unless ``--quiet``), :func:`supervisor.outputs.write_outputs`
+writes ``trace.csv``, ``summary.json`` and, on request, the plots and the animation, all
+atomically, and a one-line summary is printed (unless ``--quiet``). A run stopped by Ctrl-C
+still writes its outputs (the summary marked interrupted) and exits 130.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from supervisor.errors import UserError
+
+__all__ = ["main", "summary_line"]
+
+
+def summary_line(result) -> str:
+    """One line: scenario, stop reason, simulated/wall time and each object's final pose."""
+    parts = [
+        f"{result.scenario}: {result.stop_reason} at t={result.sim_time_s:.3f} s",
+        f"(wall {result.wall_time_s:.2f} s",
+    ]
+    if result.wall_time_s > 0:
+        parts[-1] += f", {result.sim_time_s / result.wall_time_s:.1f}x real time)"
+    else:
+        parts[-1] += ")"
+    finals = []
+    for j, obj in enumerate(result.objects):
+        if len(result.states):
+            x, y, th = result.states[-1, j, :3]
+            finals.append(f"{obj.name} x={x:+.4f} y={y:+.4f} theta={th:+.4f}")
+    if finals:
+        parts.append("; ".join(finals))
+    loc = result.localisation or {}
+    if result.extra.get("actuators") == "emulated" and loc:
+        parts.append(f"localised {loc.get('cells_correct', '?')}/{loc.get('cells_total', '?')}")
+    return " ".join(parts)
+
+
+def main(args) -> int:
+    from supervisor import orchestrator
+    from supervisor.scenario import load_scenario
+
+    duration = getattr(args, "duration", None)
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise UserError(f"--duration must be a positive number of seconds, got {duration}")
+    seed = getattr(args, "seed", None)
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {seed}")
+    scenario = load_scenario(getattr(args, "scenario", None))
+    if seed is not None or duration is not None:
+        scenario = scenario.with_overrides(seed=seed, duration=duration)
+    quiet = bool(getattr(args, "quiet", False))
+    result = orchestrator.run(
+        scenario, realtime=bool(getattr(args, "realtime", False)), progress=not quiet
+    )
+    out = Path(getattr(args, "out", None) or "mdms-out")
+    from supervisor.outputs import write_outputs
+
+    write_outputs(
+        result,
+        out,
+        plot=bool(getattr(args, "plot", False)),
+        animate=bool(getattr(args, "animate", False)),
+        scenario=scenario,
+    )
+    if not quiet:
+        print(summary_line(result) + f" -> {out}/", file=sys.stdout)
+    return 130 if result.interrupted else 0

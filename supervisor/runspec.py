@@ -1,0 +1,149 @@
+"""What one run needs, flattened out of a scenario: the orchestrator's input.
+
+Theory of operation: :class:`RunSpec` is a plain dataclass the orchestrator (and the pytest
+plugin) consume, so neither depends on the details of the pydantic scenario models in
+``supervisor.scenario``. :func:`RunSpec.from_scenario` is the only place that reads a
+``Scenario``; it reads attributes defensively (``getattr`` with the DESIGN.md defaults), so a
+schema that grows new keys keeps working. Per-object targets: an object's own ``waypoints``,
+else its own ``target``, else ``[control] target`` (the paper's single target, eq. 67).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from dataclasses import field as _field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["RunSpec"]
+
+
+def _get(obj: Any, name: str, default: Any = None) -> Any:
+    if obj is None:
+        return default
+    value = obj.get(name, default) if isinstance(obj, dict) else getattr(obj, name, default)
+    return default if value is None else value
+
+
+@dataclass
+class RunSpec:
+    name: str = "run"
+    seed: int = 0
+    duration: float = 10.0
+    trace_rate: float = 100.0
+    # array / plant
+    layout: Any = None  # plant.ArrayLayout
+    rotations: np.ndarray | None = None
+    objects: list[Any] = _field(default_factory=list)  # plant.RigidObject
+    poses: np.ndarray = _field(default_factory=lambda: np.zeros((0, 3)))
+    mu: float = 5.0
+    friction: str = "viscous"
+    dt: float = 1e-3
+    actuators: str = "emulated"  # | "ideal"
+    # control
+    mode: str = "closed-loop"  # | "open-loop" | "none"
+    field: str = "kinematic"  # closed: computed | kinematic; open: elliptic | squeeze ...
+    kf: float = 40.0
+    ktheta: float = 2.0
+    alpha: float = 1.0
+    v_max: float | None = None
+    control_rate: float = 30.0
+    tolerance: tuple[float, float] = (0.005, 0.02)  # position m, angle rad
+    rest_speed: float = 0.005  # CM speed (m/s) below which an object counts as at rest
+    hold: float = 0.5  # s an object must stay at its target before the run stops
+    waypoints: list[list[tuple[float, float, float]]] = _field(default_factory=list)
+    open_params: dict[str, Any] = _field(default_factory=dict)  # k, speed, velocity, centre...
+    # sensing
+    sensing: str = "camera"  # | "ideal"
+    camera_rate: float = 30.0
+    camera_latency: float = 0.02
+    camera_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # network / cells
+    baud: float = 9600.0
+    gateway: tuple[int, int] = (0, 0)
+    gateway_baud: float | None = None
+    faults: list[Any] = _field(default_factory=list)
+    firmware: str | None = None  # "module:Class"
+    rti_period: float | None = None
+    scenario: Any = None  # the source Scenario, if any
+
+    def replace(self, **changes) -> RunSpec:
+        return replace(self, **changes)
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.mode == "closed-loop"
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: Any, *, seed: int | None = None, duration: float | None = None
+    ) -> RunSpec:
+        """Flatten a ``supervisor.scenario.Scenario`` (CLI overrides ``seed``/``duration``)."""
+        if (seed is not None or duration is not None) and hasattr(scenario, "with_overrides"):
+            scenario = scenario.with_overrides(seed=seed, duration=duration)
+        run, plant, control = scenario.run, scenario.plant, scenario.control
+        sensing, network, cell, arr = (
+            scenario.sensing,
+            scenario.network,
+            scenario.cell,
+            scenario.array,
+        )
+        tol = control.tolerance
+        open_params: dict[str, Any] = {
+            "k": tuple(control.k),
+            "speed": control.speed,
+            "velocity": None if control.velocity is None else tuple(control.velocity),
+            "centre": tuple(scenario.field_centre()),
+        }
+        spec = cls(
+            name=str(scenario.name),
+            seed=int(run.seed),
+            duration=float(run.duration),
+            trace_rate=float(run.trace_rate),
+            layout=scenario.layout(),
+            rotations=None if arr.rotations is None else np.asarray(arr.rotations, np.int64),
+            objects=list(scenario.rigid_objects()),
+            poses=np.asarray(scenario.initial_poses(), dtype=float).reshape(-1, 3),
+            mu=float(plant.mu),
+            friction=str(plant.friction),
+            dt=float(plant.dt),
+            actuators=str(plant.actuators),
+            mode=str(control.mode),
+            field=str(control.field),
+            kf=float(control.gains.kf),
+            ktheta=float(control.gains.ktheta),
+            alpha=float(control.alpha),
+            v_max=None if control.v_max is None else float(control.v_max),
+            control_rate=float(control.rate),
+            tolerance=(float(tol.position), float(tol.theta)),
+            rest_speed=float(_get(tol, "speed", 0.005)),
+            waypoints=[[_pose3(p) for p in g] for g in scenario.goals()],
+            open_params=open_params,
+            sensing=str(sensing.source),
+            camera_rate=float(sensing.rate),
+            camera_latency=float(sensing.latency),
+            camera_noise=tuple(float(v) for v in sensing.noise),
+            baud=float(network.baud),
+            gateway=(int(network.gateway[0]), int(network.gateway[1])),
+            gateway_baud=float(_get(network, "gateway_baud", network.baud)),
+            faults=list(scenario.faults),
+            firmware=str(cell.firmware),
+            rti_period=float(cell.rti_period),
+            scenario=scenario,
+        )
+        if seed is not None:
+            spec.seed = int(seed)
+        if duration is not None:
+            if not (math.isfinite(duration) and duration > 0):
+                raise ValueError(f"duration must be a positive number of seconds, got {duration}")
+            spec.duration = float(duration)
+        return spec
+
+
+def _pose3(p) -> tuple[float, float, float]:
+    vals = [float(v) for v in p]
+    if len(vals) == 2:
+        vals.append(0.0)
+    return (vals[0], vals[1], vals[2])

@@ -1,0 +1,92 @@
+"""The ``mdms_array`` pytest fixture: an emulated array inside the test's trio run."""
+
+from __future__ import annotations
+
+import pytest
+import trio
+
+from cellnet import UserMessage
+from firmware.api import CellFirmware
+from supervisor.scenario import SCENARIO_DIR
+
+
+async def test_every_cell_localises_on_a_clean_array(mdms_array, autojump_clock):
+    arr = await mdms_array(rows=3, cols=4)
+    t = await arr.wait_localised(timeout=5.0)
+    assert 0.0 < t < 5.0
+    states = arr.cell_states()
+    assert len(states) == 12 and all(s["localised"] and s["correct"] for s in states)
+    assert arr.localisation["cells_correct"] == 12
+    assert arr.localisation["converged_at_s"] == pytest.approx(t, abs=0.05)
+    c = arr.counters
+    assert c["sent"] > 0 and c["dropped"] == 0 and c["crc_rejected"] == 0
+
+
+async def test_faults_are_injected_and_counted(mdms_array, autojump_clock):
+    arr = await mdms_array(
+        rows=3,
+        cols=4,
+        seed=3,
+        rotations=[0, 1, 2, 3] * 3,  # cells mounted every which way
+        faults=[
+            {"kind": "drop", "p": 0.3, "links": "all"},
+            {"kind": "corrupt", "p": 0.1, "links": "all"},
+            {"kind": "crash", "cells": [[2, 3]], "start": 0.0, "end": 1.5},
+        ],
+    )
+    await arr.run_for(0.5)
+    crashed = arr.cell_states()[arr.cell_index(2, 3)]
+    assert crashed["crashed"] and not crashed["up"] and arr.firmware(11) is None
+    await arr.wait_localised(timeout=20.0)
+    assert arr.now > 1.5  # the crashed cell could only localise after its reboot
+    assert all(s["correct"] for s in arr.cell_states())  # headings too, despite rotations
+    c = arr.counters
+    assert c["dropped"] > 0 and c["corrupted"] > 0 and c["crc_rejected"] > 0
+
+
+async def test_wait_until_times_out_in_simulated_time(mdms_array, autojump_clock):
+    arr = await mdms_array(rows=2, cols=3)
+    start = trio.current_time()
+    with pytest.raises(TimeoutError, match="simulated seconds"):
+        await arr.wait_until(lambda: False, timeout=0.5)
+    assert arr.now == pytest.approx(0.5, abs=0.02)
+    assert trio.current_time() - start == pytest.approx(0.5, abs=0.02)
+
+
+class Echo(CellFirmware):
+    """A user protocol: answer a UserMessage from the supervisor with the cell's id."""
+
+    def on_message(self, ctx, port, msg):
+        if isinstance(msg, UserMessage) and msg.kind == 7:
+            ctx.send_up(UserMessage(kind=8, payload=bytes([ctx.cell])))
+
+
+@pytest.mark.parametrize("supervise", [True, False])
+async def test_user_firmware_and_the_supervisor_endpoint(mdms_array, autojump_clock, supervise):
+    arr = await mdms_array(rows=2, cols=3, firmware=Echo, supervise=supervise)
+    assert arr.supervisor.broadcast(UserMessage(kind=7, payload=b"hi"))
+    got = set()
+
+    def collect():
+        if supervise:  # the built-in supervisor takes the inbox; it keeps what is not its own
+            msgs = arr.messages()
+        else:  # the test owns the endpoint
+            msgs = [d.msg for d in arr.supervisor.poll_deliveries(before=arr.now)]
+        for m in msgs:
+            if isinstance(m, UserMessage) and m.kind == 8:
+                got.add(m.payload[0])
+        return len(got) == 6
+
+    await arr.wait_until(collect, timeout=3.0)
+    assert got == set(range(6))
+    if not supervise:  # nobody seeded localisation
+        assert not any(s["localised"] for s in arr.cell_states())
+
+
+async def test_a_scenario_runs_with_its_objects(mdms_array, autojump_clock):
+    arr = await mdms_array(SCENARIO_DIR / "mdms18_closed_loop.toml")
+    await arr.wait_localised(timeout=3.0)
+    x0 = arr.plant.state[0, 0]
+    await arr.run_for(1.0)
+    assert arr.plant.state[0, 0] > x0 + 0.01  # the supervisor's commands move the box
+    assert any(s["present"] for s in arr.cell_states())

@@ -1,0 +1,109 @@
+"""DESIGN.md, Determinism: same scenario + seed => byte-identical trace, whatever trio's
+scheduler does, whatever PYTHONHASHSEED is, run after run; another seed changes it.
+
+trio shuffles every batch of ready tasks with the module-level ``random.Random`` instance
+``trio._core._run._r``; seeding it before ``trio.run`` picks a scheduling order. The test
+firmware below logs the order in which the cells run their ticks, to show that the seeds
+really do reorder the 18 cell tasks while the trace stays the same.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import trio
+
+from firmware.builtin import BuiltinFirmware
+from supervisor import orchestrator
+from supervisor.outputs import trace_bytes
+from supervisor.runspec import RunSpec
+from supervisor.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+DURATION = 2.5  # localisation (~1.3 s) and the first second of closed-loop motion
+ORDER: list[tuple[int, int]] = []
+
+
+class OrderLoggingFirmware(BuiltinFirmware):
+    def on_tick(self, ctx) -> None:
+        if ctx.tick in (5, 150):
+            ORDER.append((ctx.tick, ctx.cell))
+        super().on_tick(ctx)
+
+
+def demo_spec(seed: int | None = None) -> RunSpec:
+    spec = RunSpec.from_scenario(load_scenario(None), seed=seed, duration=DURATION)
+    return spec.replace(firmware=OrderLoggingFirmware)
+
+
+def digest(spec: RunSpec, sched_seed: int) -> tuple[str, list]:
+    ORDER.clear()
+    trio._core._run._r.seed(sched_seed)
+    res = orchestrator.run(spec, progress=False)
+    assert res.stop_reason == "duration"
+    assert res.localisation["cells_correct"] == 18
+    moved = abs(res.states[-1, 0, 0] - res.states[0, 0, 0])
+    assert moved > 0.01  # the run covers closed-loop motion, not just standing still
+    return hashlib.sha256(trace_bytes(res)).hexdigest(), list(ORDER)
+
+
+def test_same_seed_same_trace_whatever_the_scheduler_order():
+    spec = demo_spec()
+    h1, order1 = digest(spec, 1)
+    h2, order2 = digest(spec, 2)
+    h3, order3 = digest(spec, 3)
+    h1b, order1b = digest(spec, 1)
+    assert h1 == h2 == h3 == h1b
+    # the scheduler shuffle really changed the order the cells ran in ...
+    assert len({tuple(order1), tuple(order2), tuple(order3)}) > 1
+    # ... and is itself reproducible, so the comparison above is meaningful
+    assert order1 == order1b
+
+
+def test_another_seed_changes_the_trace_when_noise_is_on():
+    spec = demo_spec()
+    assert spec.camera_noise != (0.0, 0.0, 0.0)
+    h1, _ = digest(spec, 1)
+    h2, _ = digest(demo_spec(seed=spec.seed + 1), 1)
+    assert h1 != h2
+
+
+def test_ideal_path_camera_noise_is_seeded():
+    sc = load_scenario(ROOT / "scenarios" / "closed_loop_kinematic.toml")
+    base = RunSpec.from_scenario(sc, duration=1.0).replace(
+        sensing="camera", camera_noise=(0.002, 0.002, 0.01), camera_latency=0.02
+    )
+    hashes = []
+    for seed in (1, 1, 2):
+        res = orchestrator.run(base.replace(seed=seed), progress=False)
+        hashes.append(hashlib.sha256(trace_bytes(res)).hexdigest())
+    assert hashes[0] == hashes[1] != hashes[2]
+
+
+SUBPROCESS = """
+import hashlib, sys, trio
+sys.path.insert(0, {root!r})
+from supervisor import orchestrator
+from supervisor.outputs import trace_bytes
+from supervisor.scenario import load_scenario
+trio._core._run._r.seed(7)
+res = orchestrator.run(load_scenario(None), duration={duration}, progress=False)
+print(hashlib.sha256(trace_bytes(res)).hexdigest())
+"""
+
+
+def test_same_trace_whatever_pythonhashseed():
+    spec = RunSpec.from_scenario(load_scenario(None), duration=DURATION)
+    here = hashlib.sha256(trace_bytes(orchestrator.run(spec, progress=False))).hexdigest()
+    code = SUBPROCESS.format(root=str(ROOT), duration=DURATION)
+    for hashseed in ("0", "4242"):
+        env = dict(os.environ, PYTHONHASHSEED=hashseed)
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+        )
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == here

@@ -1,0 +1,157 @@
+"""Every shipped scenario runs to the outcome its description promises.
+
+Each check below restates the "Expected outcome" paragraph at the top of the scenario file.
+Durations are the files' own unless a shorter run already decides the outcome; a scenario
+added to scenarios/ without an entry here fails :func:`test_every_scenario_has_a_check`.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from supervisor import orchestrator
+from supervisor.scenario import SCENARIO_DIR, load_scenario
+
+
+def run(name: str, duration: float | None = None):
+    sc = load_scenario(SCENARIO_DIR / f"{name}.toml")
+    return sc, orchestrator.run(sc, duration=duration, progress=False)
+
+
+def pose_error(res, j, target):
+    x, y, th = res.states[-1, j, :3]
+    return math.hypot(x - target[0], y - target[1]), abs(
+        math.remainder(th - target[2], 2 * math.pi)
+    )
+
+
+def angle_mod(th, period):
+    return abs(math.remainder(th, period))
+
+
+def check_mdms18_closed_loop(sc, res):
+    # localisation converges (18/18) well within 2 s; the box reaches the target within
+    # tolerance (1 cm, 0.03 rad) in under 20 s; stop_reason "at_target"
+    loc = res.localisation
+    assert loc["cells_total"] == loc["cells_correct"] == 18
+    assert loc["converged_at_s"] is not None and loc["converged_at_s"] < 2.0
+    assert res.stop_reason == "at_target" and res.sim_time_s < 20.0
+    dpos, dth = pose_error(res, 0, sc.targets()[0])
+    assert dpos <= 0.01 and dth <= 0.03
+    assert res.network["sent"] > 0 and res.network["dropped"] == 0
+
+
+def _closed_loop_paper(sc, res):
+    assert res.stop_reason == "at_target" and res.sim_time_s < 15.0
+    dpos, dth = pose_error(res, 0, sc.targets()[0])
+    assert dpos <= 0.005 and dth <= 0.02
+    th = res.states[:, 0, 2]
+    # the orientation settles first (as in the paper), then the position
+    pos_err = np.hypot(res.states[:, 0, 0] - 0.54, res.states[:, 0, 1] - 0.54)
+    t_theta = res.t[np.argmax(np.abs(th) < 0.05)]
+    t_pos = res.t[np.argmax(pos_err < 0.02)]
+    assert t_theta < t_pos
+
+
+def path_deviation(res) -> float:
+    """Largest distance of the CM path from the straight line start -> end."""
+    p = res.states[:, 0, :2]
+    a, b = p[0], p[-1]
+    d = (b - a) / np.linalg.norm(b - a)
+    rel = p - a
+    return float(np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])))
+
+
+def check_closed_loop_computed(sc, res):
+    _closed_loop_paper(sc, res)
+
+
+def check_closed_loop_kinematic(sc, res):
+    # as the computed field, but the CM moves on a straight line (no disturbance force)
+    _closed_loop_paper(sc, res)
+    assert path_deviation(res) < 2e-3
+
+
+def check_open_loop_elliptic_orientable(sc, res):
+    assert res.stop_reason == "duration"
+    x, y, th = res.states[-1, 0, :3]
+    assert math.hypot(x - 0.48, y - 0.48) < 0.005
+    i15 = np.searchsorted(res.t, 15.0)
+    assert np.all(np.hypot(*(res.states[i15:, 0, :2] - 0.48).T) < 0.005)
+    assert angle_mod(th, math.pi) < 0.1  # close to aligned, "but not quite"
+
+
+def check_open_loop_elliptic_unorientable(sc, res):
+    assert res.stop_reason == "duration"
+    x, y, th = res.states[-1, 0, :3]
+    assert math.hypot(x - 0.48, y - 0.48) < 0.005
+    assert abs(res.states[-1, 0, 5]) < 1e-3  # at rest
+    assert angle_mod(th, math.pi / 2) > 0.3  # well away from alignment
+
+
+def check_open_loop_squeeze(sc, res):
+    assert res.stop_reason == "duration"
+    x, y, th = res.states[-1, 0, :3]
+    axis_y = sc.field_centre()[1]  # control.target[1]
+    assert abs(y - axis_y) < 0.005
+    assert abs(x - sc.objects[0].pose[0]) < 1e-9  # the field has no x component
+    assert np.max(np.abs(res.states[-100:, 0, 5])) < 1e-4  # at rest ...
+    assert angle_mod(th, math.pi / 2) > 0.1  # ... at a nonzero orientation (~14 deg)
+
+
+def check_localisation_faults(sc, res):
+    net, loc = res.network, res.localisation
+    for key in ("dropped", "duplicated", "corrupted", "crc_rejected"):
+        assert net[key] > 0, key
+    assert loc["cells_correct"] == loc["cells_total"] == 24
+    assert loc["converged_at_s"] is not None and 1.0 < loc["converged_at_s"] < 25.0
+    assert res.stop_reason == "at_target"
+    dpos, dth = pose_error(res, 0, sc.targets()[0])
+    assert dpos <= 0.01 and dth <= 0.03
+
+
+def check_two_boxes_paths(sc, res):
+    assert res.stop_reason == "at_target" and res.sim_time_s < 60.0
+    reached = res.extra["waypoints_reached_s"]
+    for j, goals in enumerate(sc.goals()):
+        assert len(reached[j]) == len(goals) - 1  # every intermediate waypoint, in order
+        assert reached[j] == sorted(reached[j])
+        dpos, dth = pose_error(res, j, goals[-1])
+        assert dpos <= 0.02 and dth <= 0.05
+
+
+CHECKS = {  # name: (check, duration override or None for the file's own)
+    "mdms18_closed_loop": (check_mdms18_closed_loop, None),
+    "closed_loop_computed": (check_closed_loop_computed, None),
+    "closed_loop_kinematic": (check_closed_loop_kinematic, None),
+    "open_loop_elliptic_orientable": (check_open_loop_elliptic_orientable, None),
+    "open_loop_elliptic_unorientable": (check_open_loop_elliptic_unorientable, None),
+    "open_loop_squeeze": (check_open_loop_squeeze, None),
+    "localisation_faults": (check_localisation_faults, None),
+    "two_boxes_paths": (check_two_boxes_paths, None),
+}
+
+
+def test_every_scenario_has_a_check():
+    shipped = sorted(p.stem for p in Path(SCENARIO_DIR).glob("*.toml"))
+    assert shipped, "no scenarios shipped"
+    assert sorted(CHECKS) == shipped
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CHECKS))
+def test_shipped_scenario_reaches_its_expected_outcome(name):
+    check, duration = CHECKS[name]
+    sc, res = run(name, duration)
+    check(sc, res)
+
+
+def test_computed_field_path_is_curved_kinematic_straight():
+    """Fig. 32 vs 33: the computed field's disturbance force (eq. 61) bends the CM path."""
+    _, comp = run("closed_loop_computed")
+    _, kin = run("closed_loop_kinematic")
+    assert path_deviation(comp) > 3 * max(path_deviation(kin), 1e-3)
