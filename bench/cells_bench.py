@@ -2,20 +2,35 @@
 
 For 18, 1,000 and 10,000 cells, in one run, in virtual time (MockClock, autojump):
 
-* **floor** — a bare trio loop: N tasks wait on one :class:`firmware.task.SharedTick`, the
-  ticker fires it, the tasks do nothing. That is the cost of the design itself.
-* **cells** — N :class:`firmware.task.CellRuntime` tasks running the built-in firmware on the
+* **floor** — the bare design: N trio tasks wait on one :class:`firmware.task.SharedTick`
+  exactly as :func:`firmware.task.run_cell` does (``seen = await tick.wait(seen)``), the
+  same ticker loop as the cells run fires it, and the tasks do nothing else.
+* **cells** — N :func:`firmware.task.run_cell` tasks running the built-in firmware on the
   real ``cellnet`` endpoints (idle network: localised cells, one kinematic-field command
-  already received), with the orchestrator's per-tick work: encoder sampling, HAL latch,
-  tick, and the vectorised motor step (10 plant steps of 1 ms per 10 ms RTI tick).
+  already received, so every tick does the built-in firmware's real work: poll the inbox,
+  presence edge check, timers, two 16-bit PI updates on the encoder differences, the duty
+  register writes), with the orchestrator's per-tick HAL work (encoder sampling into the
+  pending registers, latch) and the vectorised motor step (10 plant steps of 1 ms per 10 ms
+  RTI tick).
 
-Prints cell ticks per second for both, their ratio, and emulated seconds per wall second.
+Both sides run the identical ticker (sleep until the boundary, fire, sleep half a period),
+each size twice, interleaved, best run kept (the machine is shared). Columns:
+
+* ``floor`` / ``cells`` — cell-ticks per second; ``cells`` counts the wall time of the cell
+  tasks and the HAL latch but not the motor model (plant work, reported separately in
+  ``motor ms/tick``); ``ratio`` = floor ÷ cells (target ≤ 2), ``ratio+motor`` the same with
+  the motor step included;
+* ``emulated s / wall s`` — the whole loop, motor included;
+* ``peak MiB`` — peak resident set of the process so far (ru_maxrss).
+
 Run: ``.venv/bin/python bench/cells_bench.py``.
 """
 
 from __future__ import annotations
 
+import gc
 import math
+import resource
 import sys
 import time
 from pathlib import Path
@@ -35,28 +50,52 @@ from plant.motor import MotorParams, WheelBank
 
 T = 0.01
 SIZES = ((18, (3, 6), 3000), (1000, (25, 40), 300), (10000, (100, 100), 40))
+REPEATS = 2
 
 
-async def floor(n: int, ticks: int) -> float:
-    tick = SharedTick(T)
+async def ticker(tick: SharedTick, ticks: int, before=None, after=None) -> float:
+    """Fire ``ticks`` ticks at k·T; wall time of the loop (``before``/``after`` hooks).
 
-    async def idle(seen):
+    Before timing, every task has started and the heap built so far is moved out of the
+    cyclic GC's reach (``gc.freeze``, undone after): trio's per-wake-up allocations trigger
+    collections, and a full one traverses every cell object (~44 GC-tracked objects per
+    cell; at 10,000 cells that alone cost ~20 % of the tick loop). Both sides get the same
+    treatment; an orchestrator should do the same once its array is built.
+    """
+    await trio.sleep(0)
+    gc.collect()
+    gc.freeze()
+    t0 = time.perf_counter()
+    for k in range(1, ticks + 1):
+        await trio.sleep_until(k * T)
+        if before is not None:
+            before()
+        tick.fire(k * T)
+        await trio.sleep(T / 2)  # every woken task has run
+        if after is not None:
+            after()
+    wall = time.perf_counter() - t0
+    gc.unfreeze()
+    return wall
+
+
+async def floor(n: int, ticks: int) -> tuple[float, float]:
+    tick = SharedTick(T, t0=T)
+
+    async def idle(seen):  # run_cell without the runtime.step call
         while True:
             seen = await tick.wait(seen)
 
     async with trio.open_nursery() as nursery:
         for _ in range(n):
             nursery.start_soon(idle, 0)
-        await trio.sleep(0)
-        t0 = time.perf_counter()
-        await tick.run(ticks=ticks)
-        await trio.sleep(T / 2)
-        wall = time.perf_counter() - t0
+        wall = await ticker(tick, ticks)
         nursery.cancel_scope.cancel()
-    return wall
+    assert tick.count == ticks
+    return wall, 0.0
 
 
-async def cells(rows: int, cols: int, ticks: int) -> float:
+def build_cells(rows: int, cols: int):
     indices = [(r, c) for r in range(rows) for c in range(cols)]
     rng = np.random.default_rng(0)
     rotations = [int(k) for k in rng.integers(0, 4, len(indices))]
@@ -86,46 +125,68 @@ async def cells(rows: int, cols: int, ticks: int) -> float:
         fw.relay.pending.clear()
         fw._loc_next = loc.next_deadline()
         fw._relay_next = math.inf
-        fw.on_message(rt.ctx, 0, cmd)
+        fw.on_message(rt.ctx, 0, cmd)  # field evaluated; the next tick re-derives timers
     net.advance(math.inf)
     for ep in net.endpoints:
         ep.poll(math.inf)
+    return net, hal, runtimes, wheels
+
+
+async def cells(rows: int, cols: int, ticks: int) -> tuple[float, float]:
+    net, hal, runtimes, wheels = build_cells(rows, cols)
     tick = SharedTick(T, t0=T)
+    motor = [0.0]
+
+    def before():
+        hal.write_inputs(wheels.encoder_counts, None)
+        hal.latch()
+
+    def after():
+        t = time.perf_counter()
+        duty = hal.duty_fraction()
+        for _ in range(10):
+            wheels.step(duty, None, T / 10)
+        motor[0] += time.perf_counter() - t
+
     async with trio.open_nursery() as nursery:
         nursery.start_soon(net.run)
         start_cells(nursery, runtimes, tick)
-        await trio.sleep(0)
-        t0 = time.perf_counter()
-        for k in range(1, ticks + 1):
-            await trio.sleep_until(k * T)
-            hal.write_inputs(wheels.encoder_counts, None)
-            hal.latch()
-            tick.fire(k * T)
-            await trio.sleep(T / 2)
-            duty = hal.duty_fraction()
-            for _ in range(10):
-                wheels.step(duty, None, T / 10)
-        wall = time.perf_counter() - t0
+        wall = await ticker(tick, ticks, before, after)
         nursery.cancel_scope.cancel()
-    assert all(rt.firmware.reference_world != (0.0, 0.0) for rt in runtimes[:5])
-    return wall
+    # every cell ran every tick and did real work
+    assert all(rt.ctx.tick == ticks for rt in runtimes)
+    assert all(rt.firmware.reference_world != (0.0, 0.0) for rt in runtimes)
+    assert np.count_nonzero(hal.duty) > len(runtimes)
+    return wall, motor[0]
+
+
+def peak_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def main() -> None:
     print(f"RTI period {T * 1e3:.0f} ms; virtual time (MockClock autojump_threshold=0)")
     print(
-        f"{'cells':>7} {'ticks':>6} {'floor cell-ticks/s':>19} {'cells cell-ticks/s':>19} "
-        f"{'ratio':>6} {'emulated s / wall s':>20}"
+        f"{'cells':>7} {'ticks':>6} {'floor':>10} {'cells':>10} {'ratio':>6} "
+        f"{'motor ms/tick':>14} {'ratio+motor':>12} {'emulated s / wall s':>20} {'peak MiB':>9}"
     )
     for n, (rows, cols), ticks in SIZES:
-        clock = trio.testing.MockClock(autojump_threshold=0)
-        w_floor = trio.run(floor, n, ticks, clock=clock)
-        clock = trio.testing.MockClock(autojump_threshold=0)
-        w_cells = trio.run(cells, rows, cols, ticks, clock=clock)
-        f = n * ticks / w_floor
-        c = n * ticks / w_cells
+        best_f = best_c = None
+        for _ in range(REPEATS):
+            clock = trio.testing.MockClock(autojump_threshold=0)
+            wf, _ = trio.run(floor, n, ticks, clock=clock)
+            clock = trio.testing.MockClock(autojump_threshold=0)
+            wc, wm = trio.run(cells, rows, cols, ticks, clock=clock)
+            best_f = wf if best_f is None else min(best_f, wf)
+            if best_c is None or wc < best_c[0]:
+                best_c = (wc, wm)
+        wc, wm = best_c
+        f = n * ticks / best_f
+        c = n * ticks / (wc - wm)
+        full = n * ticks / wc
         print(
-            f"{n:>7} {ticks:>6} {f:>19,.0f} {c:>19,.0f} {f / c:>6.1f} {ticks * T / w_cells:>20.3f}"
+            f"{n:>7} {ticks:>6} {f:>10,.0f} {c:>10,.0f} {f / c:>6.2f} {wm / ticks * 1e3:>14.3f} "
+            f"{f / full:>12.2f} {ticks * T / wc:>20.3f} {peak_mib():>9.0f}"
         )
 
 

@@ -63,7 +63,6 @@ crc_rejected + overruns + decode_errors + receiver_down + in_flight`` (see
 
 from __future__ import annotations
 
-import contextlib
 import heapq
 import math
 import numbers
@@ -168,6 +167,10 @@ class _Frame:
 
 
 class _Endpoint:
+    # __slots__ throughout: one allocation per endpoint, so the idle poll of 10,000 cells
+    # per tick touches one small object per cell (cache footprint), not object + dict.
+    __slots__ = ("_inbox", "_net", "_out", "_ready", "_waiter")
+
     def __init__(self, net: Network) -> None:
         self._net = net
         self._inbox: deque[tuple[Delivery, int]] = deque()
@@ -228,6 +231,18 @@ class CellEndpoint(_Endpoint):
     (plus nothing for the gateway link: see ``is_gateway``). ``parent_port`` / ``hops`` are
     learned from the last new flood (``GATEWAY`` / 1 for the gateway cell; ``None`` before the
     first flood or after a reboot). ``up`` is the crash hook."""
+
+    __slots__ = (
+        "_filter",
+        "_occ",
+        "_rx_capacity",
+        "_up",
+        "cell",
+        "hops",
+        "is_gateway",
+        "parent_port",
+        "ports",
+    )
 
     def __init__(self, net: Network, cell: int, ports: tuple[Port, ...], rx_buffer: int):
         super().__init__(net)
@@ -320,7 +335,18 @@ class CellEndpoint(_Endpoint):
     # -- receiving --------------------------------------------------------------------
     def poll(self, before: float) -> list[tuple[Any, Message]]:
         """``[(port, msg), ...]`` that arrived strictly before ``before``, in arrival order
-        (``before`` is clamped to the current time)."""
+        (``before`` is clamped to the current time).
+
+        O(1) when nothing can be there (the idle common case of a tick-driven cell): an empty
+        receive buffer and no frame in flight arriving before ``before`` means no message
+        to return, whatever the clock says; arrivals in ``[before, now)``, if any, are left
+        to the next call — their processing order and outcome (buffer occupancy changes only
+        when this endpoint takes messages) are the same either way.
+        """
+        if not self._inbox:
+            heap = self._net._heap
+            if not heap or heap[0][0] >= before:
+                return []
         return [(d.port, d.msg) for d in self._take(before)]
 
     def poll_deliveries(self, before: float) -> list[Delivery]:
@@ -390,6 +416,8 @@ class CellEndpoint(_Endpoint):
 
 class SupervisorEndpoint(_Endpoint):
     """The supervisor PC's end of the gateway link."""
+
+    __slots__ = ("next_seq", "up")
 
     def __init__(self, net: Network) -> None:
         super().__init__(net)
@@ -664,8 +692,10 @@ class Network:
         if self._clock is not None:
             return self._clock()
         # outside trio.run (e.g. inspecting after the run) time stays where it was
-        with contextlib.suppress(RuntimeError):
+        try:
             self._last_time = trio.current_time()
+        except RuntimeError:  # not contextlib.suppress: this runs per endpoint call
+            return self._last_time
         return self._last_time
 
     def advance(self, until: float) -> None:

@@ -259,10 +259,19 @@ class BuiltinFirmware(CellFirmware):
         self.reference_local = (0.0, 0.0)
         self._ref_expires = math.inf
         self._loc_next: float | None = None
-        self._prev_counts = (0, 0)
+        self._px = self._py = 0  # encoder counters at the previous tick
         self.present = False
         self._raw = False
         self._stable = 0
+        # Fast tick path (see on_tick): the next time anything but the wheel loops is due
+        # (timers, debounce, command expiry; -inf = "recompute at the next tick"), the
+        # 16-bit loops and their Q4 references, and the HAL register memory.
+        self._due = -math.inf
+        self._qx = self.pi[0].fixed
+        self._qy = self.pi[1].fixed
+        self._rqx = self._rqy = 0
+        self._enc = self._duty = None
+        self._off = 0
         self.stats = {"commands": 0, "stale_stops": 0, "presence_reports": 0, "bad_messages": 0}
 
     # --- handlers -------------------------------------------------------------------------
@@ -278,13 +287,20 @@ class BuiltinFirmware(CellFirmware):
             now=ctx.now,
         )
         self._loc_next = self.loc.next_deadline()
-        self._prev_counts = ctx.hal.encoder_counts
-        self._raw = self.present = ctx.hal.presence
+        hal = ctx.hal
+        self._px, self._py = hal.encoder_counts
+        self._raw = self.present = hal.presence
         self._stable = c.debounce_ticks
+        self._due = -math.inf
+        if self._qx is not None and hasattr(hal, "encoder_buffer"):  # a firmware.hal.Registers
+            self._enc = hal.encoder_buffer
+            self._duty = hal.duty_buffer
+            self._off = hal.offset
 
     def on_message(self, ctx: CellContext, port, msg) -> None:
         loc = self.loc
         now = ctx.now
+        self._due = -math.inf  # timers / reference may change: re-derive at the next tick
         if isinstance(msg, Command):
             self.stats["commands"] += 1
             self.commands[msg.object_id] = (msg, now)
@@ -329,9 +345,41 @@ class BuiltinFirmware(CellFirmware):
     def on_sensor(self, ctx: CellContext, present: bool) -> None:
         self._raw = present
         self._stable = 0
+        self._due = -math.inf
 
     def on_tick(self, ctx: CellContext) -> None:
-        now = ctx.now
+        """RTI handler. Common path (nothing due): two 16-bit PI updates on the encoder
+        differences, written straight into the duty registers — no allocation, no numpy."""
+        if ctx.now >= self._due:
+            self._housekeeping(ctx, ctx.now)
+        enc = self._enc
+        if enc is None:  # float PI mode, or a HAL test double: the generic register API
+            self._wheels_generic(ctx)
+            return
+        i = self._off
+        cx = enc[i]
+        cy = enc[i + 1]
+        dx = ((cx - self._px + 0x8000) & 0xFFFF) - 0x8000  # hal.encoder_delta, inlined
+        dy = ((cy - self._py + 0x8000) & 0xFFFF) - 0x8000
+        self._px = cx
+        self._py = cy
+        duty = self._duty
+        # FixedPI output is within ±duty_max <= DUTY_MAX: no further saturation needed
+        duty[i] = self._qx.update(self._rqx, dx)
+        duty[i + 1] = self._qy.update(self._rqy, dy)
+
+    def _wheels_generic(self, ctx: CellContext) -> None:
+        cx, cy = ctx.hal.encoder_counts
+        px, py = self._px, self._py
+        self._px, self._py = cx, cy
+        rx, ry = self.reference_local
+        ctx.hal.set_duty(
+            self.pi[0].update(rx, encoder_delta(cx, px)),
+            self.pi[1].update(ry, encoder_delta(cy, py)),
+        )
+
+    def _housekeeping(self, ctx: CellContext, now: float) -> None:
+        """Everything of the tick but the wheel loops; then the time it is next due."""
         # localisation timers
         if self._loc_next is not None and now >= self._loc_next:
             self._perform(ctx, self.loc.poll(now))
@@ -347,15 +395,14 @@ class BuiltinFirmware(CellFirmware):
         # stale command -> safe stop / next command
         if now >= self._ref_expires:
             self._update_reference(now)
-        # wheel loops
-        cx, cy = ctx.hal.encoder_counts
-        px, py = self._prev_counts
-        self._prev_counts = (cx, cy)
-        rx, ry = self.reference_local
-        ctx.hal.set_duty(
-            self.pi[0].update(rx, encoder_delta(cx, px)),
-            self.pi[1].update(ry, encoder_delta(cy, py)),
-        )
+        due = self._relay_next
+        if self._loc_next is not None and self._loc_next < due:
+            due = self._loc_next
+        if self._ref_expires < due:
+            due = self._ref_expires
+        if self._stable < self.config.debounce_ticks:
+            due = -math.inf
+        self._due = due
 
     # --- internals ------------------------------------------------------------------------
     def _perform(self, ctx: CellContext, actions) -> None:
@@ -439,7 +486,7 @@ class BuiltinFirmware(CellFirmware):
             if self.command is not None and not fresh:
                 self.stats["stale_stops"] += 1
             self.command = None
-            self.reference_world = self.reference_local = (0.0, 0.0)
+            self._set_reference(0.0, 0.0)
             self._ref_expires = math.inf
             return
         px, py = pos
@@ -455,10 +502,21 @@ class BuiltinFirmware(CellFirmware):
             V = V + fields.computed_rotational(rel, msg.rot_command, 1.0, 1.0, self.config.v_max)
         elif msg.rot_mode == RotMode.KINEMATIC:
             V = V + fields.kinematic_rotational(rel, msg.rot_command, 1.0)
-        vx, vy = float(V[0, 0]), float(V[0, 1])
+        self._set_reference(float(V[0, 0]), float(V[0, 1]))
+
+    def _set_reference(self, vx: float, vy: float) -> None:
+        """World-frame wheel reference → cell frame (learned heading) → Q4 for the loops."""
         self.reference_world = (vx, vy)
-        c, s = _ROT_T[self.loc.heading]
-        self.reference_local = (c * vx + s * vy, -s * vx + c * vy)
+        if vx == 0.0 and vy == 0.0:
+            self.reference_local = (0.0, 0.0)
+        else:
+            c, s = _ROT_T[self.loc.heading]
+            self.reference_local = (c * vx + s * vy, -s * vx + c * vy)
+        self._due = -math.inf
+        if self._qx is not None:  # the MCU converts a new reference to Q4 once
+            rx, ry = self.reference_local
+            self._rqx = self._qx.reference_q4(rx)
+            self._rqy = self._qy.reference_q4(ry)
 
 
 class LocalisationDriver:

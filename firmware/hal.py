@@ -7,8 +7,10 @@ counters (timer input captures counting quadrature edges of the x- and y-wheel m
 signed PWM duty registers (8-bit magnitude + direction bit to the H-bridges) and one port bit
 for the presence sensor. This module emulates exactly that interface and nothing else.
 
-All cells share one :class:`HalBank`, whose backing store is a handful of numpy arrays with
-one row per cell, so that 10,000 cells cost a few vector copies per tick. Every register is
+All cells share one :class:`HalBank`, whose backing store is one row per cell in shared
+register memory (flat ``array('h')`` buffers with numpy views on the same bytes, see
+:class:`HalBank`), so that 10,000 cells cost a few vector copies per tick and a cell's
+register access is a plain Python int read or write. Every register is
 *double buffered* (DESIGN.md, Time):
 
 * plant → firmware: the orchestrator writes the sampled hardware into the *pending* input
@@ -35,6 +37,8 @@ Orchestrator, per tick boundary (time ``t_k``)::
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 __all__ = ["DUTY_MAX", "ENCODER_MODULUS", "HalBank", "Registers", "encoder_delta"]
@@ -51,14 +55,25 @@ def encoder_delta(new: int, old: int) -> int:
 
 
 class HalBank:
-    """Registers of ``n_cells`` cells in shared numpy arrays (row i = cell i).
+    """Registers of ``n_cells`` cells in shared memory (row i = cell i).
 
     Attributes (read-only views for the orchestrator; firmware uses :meth:`registers`):
 
     * ``encoder`` (n, 2) int16 — latched encoder counters (x-wheel, y-wheel, cell frame)
     * ``presence`` (n,) bool — latched presence bit
+    * ``duty_pending`` (n, 2) int16 — the duty registers as the cells last wrote them
     * ``duty`` (n, 2) int16 — applied duty registers in [-DUTY_MAX, DUTY_MAX]
     * ``ticks`` — number of latches so far
+
+    Memory layout. The latched encoder counters and the pending duty registers live in two
+    flat ``array('h')`` buffers (two int16 per cell, x then y, at offset ``2·cell``) — the
+    "register file" the cells address, like memory-mapped registers — and ``encoder`` /
+    ``duty_pending`` are numpy views *of the same memory*. So a cell reads or writes one
+    register as a plain Python int (an ``array`` item access, ~30 ns, instead of ~100 ns for
+    a numpy scalar), while the plant side moves all cells with one vectorised copy per tick
+    (:meth:`latch`) and no per-tick allocation. The latched presence bits are also mirrored
+    in a Python list of bools (same reason). The buffers keep their identity for the bank's
+    lifetime, so firmware may hold on to them (:attr:`Registers.encoder_buffer`).
     """
 
     def __init__(self, n_cells: int) -> None:
@@ -68,15 +83,15 @@ class HalBank:
         self.n_cells = n
         self._encoder_pending = np.zeros((n, 2), dtype=np.int16)
         self._presence_pending = np.zeros(n, dtype=bool)
-        self.encoder = np.zeros((n, 2), dtype=np.int16)
+        self._enc_mem = array("h", bytes(4 * n))
+        self._duty_mem = array("h", bytes(4 * n))
+        self.encoder = np.frombuffer(self._enc_mem, dtype=np.int16).reshape(n, 2)
         self.presence = np.zeros(n, dtype=bool)
-        self.duty_pending = np.zeros((n, 2), dtype=np.int16)
+        self.duty_pending = np.frombuffer(self._duty_mem, dtype=np.int16).reshape(n, 2)
         self.duty = np.zeros((n, 2), dtype=np.int16)
         self.ticks = 0
-        # Python-int mirrors of the latched inputs: per-cell reads stay cheap (no numpy
-        # scalar boxing per access) for 10,000 cells.
-        self._encoder_list: list[list[int]] = self.encoder.tolist()
-        self._presence_list: list[bool] = self.presence.tolist()
+        self._pres_list: list[bool] = [False] * n
+        self._any_presence = False
 
     # --- plant side ----------------------------------------------------------------------
     def write_inputs(self, encoder_counts=None, presence=None) -> None:
@@ -94,16 +109,19 @@ class HalBank:
 
     def latch(self) -> None:
         """Tick boundary: pending inputs → latched inputs, pending duty → applied duty."""
-        self.encoder[:] = self._encoder_pending
-        self.presence[:] = self._presence_pending
+        self.encoder[:] = self._encoder_pending  # into the cells' register memory
+        pres = self._presence_pending
+        any_now = bool(pres.any())
+        if any_now or self._any_presence:  # all-clear stays all-clear: no list rebuild
+            self.presence[:] = pres
+            self._pres_list[:] = pres.tolist()
+        self._any_presence = any_now
         self.duty[:] = self.duty_pending
-        self._encoder_list = self.encoder.tolist()
-        self._presence_list = self.presence.tolist()
         self.ticks += 1
 
     def duty_fraction(self) -> np.ndarray:
         """Applied duty as a float (n, 2) array in [-1, 1] (input of ``WheelBank.step``)."""
-        return self.duty.astype(float) / DUTY_MAX
+        return self.duty * (1.0 / DUTY_MAX)
 
     def registers(self, cell: int) -> Registers:
         """The register view of one cell."""
@@ -113,35 +131,55 @@ class HalBank:
 
 
 class Registers:
-    """One cell's view of the HAL: encoder counts in, signed duty out, presence bit in."""
+    """One cell's view of the HAL: encoder counts in, signed duty out, presence bit in.
 
-    __slots__ = ("_bank", "cell")
+    For tight firmware loops the register memory itself is exposed:
+    ``encoder_buffer[offset]`` / ``[offset + 1]`` are the latched x / y encoder counters and
+    ``duty_buffer[offset]`` / ``[offset + 1]`` the x / y duty registers (``array('h')``,
+    stable identity). Writing ``duty_buffer`` directly skips :meth:`set_duty`'s saturation:
+    the caller must keep the value within ±DUTY_MAX.
+    """
+
+    __slots__ = ("_bank", "_off", "cell", "duty_buffer", "encoder_buffer")
 
     def __init__(self, bank: HalBank, cell: int) -> None:
         self._bank = bank
         self.cell = cell
+        self._off = 2 * cell
+        self.encoder_buffer = bank._enc_mem
+        self.duty_buffer = bank._duty_mem
+
+    @property
+    def offset(self) -> int:
+        """Index of this cell's x register in ``encoder_buffer`` / ``duty_buffer``."""
+        return self._off
 
     @property
     def encoder_counts(self) -> tuple[int, int]:
         """Latched (x, y) encoder counters, 16-bit wrapping."""
-        row = self._bank._encoder_list[self.cell]
-        return row[0], row[1]
+        e = self.encoder_buffer
+        i = self._off
+        return e[i], e[i + 1]
 
     @property
     def presence(self) -> bool:
         """Latched presence-sensor bit."""
-        return self._bank._presence_list[self.cell]
+        return self._bank._pres_list[self.cell]
 
     def set_duty(self, dx: int, dy: int) -> None:
         """Write the (x, y) duty registers; saturated to ±DUTY_MAX like the 8-bit hardware."""
-        dx = max(-DUTY_MAX, min(DUTY_MAX, int(dx)))
-        dy = max(-DUTY_MAX, min(DUTY_MAX, int(dy)))
-        row = self._bank.duty_pending[self.cell]
-        row[0] = dx
-        row[1] = dy
+        if type(dx) is not int:
+            dx = int(dx)
+        if type(dy) is not int:
+            dy = int(dy)
+        d = self.duty_buffer
+        i = self._off
+        d[i] = -DUTY_MAX if dx < -DUTY_MAX else DUTY_MAX if dx > DUTY_MAX else dx
+        d[i + 1] = -DUTY_MAX if dy < -DUTY_MAX else DUTY_MAX if dy > DUTY_MAX else dy
 
     @property
     def duty(self) -> tuple[int, int]:
         """The pending (last written) duty registers."""
-        row = self._bank.duty_pending[self.cell]
-        return int(row[0]), int(row[1])
+        d = self.duty_buffer
+        i = self._off
+        return d[i], d[i + 1]

@@ -124,6 +124,21 @@ class FixedPI:
     ``counts_per_metre`` of the encoder at the wheel surface, ``duty_max`` (register full scale).
     """
 
+    __slots__ = (
+        "_anti_windup",
+        "_e_fast",
+        "_fast",
+        "_ki_q",
+        "_kp_q",
+        "_ref_scale",
+        "counts_per_metre",
+        "duty_max",
+        "integrator",
+        "period",
+        "saturated",
+        "u_max_q",
+    )
+
     def __init__(
         self,
         kp: float,
@@ -140,7 +155,8 @@ class FixedPI:
         if not (isinstance(duty_max, int) and 0 < duty_max <= (INT16_MAX >> OUT_FRAC)):
             raise ValueError(f"duty_max must be an int in [1, {INT16_MAX >> OUT_FRAC}]")
         self.duty_max = duty_max
-        self.anti_windup = bool(anti_windup)
+        self._anti_windup = bool(anti_windup)
+        self._kp_q = self._ki_q = 0
         scale = 1 << (OUT_FRAC - SPEED_FRAC + GAIN_FRAC)
         kp_c = kp * duty_max / (self.counts_per_metre * self.period)
         ki_c = ki * duty_max / self.counts_per_metre
@@ -158,6 +174,44 @@ class FixedPI:
         # speed -> Q4 counts/tick conversion for references given in m/s
         self._ref_scale = self.counts_per_metre * self.period * (1 << SPEED_FRAC)
 
+    # Gains and the anti-windup switch are properties so that the fast path's bounds
+    # (``_fast``, ``_e_fast``) can never go stale.
+    @property
+    def kp_q(self) -> int:
+        """Proportional gain, int16 with GAIN_FRAC fraction bits."""
+        return self._kp_q
+
+    @kp_q.setter
+    def kp_q(self, value: int) -> None:
+        self._kp_q = int(value)
+        self._bounds()
+
+    @property
+    def ki_q(self) -> int:
+        """Integral gain (per tick), int16 with GAIN_FRAC fraction bits."""
+        return self._ki_q
+
+    @ki_q.setter
+    def ki_q(self, value: int) -> None:
+        self._ki_q = int(value)
+        self._bounds()
+
+    @property
+    def anti_windup(self) -> bool:
+        return self._anti_windup
+
+    @anti_windup.setter
+    def anti_windup(self, value: bool) -> None:
+        self._anti_windup = bool(value)
+        self._bounds()
+
+    def _bounds(self) -> None:
+        # fast path of update(): |e| <= _e_fast keeps Kp·e and Ki·e within int16 after the
+        # rounding shift (and e itself within int16)
+        self._fast = self._anti_windup and self._kp_q >= 0 and self._ki_q >= 0
+        g = max(1, abs(self._kp_q), abs(self._ki_q))
+        self._e_fast = min(INT16_MAX, (INT16_MAX * (1 << GAIN_FRAC) - 255) // g)
+
     def reset(self) -> None:
         self.integrator = 0
         self.saturated = False
@@ -167,33 +221,71 @@ class FixedPI:
         return sat16(round(speed * self._ref_scale))
 
     def update(self, r_q4: int, delta_counts: int) -> int:
-        # sat16 inlined (this runs twice per cell per tick): lo/hi clamps on Python ints
-        y = delta_counts << SPEED_FRAC
-        y = INT16_MIN if y < INT16_MIN else INT16_MAX if y > INT16_MAX else y
-        e = r_q4 - y
-        e = INT16_MIN if e < INT16_MIN else INT16_MAX if e > INT16_MAX else e
-        p = (self.kp_q * e + _HALF_GAIN) >> GAIN_FRAC
-        p = INT16_MIN if p < INT16_MIN else INT16_MAX if p > INT16_MAX else p
-        inc = (self.ki_q * e + _HALF_GAIN) >> GAIN_FRAC
-        inc = INT16_MIN if inc < INT16_MIN else INT16_MAX if inc > INT16_MAX else inc
+        """One tick: reference (Q4 counts/tick), encoder counts moved → duty register.
+
+        Fast path, bit-exact with :meth:`update_reference` (the plain transcription of the
+        16-bit law, which the tests compare it against): with anti-windup on and
+        ``|delta_counts| < 2048`` the speed ``y`` cannot leave int16, and with ``|e| <=
+        _e_fast`` neither can ``e``, ``p``, ``inc``, so those saturations are skipped; the
+        int16 saturations of ``cand``, ``u_try`` and ``u`` are followed by (or only compared
+        against) the tighter ``±u_max`` clamp, which subsumes them (``u_max < 2^15``).
+        """
+        if not (self._fast and -2048 < delta_counts < 2048):
+            return self.update_reference(r_q4, delta_counts)
+        e = r_q4 - (delta_counts << SPEED_FRAC)  # y = Δ << 4 is within int16 here
+        if -self._e_fast <= e <= self._e_fast:  # no product can saturate
+            p = (self._kp_q * e + _HALF_GAIN) >> GAIN_FRAC
+            inc = (self._ki_q * e + _HALF_GAIN) >> GAIN_FRAC
+        else:  # large error (e.g. a stalled or saturated wheel): saturate e, p, inc
+            e = INT16_MIN if e < INT16_MIN else INT16_MAX if e > INT16_MAX else e
+            p = (self._kp_q * e + _HALF_GAIN) >> GAIN_FRAC
+            p = INT16_MIN if p < INT16_MIN else INT16_MAX if p > INT16_MAX else p
+            inc = (self._ki_q * e + _HALF_GAIN) >> GAIN_FRAC
+            inc = INT16_MIN if inc < INT16_MIN else INT16_MAX if inc > INT16_MAX else inc
         u_max = self.u_max_q
         integ = self.integrator
         cand = integ + inc
-        cand = INT16_MIN if cand < INT16_MIN else INT16_MAX if cand > INT16_MAX else cand
+        if cand > u_max:
+            cand = u_max
+        elif cand < -u_max:
+            cand = -u_max
+        u = p + cand  # u_try
+        if (u > u_max and inc > 0) or (u < -u_max and inc < 0):
+            u = p + integ  # conditional integration: integrator frozen
+        else:
+            self.integrator = cand
+        if u > u_max:
+            self.saturated = True
+            u = u_max
+        elif u < -u_max:
+            self.saturated = True
+            u = -u_max
+        else:
+            self.saturated = False
+        return (u + _HALF_OUT) >> OUT_FRAC
+
+    def update_reference(self, r_q4: int, delta_counts: int) -> int:
+        """The 16-bit law transcribed step by step (every sum and product saturated to
+        int16); the reference :meth:`update` is tested against, and its slow path."""
+        y = sat16(delta_counts << SPEED_FRAC)
+        e = sat16(r_q4 - y)
+        p = sat16(_rshift_round(self._kp_q * e, GAIN_FRAC))
+        inc = sat16(_rshift_round(self._ki_q * e, GAIN_FRAC))
+        u_max = self.u_max_q
+        integ = self.integrator
+        cand = sat16(integ + inc)
         if self.anti_windup:
-            cand = u_max if cand > u_max else -u_max if cand < -u_max else cand
-            u_try = p + cand
-            u_try = INT16_MIN if u_try < INT16_MIN else INT16_MAX if u_try > INT16_MAX else u_try
+            cand = max(-u_max, min(u_max, cand))
+            u_try = sat16(p + cand)
             if not ((u_try > u_max and inc > 0) or (u_try < -u_max and inc < 0)):
                 integ = cand
         else:
             integ = cand
         self.integrator = integ
-        u = p + integ
-        u = INT16_MIN if u < INT16_MIN else INT16_MAX if u > INT16_MAX else u
+        u = sat16(p + integ)
         self.saturated = u > u_max or u < -u_max
-        u = u_max if u > u_max else -u_max if u < -u_max else u
-        return (u + _HALF_OUT) >> OUT_FRAC
+        u = max(-u_max, min(u_max, u))
+        return _rshift_round(u, OUT_FRAC)
 
 
 class WheelPI:
@@ -227,6 +319,13 @@ class WheelPI:
     def reset(self) -> None:
         self._q.reset()
         self._float.reset()
+
+    @property
+    def fixed(self) -> FixedPI | None:
+        """The 16-bit loop in ``"fixed"`` mode (for a firmware's tight loop: convert the
+        reference once with ``fixed.reference_q4`` and call ``fixed.update`` per tick —
+        exactly what :meth:`update` does), None in ``"float"`` mode."""
+        return self._q if self.mode == "fixed" else None
 
     def update(self, ref_speed: float, delta_counts: int) -> int:
         """One tick: reference [m/s], encoder counts moved since last tick → duty register."""

@@ -114,8 +114,12 @@ class CellRuntime:
 
     __slots__ = (
         "_crash_i",
+        "_gate",
         "_last_presence",
         "_next_crash",
+        "_poll",
+        "_pres",
+        "_pres_i",
         "_up_at",
         "boots",
         "crashed",
@@ -149,6 +153,14 @@ class CellRuntime:
         self.crashed = False
         self.boots = 0
         self._last_presence = False
+        # Common-path shortcuts (see step): the next time the slow path must run (boot, crash,
+        # reboot; -inf until the first boot), the endpoint's bound poll, and the HAL's
+        # presence list (a firmware.hal.Registers) or None (generic ``hal.presence``).
+        self._gate = -math.inf
+        self._poll = endpoint.poll if endpoint is not None else None
+        bank = getattr(hal, "_bank", None)
+        self._pres = getattr(bank, "_pres_list", None)
+        self._pres_i = getattr(hal, "cell", 0)
 
     def _boot(self, cause: str) -> None:
         ctx = self.ctx
@@ -160,6 +172,7 @@ class CellRuntime:
         self.firmware = self.firmware_cls(ctx.config)
         self.boots += 1
         self._last_presence = ctx.hal.presence
+        self._gate = self._next_crash
         self.firmware.on_boot(ctx)
 
     def _crash(self) -> None:
@@ -171,37 +184,50 @@ class CellRuntime:
         )
         self._up_at = math.inf if end is None else end
         self.crashed = True
+        self._gate = -math.inf  # every tick takes the slow path while crashed
         self.firmware = None
         ctx.hal.set_duty(0, 0)
         if ctx.endpoint is not None:
             ctx.endpoint.up = False
 
     def step(self, now: float, tick: int = 0) -> None:
-        """Run this cell's tick at time ``now``."""
+        """Run this cell's tick at time ``now``.
+
+        Common path (no boot/crash/reboot due, ``now < _gate``): one poll of the endpoint
+        (O(1) when nothing arrived), one presence comparison, ``on_tick``.
+        """
         ctx = self.ctx
         ctx.now = now
         ctx.tick = tick
-        if self.crashed:
-            if now < self._up_at:
-                return
-            self.crashed = False
-            self._boot("reboot")
-        elif now >= self._next_crash:
-            self._crash()
+        if now >= self._gate and not self._events(now):
             return
         fw = self.firmware
-        if fw is None:
-            self._boot("power_on")
-            fw = self.firmware
-        ep = ctx.endpoint
-        if ep is not None:
-            for port, msg in ep.poll(now):
-                fw.on_message(ctx, port, msg)
-        present = ctx.hal.presence
+        poll = self._poll
+        if poll is not None:
+            msgs = poll(now)
+            if msgs:
+                for port, msg in msgs:
+                    fw.on_message(ctx, port, msg)
+        pres = self._pres
+        present = pres[self._pres_i] if pres is not None else ctx.hal.presence
         if present != self._last_presence:
             self._last_presence = present
             fw.on_sensor(ctx, present)
         fw.on_tick(ctx)
+
+    def _events(self, now: float) -> bool:
+        """Boot, crash and reboot at ``now``; False if the cell does not run this tick."""
+        if self.crashed:
+            if now < self._up_at:
+                return False
+            self.crashed = False
+            self._boot("reboot")
+        elif now >= self._next_crash:
+            self._crash()
+            return False
+        if self.firmware is None:
+            self._boot("power_on")
+        return True
 
 
 async def run_cell(runtime: CellRuntime, tick: SharedTick, seen: int | None = None) -> None:

@@ -16,6 +16,7 @@ dashed line. :func:`save_plots` writes both PNGs atomically (:mod:`supervisor.at
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -210,12 +211,15 @@ def save_plots(result: RunResult, out_dir: str | Path, scenario: Any = None) -> 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     desc = getattr(scenario, "description", "") if scenario is not None else ""
-    fig = Figure(figsize=(7, 6), dpi=100)
+    xmin, ymin, xmax, ymax = result.layout.bounds
+    aspect = (ymax - ymin + 0.3) / max(xmax - xmin + 0.3, 1e-9)  # the array's, with margins
+    fig = Figure(figsize=(7, min(7.0, max(3.2, 6.2 * aspect)) + 0.6), dpi=100)
     ax = fig.add_subplot(1, 1, 1)
     plot_overhead(result, ax=ax)
     if desc:
-        fig.text(0.5, 0.005, desc[:120], ha="center", va="bottom", fontsize=7, color="0.3")
-    fig.tight_layout()
+        text = textwrap.fill(desc, 120)
+        fig.text(0.5, 0.005, text, ha="center", va="bottom", fontsize=7, color="0.3")
+    fig.tight_layout(rect=(0, 0.02 * (1 + text.count("\n")) if desc else 0, 1, 1))
     paths = [_save(fig, out / "overhead.png")]
     fig2 = plot_timeseries(result)
     fig2.tight_layout()
