@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from cellnet import COUNTER_NAMES
 from supervisor import atomic
 from supervisor.result import RunResult
 
@@ -51,15 +52,7 @@ __all__ = [
 TRACE_HEADER = ("t", "object", "x", "y", "theta", "vx", "vy", "omega", "n_supports")
 TIME_FORMAT = "{:.6f}"  # s, microsecond resolution
 STATE_FORMAT = "{:.9f}"  # m, rad, m/s, rad/s: nanometre / nanoradian resolution
-NETWORK_KEYS = (
-    "sent",
-    "delivered",
-    "dropped",
-    "duplicated",
-    "corrupted",
-    "crc_rejected",
-    "overruns",
-)
+NETWORK_KEYS = COUNTER_NAMES  # the DESIGN.md counters, always present in summary.json
 
 
 def _check(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
