@@ -1,6 +1,6 @@
 """Plant benchmark: lifted constants of motion vs per-cell reference; step cost vs array size.
 
-Run: .venv/bin/python bench/plant_bench.py [a] [b] [c]   (default: all)
+Run: .venv/bin/python bench/plant_bench.py [a] [b] [c] [d]   (default: all)
 
 (a) The same 5 s elliptic-field run (mdms18 array, paper §3.5) integrated by
     plant.simulate (lifted constants, recomputed only when the supports change, switch
@@ -15,12 +15,19 @@ Run: .venv/bin/python bench/plant_bench.py [a] [b] [c]   (default: all)
     and on a 15 x 15 array: emulated seconds per wall second via n calls of Plant.step()
     and via one Plant.advance() (issue 6 target: >= 1000), and the largest difference
     between the two trajectories.
+(d) The three shipped open-loop scenarios with ideal actuators
+    (scenarios/open_loop_elliptic_orientable.toml, open_loop_elliptic_unorientable.toml,
+    open_loop_squeeze.toml; read with tomllib, field from firmware.fields as the
+    orchestrator builds it): emulated seconds per wall second of plant.simulate (one
+    Plant.advance, recording every 10th step = the 100 Hz trace) and of Plant.advance
+    called in 5 s blocks as supervisor/orchestrator.py does (issue 6 target: >= 1000).
 """
 
 from __future__ import annotations
 
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -187,6 +194,55 @@ def bench_c():
         )
 
 
+ROOT = Path(__file__).resolve().parents[1]
+OPEN_LOOP = (
+    "open_loop_elliptic_orientable",
+    "open_loop_elliptic_unorientable",
+    "open_loop_squeeze",
+)
+
+
+def _open_loop_case(name):
+    """(layout, obj, pose, V, duration, mu, dt) of a shipped open-loop scenario."""
+    from firmware import fields
+
+    sc = tomllib.loads((ROOT / "scenarios" / f"{name}.toml").read_text())
+    a, pl, o, c = sc["array"], sc["plant"], sc["object"][0], sc["control"]
+    layout = ArrayLayout.grid(a["rows"], a["cols"], a["spacing"])
+    obj = RigidObject(o["name"], Shape.rectangle(*o["size"]), o["mass"])
+    mu, dt = pl["mu"], pl["dt"]
+    centre = tuple(c["target"][:2])
+    if c["field"] == "elliptic":
+        V = fields.elliptic(layout.positions, *c["k"], mu, obj.weight, equilibrium=centre)
+    else:
+        V = fields.squeeze(layout.positions, c["speed"], axis_y=centre[1])
+    return layout, obj, tuple(o["pose"]), V, float(sc["run"]["duration"]), mu, dt
+
+
+def bench_d():
+    print("(d) open-loop scenarios, ideal actuators: emulated s per wall s (target >= 1000)")
+    for name in OPEN_LOOP:
+        layout, obj, pose, V, T, mu, dt = _open_loop_case(name)
+        n = round(T / dt)
+        best_sim = best_blk = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            tr = simulate(layout, [obj], [pose], V, T, mu, dt=dt, record_every=10)
+            best_sim = min(best_sim, time.perf_counter() - t0)
+            p = Plant(layout, [obj], [pose], mu, dt=dt)
+            block = round(5.0 / dt)
+            t0 = time.perf_counter()
+            for i in range(0, n, block):
+                p.advance(V, min(block, n - i), record_every=10)
+            best_blk = min(best_blk, time.perf_counter() - t0)
+        th = np.degrees(tr.final[0, 2])
+        print(
+            f"    {name:32s} {layout.n_cells:3d} cells {T:4.0f} s: simulate {T / best_sim:6.0f} x,"
+            f" advance in 5 s blocks {T / best_blk:6.0f} x | support changes "
+            f"{int(tr.n_support_changes[0]):3d}, final theta {th:6.2f} deg, {tr.status[0]}"
+        )
+
+
 def main():
     print(f"plant benchmark (numpy {np.__version__}, plant from {plant.__file__})")
     only = sys.argv[1:]
@@ -196,6 +252,8 @@ def main():
         bench_b()
     if not only or "c" in only:
         bench_c()
+    if not only or "d" in only:
+        bench_d()
 
 
 if __name__ == "__main__":

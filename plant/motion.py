@@ -22,10 +22,29 @@ One step of length dt for one object:
    ``B_G (B_A B_A^T)^-1`` (one (n, 3) @ (3,) product), that the supports that carry
    load still have N_i >= 0 and that no lifted cell is pressed by the plane of the
    object's bottom again (eq. 7);
-3. if anything changed, the switching time inside the step is located by bisection
-   (to ``dt * 2^-30``), the object is advanced to it, the normal forces are re-solved
-   with lift-off (:func:`plant.normal_forces`), the constants recomputed and the rest of
-   the step integrated (several switches per step are handled in turn).
+3. if anything changed, the switching time inside the step is located (to
+   ``dt * 2^-30``, see "Switch location"), the object is advanced to it, the normal
+   forces are re-solved with lift-off (:func:`plant.normal_forces`), the constants
+   recomputed and the rest of the step integrated (several switches per step are
+   handled in turn).
+
+Switch location (:meth:`Plant._locate_switch`). The state at time t inside the step is
+the RK4 step of length t from the step start (the same map a whole step uses). The
+items that flip over the step -- cells that enter or leave the outline, cells whose
+lift-off slack goes negative -- each have a smooth crossing function: the signed
+distance-like value of the cell to the (tolerance-grown) outline,
+:meth:`plant.supports._Outline.crossing`, and the linear lift-off slack
+``sgn_i Q_i.[1, X - o] + 1e-12``. The first root of their minimum is found by a
+safeguarded Illinois iteration (regula falsi with halving of a stuck end; a bisection
+step whenever two iterations fail to halve the bracket; trial points kept
+``dt 2^-31`` inside the bracket so it closes): typically 5-7 RK4 evaluations per
+switch instead of 30 bisection steps, each evaluating only those few items in plain
+floats. The result is then checked with the full rule (every candidate cell and the
+slack of every support); if the check fails -- an item that flips and flips back
+inside the step, a start state that is not consistent -- the step is bisected on the
+full rule as before. tests/test_plant_switch.py compares the located times with an
+independent 60-halving bisection (public API: plant.supports, eq. 13, RK4 on
+ConstantsOfMotion.wrench): they agree to within ``dt 2^-30``.
 
 Supports switch discontinuously (a cell entering under the edge takes load at once),
 so locating the switch keeps the scheme's accuracy at the switches instead of
@@ -51,7 +70,7 @@ Zeno. On such a ping-pong (A -> B -> A within a step) the object is integrated f
 the next 50 steps the paper's way (§3.5: a whole step, then the support check), which
 is first order at those switches.
 
-Lift-off at the boundary. The switch bisection stops with a cell within ``_CHECK_TOL``
+Lift-off at the boundary. The switch location stops with a cell within ``_CHECK_TOL``
 (1e-12 W) of lift-off; the normal-force solver (:mod:`plant.normal_forces`) accepts a
 cell within ``LIFTOFF_TOL`` (1e-13 W) of the boundary on either side, so the set it
 returns is always consistent for the check here, also when a whole lattice row reaches
@@ -64,17 +83,25 @@ autonomous, so one RK4 step is an affine map ``z -> Phi z`` of
 are fixed linear maps of z. The rotation (eq. 23) is linear in omega with
 coefficients that depend on the stage positions only, so the RK4 step of omega is
 ``omega' = alpha_k omega + beta_k`` and of theta ``theta' = theta + gamma_k omega +
-delta_k``, solved by a blocked scan. This is the same RK4 map as :meth:`Plant.step`,
-evaluated in bulk: the two agree to rounding (measured < 1e-13 m, < 1e-11 rad/s over
-8-20 s runs with switches; tests/test_plant_advance.py asserts 1e-12 and 1e-10). At
-every step end the lift-off slack of the cached set is evaluated (one small matrix
-product for the whole run) and the geometric supports are skipped while the
-clearance certificate holds (``|dx| + |dy| + R |dtheta|`` below the distance from the
-nearest cell to the outline at the anchor, the outline's motion bound); where it does
-not, the boundary rule is evaluated for a batch of poses. The first step at which
-anything may change is done by the single-step path (switch location, lift-off,
-sliding mode, stop), exactly as :meth:`Plant.step` does it. Coulomb and no-slip
-friction are stepped one step at a time.
+delta_k``; the stage torques and dampings that make up alpha..delta are quadratic
+forms in z, all eight evaluated by one (8 x 15) @ (15 x m) product with the
+monomials of z, and the recurrence is solved by cumulative products and sums. This
+is the same RK4 map as :meth:`Plant.step`, evaluated in bulk: the two agree to
+rounding (measured < 1e-13 m, < 1e-11 rad/s over 8-20 s runs with switches;
+tests/test_plant_advance.py asserts 1e-12 and 1e-10). The support checks at the step
+ends use per-cell certificates (:meth:`Plant._first_unsafe`): a cell's lift-off
+slack is linear in X_cm, so only the cells whose slack could reach zero over the run
+are evaluated; a cell's boundary status cannot change while its object-frame
+displacement bound ``|dX| + r_c |dtheta|`` stays below its distance to the flip at
+the anchor pose, and cells outside the anchor's box grown by half a spacing stay out
+while ``|dX| + (rho + margin) |dtheta| < 0.99 margin`` (then the anchor moves). The
+boundary rule is evaluated, in bulk, only for the few cells and poses these leave
+open (convex outlines: only the edges that can decide, with the edge normals turned
+to the world frame once per pose). The first step at which anything changes is done
+by the single-step path (switch location, lift-off, sliding mode, stop), exactly as
+:meth:`Plant.step` does it. Coulomb and no-slip friction are stepped one step at a
+time. Call :meth:`Plant.advance` with long runs of steps: every call starts a new
+vectorised run (the first one 512 steps, doubling up to 8192).
 
 Stability: RK4 needs ``lambda dt < 2.78`` on the damping rate
 ``lambda = max(mu g, mu W rho^2 / J)`` (rho: largest CM-to-vertex distance); Plant
@@ -91,6 +118,7 @@ at the switching instant.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -100,7 +128,7 @@ import numpy as np
 from .layout import ArrayLayout
 from .normal_forces import TipOffError, _solve_normal_forces
 from .shapes import GRAVITY, RigidObject
-from .supports import SUPPORT_TOL, _outline, _supports_with_clearance, _supports_xyt
+from .supports import SUPPORT_TOL, _outline, _supports_xyt
 from .traction import (
     ConstantsOfMotion,
     NoSlipMotor,
@@ -113,20 +141,22 @@ from .traction import (
 __all__ = ["Plant", "Trajectory", "simulate"]
 
 _CHECK_TOL = 1e-12  # per unit weight: slack of the lift-off / re-engagement check
-_BISECT_ITERS = 30
+_BISECT_ITERS = 30  # fallback switch bisection: to h 2^-30
+_SWITCH_TOL = 2.0**-30  # switch times are located to dt * 2^-30
+_LOCATE_MAX_ITERS = 64
 _MAX_SWITCHES_PER_STEP = 16
 _CHATTER_STEPS = 50  # steps of §3.5-style stepping after a ping-pong between two sets
 _CACHE_MAX = 4096
-_ADV_CHUNK_MIN = 256  # advance(): first vectorised run of steps after a possible switch
+_ADV_CHUNK_MIN = 512  # advance(): first vectorised run of steps after a possible switch
 _ADV_CHUNK_MAX = 8192  # advance(): longest vectorised run
 _MAP_BLOCK = 512  # advance(): powers of the one-step map kept per support set
-_SCAN_BLOCK = 64  # block length of the omega recurrence scan (no underflow: alpha > 0.27)
+_SCAN_BLOCK = 256  # block of the omega recurrence scan (0.27^256 ~ 1e-146: no underflow)
 
 
 class _SupportSet:
     """One support configuration: cells under the object and those carrying load."""
 
-    __slots__ = ("Q", "active", "active_mask", "geom", "qnorm", "under")
+    __slots__ = ("Q", "active", "active_mask", "geom", "qnorm", "sgn", "slope", "under")
 
     def __init__(self, P_under: np.ndarray, under: np.ndarray, mask: np.ndarray) -> None:
         self.under = under
@@ -144,6 +174,10 @@ class _SupportSet:
         self.Q = np.linalg.solve(H, Bt.T).T
 
         self.qnorm = float(np.hypot(self.Q[:, 1], self.Q[:, 2]).max())
+        # per-cell lift-off slack sgn_i * (Q_i . [1, X - o]) + tol is linear in X, with
+        # slope |Q_i[1:]| (advance(): per-cell certificates; switch location)
+        self.sgn = np.where(mask, 1.0, -1.0)
+        self.slope = np.hypot(self.Q[:, 1], self.Q[:, 2])
 
     def slack(self, x: float, y: float) -> float:
         """How far the lift-off / re-engagement conditions are from switching (>= 0 iff
@@ -156,6 +190,214 @@ class _SupportSet:
         if not m.all():
             s = min(s, _CHECK_TOL - float(vals[~m].max()))
         return s
+
+
+class _Anchor:
+    """A full evaluation of the boundary rule at one pose, with clearance certificates.
+
+    ``cand``: cells in the outline's bounding box grown by ``margin``; ``status``: the
+    rule for each; ``kappa``: distance each can move relative to the object without
+    flipping (``|v| - SUPPORT_TOL`` of :meth:`_Outline.crossing`); ``r``: its distance
+    from the CM. ``clear``: one clearance for all cells (the step path's certificate,
+    used with ``|dx| + |dy| + reach |dtheta|``); ``far_r``, ``far_lim``: the certificate
+    for the cells outside the box (see :meth:`Plant._first_unsafe`)."""
+
+    __slots__ = ("P", "clear", "far_lim", "far_r", "kappa", "r", "rmax", "sd", "status", "th")
+    __slots__ += ("under", "x", "y")
+
+    def __init__(self, layout, b, x: float, y: float, th: float, margin: float) -> None:
+        ol = b.outline
+        ct, st = math.cos(th), math.sin(th)
+        d = ol.a - ol.cm
+        wx = ct * d[:, 0] - st * d[:, 1] + x
+        wy = st * d[:, 0] + ct * d[:, 1] + y
+        cand = layout.cells_in_box(
+            wx.min() - margin, wy.min() - margin, wx.max() + margin, wy.max() + margin
+        )
+        self.x, self.y, self.th = x, y, th
+        P = layout.positions[cand]
+        self.P = P
+        px = P[:, 0] - x
+        py = P[:, 1] - y
+        q = np.empty((cand.size, 2))
+        q[:, 0] = ct * px + st * py + ol.cm[0]
+        q[:, 1] = -st * px + ct * py + ol.cm[1]
+        if cand.size:
+            status, v = ol.crossing(q)
+        else:
+            status, v = np.zeros(0, dtype=bool), np.zeros(0)
+        # signed edge distances (convex outlines: the rule is min_e sd + tol >= 0)
+        self.sd = q @ ol.nrm.T - ol.offsets if ol.convex else None
+        self.status = status
+        self.under = cand[status]
+        self.kappa = np.abs(v) - SUPPORT_TOL
+        self.r = np.hypot(px, py)
+        self.rmax = float(self.r.max()) if cand.size else 0.0
+        self.far_lim = 0.99 * margin
+        self.clear = min(float(self.kappa.min()) if cand.size else np.inf, self.far_lim)
+        self.far_r = b.rho + margin
+
+
+class _SwitchFrame:
+    """The support rule restricted to the states inside one step (switch location).
+
+    The candidate cells are found once, in the box swept by the outline between s0
+    and s1 grown by twice the step's displacement bound; :meth:`changed` then tests
+    only those (same boundary rule, same lift-off slack as :meth:`Plant._changed`)."""
+
+    __slots__ = ("P", "b", "cand", "ol", "sset")
+
+    def __init__(self, plant, b, s0, s1) -> None:
+        ol = b.outline
+        dx = abs(s1[0] - s0[0]) + abs(s1[1] - s0[1]) + b.reach * abs(s1[2] - s0[2])
+        grow = 2.0 * dx + SUPPORT_TOL + 1e-9 * plant.layout.spacing
+        d = ol.a - ol.cm
+        xs, ys = [], []
+        for s in (s0, s1):
+            ct, st = math.cos(s[2]), math.sin(s[2])
+            xs.append(ct * d[:, 0] - st * d[:, 1] + s[0])
+            ys.append(st * d[:, 0] + ct * d[:, 1] + s[1])
+        wx = np.concatenate(xs)
+        wy = np.concatenate(ys)
+        self.cand = plant.layout.cells_in_box(
+            wx.min() - grow, wy.min() - grow, wx.max() + grow, wy.max() + grow
+        )
+        self.P = plant.layout.positions[self.cand]
+        self.ol = ol
+        self.b = b
+        self.sset = b.sset
+
+    def _q(self, s, P) -> np.ndarray:
+        ct, st = np.cos(s[2]), np.sin(s[2])  # as plant.supports computes it
+        px = P[:, 0] - s[0]
+        py = P[:, 1] - s[1]
+        q = np.empty((len(P), 2))
+        q[:, 0] = ct * px + st * py + self.ol.cm[0]
+        q[:, 1] = -st * px + ct * py + self.ol.cm[1]
+        return q
+
+    def status(self, s) -> np.ndarray:
+        return self.ol.inside(self._q(s, self.P))
+
+    def changed(self, s) -> bool:
+        under = self.cand[self.status(s)]
+        if not np.array_equal(under, self.sset.under):
+            return True
+        return self.sset.slack(s[0], s[1]) < 0.0
+
+    def _sigma(self, s, rows=slice(None)) -> np.ndarray:
+        ss = self.sset
+        o = ss.geom.origin
+        Q = ss.Q[rows]
+        return ss.sgn[rows] * (Q[:, 0] + Q[:, 1] * (s[0] - o[0]) + Q[:, 2] * (s[1] - o[1])) + (
+            _CHECK_TOL
+        )
+
+    def items(self, s0, s1):
+        """The crossing function ``G(s) = min_i g_i(s)`` of the items that flip between
+        s0 and s1 (``g_i < 0`` iff item i has flipped), or None if there are none or
+        the start is not consistent (then the caller bisects on the full rule)."""
+        n = len(self.P)
+        st = self.ol.inside(np.concatenate([self._q(s0, self.P), self._q(s1, self.P)]))
+        st0 = st[:n]
+        if not np.array_equal(self.cand[st0], self.sset.under):
+            return None
+        ss = self.sset
+        o = ss.geom.origin
+        d = np.array([[1.0, 1.0], [s0[0] - o[0], s1[0] - o[0]], [s0[1] - o[1], s1[1] - o[1]]])
+        sig = ss.sgn[:, None] * (ss.Q @ d) + _CHECK_TOL  # (n_under, 2): at s0, s1
+        if (sig[:, 0] < 0.0).any():
+            return None
+        geo = np.flatnonzero(st0 != st[n:])
+        lift = np.flatnonzero(sig[:, 1] < 0.0)
+        if geo.size == 0 and lift.size == 0:
+            return None
+        Pg = self.P[geo]
+        ref = st0[geo]
+        ol = self.ol
+        if ol.convex:
+            return self._items_float(Pg, ref, lift)
+
+        def G(s) -> float:
+            g = np.inf
+            if geo.size:
+                under, v = ol.crossing(self._q(s, Pg))
+                av = np.abs(v)
+                flipped = under != ref
+                g = -max(float(av[flipped].max()), 1e-300) if flipped.any() else float(av.min())
+            if lift.size:
+                g = min(g, float(self._sigma(s, lift).min()))
+            return g
+
+        return G
+
+    def _items_float(self, Pg, ref, lift):
+        """:meth:`items` for a convex outline in plain floats (a handful of items)."""
+        tol = SUPPORT_TOL
+        edges = [
+            (float(n[0]), float(n[1]), float(o))
+            for n, o in zip(self.ol.nrm, self.ol.offsets, strict=True)
+        ]
+        cm0, cm1 = self.ol.cm.tolist()
+        geo = [(float(p[0]), float(p[1]), bool(r)) for p, r in zip(Pg, ref, strict=True)]
+        ss = self.sset
+        o0, o1 = ss.geom.origin.tolist()
+        lif = [
+            (float(sg * q[0]), float(sg * q[1]), float(sg * q[2]))
+            for q, sg in zip(ss.Q[lift], ss.sgn[lift], strict=True)
+        ]
+        ctol = _CHECK_TOL
+        cos, sin = math.cos, math.sin
+
+        def G(s) -> float:
+            x, y, th = s[0], s[1], s[2]
+            ct, st = cos(th), sin(th)
+            g = math.inf
+            for px, py, r in geo:
+                dx = px - x
+                dy = py - y
+                qx = ct * dx + st * dy + cm0
+                qy = -st * dx + ct * dy + cm1
+                v = min([nx * qx + ny * qy - off for nx, ny, off in edges]) + tol
+                g = min(g, -max(abs(v), 1e-300) if (v >= 0.0) != r else abs(v))
+            for a0, a1, a2 in lif:
+                g = min(g, a0 + a1 * (x - o0) + a2 * (y - o1) + ctol)
+            return g
+
+        return G
+
+
+def _convex_flips(ol, S: np.ndarray, P: np.ndarray, sd0: np.ndarray, ref, bmax: float) -> int:
+    """First column of the poses S (3, L) at which the boundary rule of the convex
+    outline ``ol`` differs from ``ref`` for any of the cells P (n, 2); -1 if none.
+
+    ``sd0`` (n, E): the cells' signed edge distances at the anchor, ``bmax``: a bound
+    on their object-frame displacement over S. Only edges with ``sd0 - bmax <
+    -SUPPORT_TOL`` can decide the rule (the others stay on the inner side), so only
+    those (cell, edge) pairs are evaluated:
+    ``sd_e = n_e . (R(-theta)(p - X) + cm) - off_e = (R(theta) n_e) . (p - X) + c_e``
+    with the edge normals turned once per pose."""
+    ci, ei = np.nonzero(sd0 - bmax < -SUPPORT_TOL)  # ci sorted: cells in order
+    if ci.size == 0:
+        return -1
+    ct = np.cos(S[2])
+    st = np.sin(S[2])
+    nx = ol.nrm[:, 0][:, None]
+    ny = ol.nrm[:, 1][:, None]
+    nwx = nx * ct - ny * st  # (E, L)
+    nwy = nx * st + ny * ct
+    T = (ol.nrm @ ol.cm - ol.offsets)[:, None] - nwx * S[0] - nwy * S[1]
+    sd = nwx[ei] * P[ci, 0][:, None]
+    sd += nwy[ei] * P[ci, 1][:, None]
+    sd += T[ei]
+    viol = sd < -SUPPORT_TOL  # (R, L): the pair's edge puts the cell outside
+    first_of = np.ones(len(ci), dtype=bool)
+    first_of[1:] = ci[1:] != ci[:-1]
+    starts = np.flatnonzero(first_of)
+    if len(starts) != len(ci):
+        viol = np.logical_or.reduceat(viol, starts, axis=0)
+    bad = (viol == ref[ci[starts]][:, None]).any(axis=0)  # under == ~viol differs from ref
+    return int(np.argmax(bad)) if bad.any() else -1
 
 
 def _hull_halfplanes(points: np.ndarray):
@@ -286,10 +528,11 @@ class _Body:
         self.V_A: np.ndarray | None = None
         self.n_changes = 0
         self.switches: list = []  # last switches (step, old set, new set)
-        self.anchor = None  # (x, y, theta, clearance, under) of the last full support check
+        self.anchor: _Anchor | None = None  # the last full geometric support check
         self.lift_anchor = None  # (x, y, slack, support set) of the last lift-off check
         rho = float(np.sqrt(((obj.shape.vertices - obj.cm) ** 2).sum(axis=1).max()))
         self.reach = rho
+        self.rho = rho  # largest distance from the CM to the outline
         self.chatter_until = 0
         self.n_chatter_steps = 0
         self.substeps: list = []  # (sset, coeffs, V_A, start state, h) of the last step
@@ -388,6 +631,7 @@ class Plant:
         self._cf_valid = True
         self._cf.setflags(write=False)
         self._last_V = None
+        self._ws = None  # advance() workspace
         for b in self._bodies:
             self._resolve(b)
 
@@ -562,7 +806,7 @@ class Plant:
                 j = min(j - 1, m)
                 if j > 0:
                     self._commit(b, Z, done, j, r, rec, nsup)
-                    b.substeps = [(b.sset, b.coeffs, b.V_A, tuple(Z[j - 1].tolist()), self.dt)]
+                    b.substeps = [(b.sset, b.coeffs, b.V_A, tuple(Z[:, j - 1].tolist()), self.dt)]
                     done += j
                 chunk = min(2 * chunk, _ADV_CHUNK_MAX) if j == m else _ADV_CHUNK_MIN
                 if j == m:
@@ -581,142 +825,192 @@ class Plant:
 
     def _commit(self, b, Z, done, j, r, rec, nsup) -> None:
         """Take states Z[1..j] (steps done+1 .. done+j) as integrated."""
-        b.s = tuple(Z[j].tolist())
+        b.s = tuple(Z[:, j].tolist())
         if r:
             first = -(-(done + 1) // r) * r  # first multiple of r in (done, done + j]
             if first <= done + j:
                 idx = np.arange(first, done + j + 1, r)
-                rec[idx // r - 1] = Z[idx - done]
+                rec[idx // r - 1] = Z[:, idx - done].T
                 nsup[idx // r - 1] = len(b.sset.active)
 
     def _chunk(self, b: _Body, m: int):
-        """States after 1..m RK4 steps on the current support set (viscous): (m+1, 6)."""
+        """States after 0..m RK4 steps on the current support set (viscous), as the
+        columns of a (6, m + 1) array (rows x, y, theta, vx, vy, omega). The array is
+        a workspace reused by the next call (callers copy what they keep)."""
         h = self.dt
         hit = b.adv_cache
         if hit is None or hit[0] is not b.coeffs:
             hit = (b.coeffs, *_chunk_operators(b.coeffs, h, _MAP_BLOCK))
             b.adv_cache = hit
-        _, Pk, S2, S3, S4, rot = hit
+        _, Pk, Cq = hit
+        ws = self._workspace(m)
         c = b.coeffs
         ox, oy = c[17], c[18]
         x, y, th, vx, vy, w = b.s
-        Zt = np.empty((m + 1, 5))
-        Zt[0] = (x - ox, y - oy, vx, vy, 1.0)
-        # translational states after 1..m steps (the exact RK4 map), in blocks
-        for i in range(0, m, _MAP_BLOCK):
-            k = min(_MAP_BLOCK, m - i)
-            Zt[i + 1 : i + 1 + k] = Pk[:k] @ Zt[i]
-        A = Zt[:-1]  # stage-1 states of steps 1..m
-        st = (A, A @ S2.T, A @ S3.T, A @ S4.T)
-        t0, q0, q1, k00, k01, k10, k11, f0, f1, e0, ex, ey, e2, iJ = rot
-        a = []
-        cc = []
-        for s_ in st:
-            X, Y = s_[:, 0], s_[:, 1]
-            Fx = k00 * X + k01 * Y + f0
-            Fy = k10 * X + k11 * Y + f1
-            a.append((t0 + q0 * X + q1 * Y - (X * Fy - Y * Fx)) * iJ)
-            cc.append((e0 + ex * X + ey * Y + e2 * (X * X + Y * Y)) * iJ)
+        # translational states z = (X - o, vx, vy, 1) after 0..m steps (the exact RK4
+        # map Phi^k, in blocks: one (5 B x 5) @ (5,) product per block), transposed
+        Zt = ws["zt"]
+        Zt[:, 0] = (x - ox, y - oy, vx, vy, 1.0)
+        B = _MAP_BLOCK
+        for i in range(0, m, B):
+            Zt[:, i + 1 : i + 1 + B] = (Pk @ Zt[:, i]).reshape(5, B)
+        At = Zt[:, :m]  # stage-1 states of steps 1..m
+        # torque a_s and damping c_s of the four RK4 stages of every step: quadratic
+        # forms in the step's start state z (the stage states are linear maps of z),
+        # all eight evaluated by one product with the 15 monomials of z
+        mono = ws["mono"][:, :m]
+        for k, (i, j) in enumerate(_MONO_PAIRS):
+            np.multiply(At[i], At[j], out=mono[k])
+        a1, a2, a3, a4, c1, c2, c3, c4 = np.matmul(Cq, mono, out=ws["ac"][:, :m])
         h2 = 0.5 * h
         h6 = h / 6.0
         # every RK4 stage of omega is affine in omega_k: (coefficient, constant)
-        k1 = (-cc[0], a[0])
-        w2 = (1.0 - h2 * cc[0], h2 * a[0])
-        k2 = (-cc[1] * w2[0], a[1] - cc[1] * w2[1])
-        w3 = (1.0 + h2 * k2[0], h2 * k2[1])
-        k3 = (-cc[2] * w3[0], a[2] - cc[2] * w3[1])
-        w4 = (1.0 + h * k3[0], h * k3[1])
-        k4 = (-cc[3] * w4[0], a[3] - cc[3] * w4[1])
-        alpha = 1.0 + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        beta = h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        gamma = h6 * (1.0 + 2.0 * w2[0] + 2.0 * w3[0] + w4[0])
-        delta = h6 * (2.0 * w2[1] + 2.0 * w3[1] + w4[1])
-        W = _linear_recurrence(alpha, beta, w)  # omega_0 .. omega_m
-        Z = np.empty((m + 1, 6))
-        Z[:, 0] = Zt[:, 0] + ox
-        Z[:, 1] = Zt[:, 1] + oy
-        Z[:, 3] = Zt[:, 2]
-        Z[:, 4] = Zt[:, 3]
-        Z[:, 5] = W
-        Z[0, 2] = th
-        np.cumsum(gamma * W[:-1] + delta, out=Z[1:, 2])
-        Z[1:, 2] += th
+        w2c = 1.0 - h2 * c1
+        w2k = h2 * a1
+        k2c = -c2 * w2c
+        k2k = a2 - c2 * w2k
+        w3c = 1.0 + h2 * k2c
+        w3k = h2 * k2k
+        k3c = -c3 * w3c
+        k3k = a3 - c3 * w3k
+        w4c = 1.0 + h * k3c
+        w4k = h * k3k
+        alpha = 1.0 + h6 * (2.0 * (k2c + k3c) - c1 - c4 * w4c)
+        beta = h6 * (a1 + 2.0 * (k2k + k3k) + a4 - c4 * w4k)
+        gamma = h6 * (1.0 + 2.0 * (w2c + w3c) + w4c)
+        delta = h6 * (2.0 * (w2k + w3k) + w4k)
+        Z = ws["z"][:, : m + 1]
+        W = Z[5]
+        _linear_recurrence(alpha, beta, w, out=W)  # omega_0 .. omega_m
+        np.add(Zt[0, : m + 1], ox, out=Z[0])
+        np.add(Zt[1, : m + 1], oy, out=Z[1])
+        Z[3:5] = Zt[2:4, : m + 1]
+        Z[2, 0] = 0.0
+        np.cumsum(gamma * W[:-1] + delta, out=Z[2, 1:])
+        Z[2] += th
         return Z
+
+    def _workspace(self, m: int) -> dict:
+        """Preallocated arrays of the bulk path (large numpy temporaries are slow)."""
+        ws = self._ws
+        if ws is None or ws["mono"].shape[1] < m:
+            n = max(m, _ADV_CHUNK_MAX)
+            nz = -(-n // _MAP_BLOCK) * _MAP_BLOCK + 1
+            ws = {
+                "zt": np.empty((5, nz)),
+                "mono": np.empty((15, n)),
+                "ac": np.empty((8, n)),
+                "z": np.empty((6, n + 1)),
+            }
+            self._ws = ws
+        return ws
 
     def _first_unsafe(self, b: _Body, Z: np.ndarray, m: int) -> int:
         """Smallest j in 1..m at whose end the supports change (m + 1 if none), decided
-        as :meth:`_changed` decides it at every step end: lift-off / re-engagement slack
-        of the cached support set, and the geometric supports -- skipped while the
-        clearance certificate holds (no point of the object moved farther than the
-        distance from the nearest cell to the outline at the anchor), else the
-        boundary rule of :func:`plant.supports` evaluated for a batch of poses."""
+        by the rules :meth:`_changed` applies at every step end, with per-cell
+        certificates so that only the few cells that could switch are evaluated.
+
+        Lift-off: the slack of cell i is linear in X_cm with slope ``|Q_i[1:]|``, so it
+        cannot change sign while ``slope_i |X_k - X_0| < slack_i(X_0)``; only the cells
+        for which that fails over the run are evaluated (exactly, at every step).
+        Geometry: against the anchor (a full boundary-rule evaluation at one pose), cell
+        c cannot flip while ``|dX| + r_c |dtheta| < kappa_c`` (its object-frame
+        displacement bound; ``kappa_c`` its distance to the flip, ``r_c`` its distance
+        from the CM), and no cell outside the anchor's box (grown by ``margin``) can get
+        under the object while ``|dX| + (rho + margin) |dtheta| < 0.99 margin``. The
+        boundary rule is evaluated only at the (step, cell) pairs these leave open; when
+        the outer certificate runs out the anchor moves to the last certified pose."""
         ss = b.sset
-        o = ss.geom.origin
+        o0, o1 = ss.geom.origin.tolist()
+        X = Z[0, 1:]
+        Y = Z[1, 1:]
+        first = m
+        if not np.isfinite(Z[:, m]).all():  # pragma: no cover - overflow guard
+            bad = ~np.isfinite(Z[:, 1:]).all(axis=0)
+            first = int(np.argmax(bad))
+        # --- lift-off / re-engagement slack (linear in X_cm)
+        x0, y0 = b.s[0], b.s[1]
         Q = ss.Q
-        vals = Q[:, 0] + np.outer(Z[1:, 0] - o[0], Q[:, 1]) + np.outer(Z[1:, 1] - o[1], Q[:, 2])
-        msk = ss.active_mask
-        slack = vals[:, msk].min(axis=1) + _CHECK_TOL
-        if not msk.all():
-            slack = np.minimum(slack, _CHECK_TOL - vals[:, ~msk].max(axis=1))
-        bad = ~(slack >= 0.0) | ~np.isfinite(Z[1:]).all(axis=1)
-        idx = np.flatnonzero(bad)
-        first = int(idx[0]) if idx.size else m
+        sig0 = ss.sgn * (Q[:, 0] + Q[:, 1] * (x0 - o0) + Q[:, 2] * (y0 - o1)) + _CHECK_TOL
+        Dmax = float(np.hypot(X[:first] - x0, Y[:first] - y0).max()) if first else 0.0
+        risky = np.flatnonzero(sig0 - ss.slope * Dmax < 1e-13)
+        if risky.size:
+            Qr = Q[risky]
+            sig = ss.sgn[risky] * (
+                Qr[:, 0] + np.outer(X[:first] - o0, Qr[:, 1]) + np.outer(Y[:first] - o1, Qr[:, 2])
+            )
+            bad = (sig + _CHECK_TOL < 0.0).any(axis=1)
+            if bad.any():
+                first = int(np.argmax(bad))
+        # --- geometric supports against the anchor
         a = b.anchor
-        if a is None or not (a[4] is ss.under or np.array_equal(a[4], ss.under)):
+        if a is None or not (a.under is ss.under or np.array_equal(a.under, ss.under)):
             a = self._anchor(b, b.s)
-            if not np.array_equal(a[4], ss.under):
+            if not np.array_equal(a.under, ss.under):
                 return 1
-        d = np.abs(Z[1:, 0] - a[0]) + np.abs(Z[1:, 1] - a[1]) + b.reach * np.abs(Z[1:, 2] - a[2])
-        unc = np.flatnonzero(d[:first] >= a[3])
-        if unc.size:
-            lo, size = 0, 32
-            while lo < unc.size:
-                sel = unc[lo : lo + size]
-                ch = self._under_changed(b, Z[1 + sel])
-                if ch.any():
-                    first = int(sel[int(np.argmax(ch))])
-                    break
-                lo += size
-                size *= 2
-            # re-anchor at the last state that will be taken
-            if first > 0:
-                self._anchor(b, Z[first])
+        ol = b.outline
+        start = 0  # poses Z[1 .. start] are certified
+        at = 0  # Z index of the anchor's pose, if it is one of Z (else -1)
+        if not (a.x == b.s[0] and a.y == b.s[1] and a.th == b.s[2]):
+            at = -1
+        while start < first:
+            S = Z[:3, 1 + start : 1 + first]
+            dX = np.hypot(S[0] - a.x, S[1] - a.y)
+            dT = np.abs(S[2] - a.th)
+            far = dX + a.far_r * dT >= a.far_lim
+            kf = int(np.argmax(far)) if far.any() else S.shape[1]
+            flip = kf
+            if kf and a.kappa.size:
+                dX = dX[:kf]
+                dT = dT[:kf]
+                bound = dX + a.rmax * dT
+                near = np.flatnonzero(a.kappa <= float(bound.max()))
+                if near.size and ol.convex:
+                    # the rule for all near cells at every pose from the first at which
+                    # any of them may flip: signed edge distances with the edge
+                    # normals turned to the world frame, one small product
+                    k0 = int(np.argmax(bound >= float(a.kappa[near].min())))
+                    bm = float(bound.max())
+                    f = _convex_flips(ol, S[:, k0:kf], a.P[near], a.sd[near], a.status[near], bm)
+                    if f >= 0:
+                        flip = k0 + f
+                elif near.size:
+                    kk, cc = np.nonzero(dX[:, None] + dT[:, None] * a.r[near] >= a.kappa[near])
+                    if kk.size:
+                        cells = near[cc]
+                        Sk = S[:, kk]
+                        ct = np.cos(Sk[2])
+                        st = np.sin(Sk[2])
+                        px = a.P[cells, 0] - Sk[0]
+                        py = a.P[cells, 1] - Sk[1]
+                        q = np.empty((kk.size, 2))
+                        q[:, 0] = ct * px + st * py + ol.cm[0]
+                        q[:, 1] = -st * px + ct * py + ol.cm[1]
+                        flips = ol.inside(q) != a.status[cells]
+                        if flips.any():
+                            flip = int(kk[flips].min())
+            if flip < kf:
+                first = start + flip
+                break
+            if kf == S.shape[1]:
+                break
+            # the outer certificate ran out at pose start + kf + 1: move the anchor to
+            # the last certified pose (Z[start + kf]) and go on from there
+            if start + kf == at:
+                first = start + kf  # a single step moves too far to certify: step it
+                break
+            a = self._anchor(b, Z[:3, start + kf])
+            at = start + kf
+            if not np.array_equal(a.under, ss.under):  # pragma: no cover - rounding
+                first = max(start + kf - 1, 0)
+                break
+            start += kf
         return first + 1
 
-    def _anchor(self, b: _Body, s):
-        x, y, th = float(s[0]), float(s[1]), float(s[2])
-        under, clear = _supports_with_clearance(self.layout, b.outline, x, y, th, self._margin)
-        b.anchor = (x, y, th, min(clear, self._margin), under)
-        return b.anchor
-
-    def _under_changed(self, b: _Body, S: np.ndarray) -> np.ndarray:
-        """For each state in S (k, 6): do the cells under the outline differ from the
-        current support set's? (The boundary rule of :func:`plant.supports`.)"""
-        ol = b.outline
-        ct = np.cos(S[:, 2])[:, None]
-        st = np.sin(S[:, 2])[:, None]
-        x = S[:, 0][:, None]
-        y = S[:, 1][:, None]
-        d = ol.a - ol.cm
-        wx = ct * d[:, 0] - st * d[:, 1] + x
-        wy = st * d[:, 0] + ct * d[:, 1] + y
-        tol = SUPPORT_TOL
-        cand = self.layout.cells_in_box(
-            wx.min() - tol, wy.min() - tol, wx.max() + tol, wy.max() + tol
-        )
-        ref = np.isin(cand, b.sset.under)
-        if ref.sum() != len(b.sset.under):
-            return np.ones(len(S), dtype=bool)  # a support outside the swept box: moved
-        if cand.size == 0:
-            return np.zeros(len(S), dtype=bool)
-        p = self.layout.positions[cand]
-        px = p[:, 0] - x
-        py = p[:, 1] - y
-        q = np.empty((len(S), cand.size, 2))
-        q[:, :, 0] = ct * px + st * py + ol.cm[0]
-        q[:, :, 1] = -st * px + ct * py + ol.cm[1]
-        inside = ol.inside(q.reshape(-1, 2)).reshape(len(S), cand.size)
-        return (inside != ref).any(axis=1)
+    def _anchor(self, b: _Body, s) -> _Anchor:
+        a = _Anchor(self.layout, b, float(s[0]), float(s[1]), float(s[2]), self._margin)
+        b.anchor = a
+        return a
 
     def _advance(self, b: _Body, V: np.ndarray, t_start: float) -> None:
         h_left = self.dt
@@ -745,16 +1039,7 @@ class Plant:
                 b.substeps.append((b.sset, b.coeffs, b.V_A, s0, h_left))
                 b.s = s1
                 return
-            lo, hi = 0.0, h_left
-            s_hi = s1
-            changed = self._local_predicate(b, s0, s1)
-            for _ in range(_BISECT_ITERS):
-                mid = 0.5 * (lo + hi)
-                s_mid = self._integrate(b, s0, mid)
-                if changed(s_mid):
-                    hi, s_hi = mid, s_mid
-                else:
-                    lo = mid
+            hi, s_hi = self._locate_switch(b, s0, s1, h_left)
             b.substeps.append((b.sset, b.coeffs, b.V_A, s0, hi))
             s0 = s_hi
             elapsed += hi
@@ -806,14 +1091,12 @@ class Plant:
         x, y, th = s[0], s[1], s[2]
         a = b.anchor
         if a is not None:
-            d = abs(x - a[0]) + abs(y - a[1]) + b.reach * abs(th - a[2])
-            if d >= a[3]:
+            d = abs(x - a.x) + abs(y - a.y) + b.reach * abs(th - a.th)
+            if d >= a.clear:
                 a = None
         if a is None:
-            under, clear = _supports_with_clearance(self.layout, b.outline, x, y, th, self._margin)
-            a = (x, y, th, min(clear, self._margin), under)
-            b.anchor = a
-        if a[4] is not b.sset.under and not np.array_equal(a[4], b.sset.under):
+            a = self._anchor(b, s)
+        if a.under is not b.sset.under and not np.array_equal(a.under, b.sset.under):
             return True
         la = b.lift_anchor
         if (
@@ -827,42 +1110,73 @@ class Plant:
         return slack < 0.0
 
     def _local_predicate(self, b: _Body, s0, s1) -> Callable:
-        """:meth:`_changed` restricted to the states inside one step (for the switch
-        bisection): the candidate cells are found once, in the box swept by the outline
-        between s0 and s1 grown by twice the step's displacement bound; the predicate
-        then tests only those (same boundary rule, same lift-off slack)."""
-        ol = b.outline
-        dx = abs(s1[0] - s0[0]) + abs(s1[1] - s0[1]) + b.reach * abs(s1[2] - s0[2])
-        grow = 2.0 * dx + SUPPORT_TOL + 1e-9 * self.layout.spacing
-        d = ol.a - ol.cm
-        xs, ys = [], []
-        for s in (s0, s1):
-            ct, st = np.cos(s[2]), np.sin(s[2])
-            xs.append(ct * d[:, 0] - st * d[:, 1] + s[0])
-            ys.append(st * d[:, 0] + ct * d[:, 1] + s[1])
-        wx = np.concatenate(xs)
-        wy = np.concatenate(ys)
-        cand = self.layout.cells_in_box(
-            wx.min() - grow, wy.min() - grow, wx.max() + grow, wy.max() + grow
-        )
-        P = self.layout.positions[cand]
-        sset = b.sset
-        under0 = sset.under
+        """:meth:`_changed` restricted to the states inside one step (see _SwitchFrame)."""
+        return _SwitchFrame(self, b, s0, s1).changed
 
-        def changed(s) -> bool:
-            x, y, th = s[0], s[1], s[2]
-            ct, st = np.cos(th), np.sin(th)
-            px = P[:, 0] - x
-            py = P[:, 1] - y
-            q = np.empty((cand.size, 2))
-            q[:, 0] = ct * px + st * py + ol.cm[0]
-            q[:, 1] = -st * px + ct * py + ol.cm[1]
-            under = cand[ol.inside(q)]
-            if not np.array_equal(under, under0):
-                return True
-            return sset.slack(x, y) < 0.0
+    def _locate_switch(self, b: _Body, s0, s1, h: float):
+        """First support switch inside a step of length h from s0 (s1: its end, where
+        the supports have changed): ``(t, state at t)`` with the switch within
+        ``dt * 2^-30`` before t, the state at t changed and, unless t is at the
+        start, the state at ``t - dt 2^-30`` not.
 
-        return changed
+        The switch is the first root of the crossing functions of the items that flip
+        over the step: for a cell that enters or leaves, its distance-like value
+        ``v`` of :meth:`_Outline.crossing` (signed by the flip); for a lift-off or
+        re-engagement, its linear slack ``sgn_i Q_i.[1, X - o] + tol``; evaluated on
+        the RK4 step of length t from s0 (the very map :meth:`step` uses). Illinois
+        (regula falsi with halving of a stuck end) keeps the bracket, a bisection
+        step is forced whenever two iterations fail to halve it, and trial points
+        stay ``dt 2^-31`` inside the bracket so that it closes; typically 5-8
+        evaluations instead of the 30 of bisection. The result is then checked with
+        the full rule (every candidate cell, slack of every support); if that
+        fails (an item that flips and flips back inside the step, a start state
+        that is not consistent) the whole step is bisected on the full rule."""
+        fr = _SwitchFrame(self, b, s0, s1)
+        tol = self.dt * _SWITCH_TOL
+        found = fr.items(s0, s1)
+        if found is not None:
+            G = found
+            a, ga, s_a = 0.0, G(s0), s0
+            c_, gb, s_b = h, G(s1), s1
+            if ga >= 0.0 > gb:
+                side = 0
+                widths = [h, h, h]
+                for _ in range(_LOCATE_MAX_ITERS):
+                    width = c_ - a
+                    if width <= tol:
+                        break
+                    if width > 0.5 * widths[-2]:
+                        t = a + 0.5 * width  # safeguard: bisect
+                        side = 0
+                    else:
+                        t = a + ga * width / (ga - gb)
+                    t = min(max(t, a + 0.5 * tol), c_ - 0.5 * tol)
+                    st = self._integrate(b, s0, t)
+                    gt = G(st)
+                    if gt < 0.0:
+                        c_, gb, s_b = t, gt, st
+                        if side == -1:
+                            ga *= 0.5
+                        side = -1
+                    else:
+                        a, ga, s_a = t, gt, st
+                        if side == 1:
+                            gb *= 0.5
+                        side = 1
+                    widths.append(width)
+                if c_ - a <= tol and fr.changed(s_b) and (a == 0.0 or not fr.changed(s_a)):
+                    return c_, s_b
+        # fallback: bisection of the whole step on the full rule
+        lo, hi = 0.0, h
+        s_hi = s1
+        for _ in range(_BISECT_ITERS):
+            mid = 0.5 * (lo + hi)
+            s_mid = self._integrate(b, s0, mid)
+            if fr.changed(s_mid):
+                hi, s_hi = mid, s_mid
+            else:
+                lo = mid
+        return hi, s_hi
 
     def _resolve(self, b: _Body) -> bool:
         """Recompute the support set at the body's state; False if the object stopped."""
@@ -1016,6 +1330,16 @@ class Plant:
         self._cf_valid = True
 
 
+_MONO_PAIRS = tuple((i, j) for i in range(5) for j in range(i, 5))  # z_i z_j, i <= j
+_MONO_I, _MONO_J = (np.array(v) for v in zip(*_MONO_PAIRS, strict=True))
+_MONO_HALF = np.where(_MONO_I == _MONO_J, 0.5, 1.0)
+
+
+def _sym(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Coefficients of ``(a.z)(b.z)`` on the monomials ``z_i z_j``, i <= j (rows of a, b)."""
+    return (a[:, _MONO_I] * b[:, _MONO_J] + a[:, _MONO_J] * b[:, _MONO_I]) * _MONO_HALF
+
+
 def _chunk_operators(c, h: float, m: int):
     """Operators of m RK4 steps of the viscous constants-of-motion ODE (advance()).
 
@@ -1024,7 +1348,12 @@ def _chunk_operators(c, h: float, m: int):
     ``z -> Phi z`` on ``z = (X - o, Y - o, vx, vy, 1)`` with
     ``Phi = I + h/6 A (S1 + 2 S2 + 2 S3 + S4)``, ``S1 = I``, ``S2 = I + h/2 A S1``,
     ``S3 = I + h/2 A S2``, ``S4 = I + h A S3`` (the stage states are ``S_i z``).
-    Returns ``Phi^1 .. Phi^m`` (by doubling), ``S2, S3, S4`` and the torque coefficients.
+    The torque terms of eq. 23 at a stage, ``a = (tau_o + k_stau.X - X x (k_s X + f_o))
+    / J`` and the damping ``c = (e0 + e.X + e2 |X|^2) / J``, are quadratic in the
+    stage's X, hence quadratic forms ``z^T H z`` in the step's start state.
+    Returns ``Phi^1 .. Phi^m`` (by doubling) stacked as a (5m, 5) matrix whose row
+    ``c m + k`` is row c of ``Phi^(k+1)``, and the
+    coefficients (8, 15) of a_1..a_4, c_1..c_4 on the monomials ``z_i z_j`` (i <= j).
     """
     (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, _ox, _oy, im, iJ) = c
     if l0 or l1 or l2:  # pragma: no cover - only the viscous model is advanced in bulk
@@ -1038,36 +1367,68 @@ def _chunk_operators(c, h: float, m: int):
     S3 = eye + 0.5 * h * A @ S2
     S4 = eye + h * A @ S3
     Phi = eye + (h / 6.0) * A @ (eye + 2.0 * S2 + 2.0 * S3 + S4)
-    Pk = np.empty((m, 5, 5))
-    Pk[0] = Phi
+    # Pk[c, k] is row c of Phi^(k+1), so that (Pk.reshape(5 m, 5) @ z).reshape(5, m)
+    # has the states after 1..m steps as columns; doubling: Phi^(s+j) = Phi^s Phi^j,
+    # one (5 x 5) @ (5 x 5 j) product per doubling
+    Pk = np.empty((5, m, 5))
+    Pk[:, 0] = Phi
     size = 1
     while size < m:
         nxt = min(2 * size, m)
-        Pk[size:nxt] = Pk[size - 1] @ Pk[: nxt - size]
+        k = nxt - size
+        Pk[:, size:nxt] = (Pk[:, size - 1] @ Pk[:, :k].reshape(5, 5 * k)).reshape(5, k, 5)
         size = nxt
-    rot = (t0, q0, q1, k00, k01, k10, k11, f0, f1, e0, ex, ey, e2, iJ)
-    return Pk, S2, S3, S4, rot
+    # quadratic forms: p = p0 + p1 X + p2 Y + p11 X^2 + p12 X Y + p22 Y^2 with
+    # X = u.z, Y = v.z (u, v: the first two rows of the stage map); on the monomial
+    # z_i z_j (i <= j) the product (a.z)(b.z) has the coefficient _sym(a, b)
+    U = np.stack([eye[0], S2[0], S3[0], S4[0]])
+    Vv = np.stack([eye[1], S2[1], S3[1], S4[1]])
+    E4 = np.tile(eye[4], (4, 1))
+    one, mX, mY, mXX, mXY, mYY = _sym(
+        np.concatenate([E4, U, Vv, U, U, Vv]), np.concatenate([E4, E4, E4, U, Vv, Vv])
+    ).reshape(6, 4, 15)
+    Cq = np.empty((8, 15))
+    Cq[:4] = t0 * one + (q0 - f1) * mX + (q1 + f0) * mY - k10 * mXX + (k00 - k11) * mXY
+    Cq[:4] += k01 * mYY
+    Cq[4:] = e0 * one + ex * mX + ey * mY + e2 * (mXX + mYY)
+    Cq *= iJ
+    return Pk.reshape(5 * m, 5), Cq
 
 
-def _linear_recurrence(alpha: np.ndarray, beta: np.ndarray, w0: float) -> np.ndarray:
+def _linear_recurrence(alpha: np.ndarray, beta: np.ndarray, w0: float, out=None) -> np.ndarray:
     """``w[0] = w0, w[k+1] = alpha[k] w[k] + beta[k]`` for k < m; returns w (m + 1,).
 
-    Blocked scan: inside a block ``w = C (w_start + cumsum(beta / C))`` with
-    ``C = cumprod(alpha)`` (RK4's amplification factor of a damped mode is > 0.27, so
-    a block of 64 cannot underflow); the block start values are carried in a short
-    scalar loop.
+    ``w[k] = C[k] (w0 + sum_{j<k} beta[j] / C[j+1])`` with ``C = cumprod(alpha)``
+    (``C[0] = 1``): two cumulative sums over the whole run when C stays well inside
+    the floating-point range, else blocked (the block start values carried in a short
+    scalar loop; RK4's amplification factor of a damped mode is > 0.27, so a block of
+    256 cannot underflow: 0.27^256 ~ 1e-146).
     """
     m = len(alpha)
+    if out is None:
+        out = np.empty(m + 1)
+    out[0] = w0
+    C = np.cumprod(alpha)
+    if m and C.min() > 1e-200 and C.max() < 1e200:
+        np.cumsum(beta / C, out=out[1:])
+        out[1:] += w0
+        out[1:] *= C
+        return out
     B = _SCAN_BLOCK
     nb = -(-m // B)
-    a = np.ones(nb * B)
-    bb = np.zeros(nb * B)
-    a[:m] = alpha
-    bb[:m] = beta
-    a = a.reshape(nb, B)
-    bb = bb.reshape(nb, B)
+    if m == nb * B:
+        a = alpha.reshape(nb, B)
+        bb = beta.reshape(nb, B)
+    else:
+        a = np.ones(nb * B)
+        bb = np.zeros(nb * B)
+        a[:m] = alpha
+        bb[:m] = beta
+        a = a.reshape(nb, B)
+        bb = bb.reshape(nb, B)
     C = np.cumprod(a, axis=1)
-    L = C * np.cumsum(bb / C, axis=1)  # block solution from a zero start
+    L = np.cumsum(bb / C, axis=1)
+    L *= C  # block solution from a zero start
     cl = C[:, -1].tolist()
     ll = L[:, -1].tolist()
     starts = [0.0] * nb
@@ -1075,9 +1436,9 @@ def _linear_recurrence(alpha: np.ndarray, beta: np.ndarray, w0: float) -> np.nda
     for i in range(nb):
         starts[i] = w
         w = cl[i] * w + ll[i]
-    out = np.empty(m + 1)
-    out[0] = w0
-    out[1:] = (C * np.array(starts)[:, None] + L).ravel()[:m]
+    C *= np.array(starts)[:, None]
+    C += L
+    out[1:] = C.ravel()[:m]
     return out
 
 

@@ -139,7 +139,8 @@ def _plane_solve(Bt: np.ndarray, mask: np.ndarray, W: float) -> np.ndarray:
     rhs = np.array([W, 0.0, 0.0])
     if BA.shape[0] >= 3:
         try:
-            cond = np.linalg.cond(H)
+            lam = np.linalg.eigvalsh(H)  # H is symmetric: cond = largest / smallest
+            cond = lam[2] / lam[0] if lam[0] > 0.0 else np.inf
             if np.isfinite(cond) and cond < 1e14:
                 return -np.linalg.solve(H, rhs)
         except np.linalg.LinAlgError:

@@ -60,6 +60,34 @@ class _Outline:
         dy = qy - ay - t * self.e[:, 1]
         return np.sqrt((dx * dx + dy * dy).min(axis=1))
 
+    def crossing(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Boundary rule and its smooth crossing function at object-frame points q (c, 2).
+
+        Returns ``(under, v)``: ``under`` is :meth:`inside` (the boundary rule) and ``v``
+        a signed distance-like value with ``v >= 0`` exactly where ``under`` holds and
+        ``|v|`` the distance (metres, 1-Lipschitz in q) to where the rule flips. Convex:
+        ``v = min over edges of the signed edge distance + SUPPORT_TOL`` (the mitred
+        offset of the rule itself; its sign *is* the rule, by Sterbenz's lemma the sum
+        is exact near the flip). Non-convex: ``+-(distance to the boundary) + SUPPORT_TOL``
+        with the sign of the even-odd test, forced to agree with the rule. Used to
+        certify cells (``|dq| < |v|``: no flip) and to locate support switches.
+        """
+        if self.convex:
+            v = (q @ self.nrm.T - self.offsets).min(axis=1) + SUPPORT_TOL
+            return v >= 0.0, v
+        under = self.inside(q)
+        dist = self.boundary_distance(q)
+        ax, ay = self.a[:, 0], self.a[:, 1]
+        bx, by = ax + self.e[:, 0], ay + self.e[:, 1]
+        qx, qy = q[:, :1], q[:, 1:]
+        straddle = (ay > qy) != (by > qy)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xint = ax + (qy - ay) * (bx - ax) / (by - ay)
+        odd = (np.count_nonzero(straddle & (qx < xint), axis=1) % 2) == 1
+        v = np.where(odd, dist, -dist) + SUPPORT_TOL
+        v = np.where(under, np.abs(v), -np.maximum(np.abs(v), 1e-300))
+        return under, v
+
     def inside(self, q: np.ndarray) -> np.ndarray:
         """Boolean mask: object-frame points ``q`` (c, 2) under the closed outline."""
         if self.convex:
