@@ -1,1 +1,40 @@
-"""The PC side of mdms: scenarios, the orchestrator, closed-loop control, sensing, analysis, outputs, CLI."""
+"""The PC side of mdms: scenarios, the orchestrator, closed-loop control, sensing, analysis,
+outputs and the ``mdms`` CLI.
+
+The public names below are re-exported lazily (PEP 562): ``import supervisor`` stays cheap, so
+``mdms validate`` never pays for trio, the firmware or matplotlib.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "load_scenario": "supervisor.scenario",
+    "validate_file": "supervisor.scenario",
+    "Scenario": "supervisor.scenario",
+    "ScenarioError": "supervisor.scenario",
+    "run": "supervisor.orchestrator",
+    "run_emulation": "supervisor.orchestrator",
+    "RunResult": "supervisor.result",
+    "write_outputs": "supervisor.outputs",
+    "Controller": "supervisor.controller",
+    "Camera": "supervisor.camera",
+    "simulate_open_loop": "supervisor.openloop",
+    "UserError": "supervisor.errors",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'supervisor' has no attribute {name!r}") from None
+    return getattr(importlib.import_module(module), name)
+
+
+def __dir__() -> list[str]:
+    return __all__

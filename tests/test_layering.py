@@ -49,3 +49,12 @@ def test_the_checker_sees_a_violation(tmp_path: Path) -> None:
     bad = tmp_path / "m.py"
     bad.write_text("def f():\n    import trio\n    from supervisor.cli import main\n")
     assert imported_roots(bad) >= {"trio", "supervisor"}
+
+
+def test_public_api_re_exports_resolve() -> None:
+    import supervisor
+    import supervisor.analysis
+
+    for mod in (supervisor, supervisor.analysis):
+        for name in mod.__all__:
+            assert getattr(mod, name) is not None, f"{mod.__name__}.{name}"

@@ -93,12 +93,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from supervisor import atomic
 
 __all__ = [
     "CircleCriterionResult",
@@ -753,30 +753,6 @@ def circle_criterion(
 # --------------------------------------------------------------------------- CLI
 
 
-def _write_png_atomic(fig, path: Path) -> None:
-    try:
-        from supervisor import atomic  # SUPERVISOR-IO, if present
-
-        writer = getattr(atomic, "atomic_write", None) or getattr(atomic, "open_atomic", None)
-    except ImportError:
-        writer = None
-    if writer is not None:
-        try:
-            with writer(path, "wb") as fh:
-                fig.savefig(fh, format="png", dpi=120)
-            return
-        except TypeError:
-            pass  # unexpected signature: fall back to the local temp-file + os.replace
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=120)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _from_args(args):
     """Object, spacing, mu, alpha from a scenario and/or the explicit flags."""
     import plant
@@ -869,7 +845,8 @@ def cli_main(args) -> int:
     fig, ax = plt.subplots(figsize=(7, 5.5))
     res.plot(ax)
     fig.tight_layout()
-    _write_png_atomic(fig, out / "nyquist.png")
+    with atomic.atomic_open(out / "nyquist.png", "wb") as fh:
+        fig.savefig(fh, format="png", dpi=120)
     plt.close(fig)
     if getattr(args, "json", False):
         d = res.to_dict()

@@ -26,13 +26,12 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from supervisor import atomic
 from supervisor.analysis.orientability import orientability
 
 __all__ = ["StabilityMap", "cli_main", "stability_map"]
@@ -172,7 +171,7 @@ class StabilityMap:
             raise ValueError(f"out: cannot create directory {out}: {exc}") from exc
         csv_path = out / CSV_NAME
         png_path = out / PNG_NAME
-        _atomic_write(csv_path, self.to_csv().encode("utf-8"))
+        atomic.write_bytes(csv_path, self.to_csv().encode("utf-8"))
 
         import matplotlib
 
@@ -184,24 +183,12 @@ class StabilityMap:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
         plt.close(fig)
-        _atomic_write(png_path, buf.getvalue())
+        atomic.write_bytes(png_path, buf.getvalue())
         return {"csv": csv_path, "png": png_path}
 
 
 def _num(x):
     return None if not math.isfinite(x) else float(x)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _axis(lo_hi, step: float, name: str) -> np.ndarray:
