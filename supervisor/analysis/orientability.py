@@ -508,8 +508,8 @@ def _candidates(p: np.ndarray, width: float, height: float) -> np.ndarray:
     r = np.hypot(p[:, 0], p[:, 1])
     phi = np.arctan2(p[:, 1], p[:, 0])
     out = []
-    with np.errstate(divide="ignore", invalid="ignore"):
-        qa = 0.5 * width / r
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        qa = 0.5 * width / r  # inf for a cell at (or a denormal from) the centre: masked below
         qb = 0.5 * height / r
     ma = (r > 0) & (qa < 1.0)
     a = np.arccos(qa[ma])
