@@ -103,6 +103,18 @@ by the single-step path (switch location, lift-off, sliding mode, stop), exactly
 time. Call :meth:`Plant.advance` with long runs of steps: every call starts a new
 vectorised run (the first one 512 steps, doubling up to 8192).
 
+Cell forces (:attr:`Plant.cell_forces`, the load on the wheels of a full emulation, read
+after every step). They are computed lazily from the substeps of the last step. For the
+viscous model the RK4-weighted mean of each carrying cell's traction ``mu N_i (V_i - u_i)``
+(eq. 13-14) over a substep needs only twelve stage moments of the object's state, so it is
+one (n_A, 3) @ (3, 4) product instead of four per-cell evaluations
+(:func:`_rk4_moments`); it agrees with the per-cell evaluation at the RK4 stages to
+rounding (4e-16 N measured; tests/test_run_hardware.py checks it against an RK4 built from
+the public ``plant.cell_forces`` / ``plant.normal_forces`` to 1e-12, and
+``sum_i F_i == m dv/dt`` across support switches). Coulomb and no-slip use the stages.
+The viscous coefficients of eq. 18 / 23 for new wheel speeds are one (2 n_A) @ (2 n_A, 9)
+product with a matrix cached per support set.
+
 Stability: RK4 needs ``lambda dt < 2.78`` on the damping rate
 ``lambda = max(mu g, mu W rho^2 / J)`` (rho: largest CM-to-vertex distance); Plant
 raises ``ValueError`` naming ``dt`` if ``lambda dt > 2.5``. For no-slip friction the rate
@@ -156,7 +168,8 @@ _SCAN_BLOCK = 256  # block of the omega recurrence scan (0.27^256 ~ 1e-146: no u
 class _SupportSet:
     """One support configuration: cells under the object and those carrying load."""
 
-    __slots__ = ("Q", "active", "active_mask", "geom", "qnorm", "sgn", "slope", "under")
+    __slots__ = ("Q", "active", "active_mask", "geom", "perp", "qnorm", "sgn", "slope", "under")
+    __slots__ += ("vmap",)
 
     def __init__(self, P_under: np.ndarray, under: np.ndarray, mask: np.ndarray) -> None:
         self.under = under
@@ -165,6 +178,10 @@ class _SupportSet:
         P_A = P_under[mask]
         self.geom = _SupportGeometry(P_A)
         o = self.geom.origin
+        Pc = self.geom.Pc
+        # (P_y - o_y, -(P_x - o_x)) of each carrying cell: the lever of omega in its traction
+        self.perp = np.stack([Pc[:, 1], -Pc[:, 0]], axis=1) if Pc is not None else None
+        self.vmap = None  # (c, matrix, calX terms): viscous coefficients, see _set_velocities
         Bt = np.empty((len(under), 3))
         Bt[:, 0] = 1.0
         Bt[:, 1:] = P_under - o
@@ -203,7 +220,7 @@ class _Anchor:
     for the cells outside the box (see :meth:`Plant._first_unsafe`)."""
 
     __slots__ = ("P", "clear", "far_lim", "far_r", "kappa", "r", "rmax", "sd", "status", "th")
-    __slots__ += ("under", "x", "y")
+    __slots__ += ("same", "under", "x", "y")
 
     def __init__(self, layout, b, x: float, y: float, th: float, margin: float) -> None:
         ol = b.outline
@@ -236,6 +253,7 @@ class _Anchor:
         self.far_lim = 0.99 * margin
         self.clear = min(float(self.kappa.min()) if cand.size else np.inf, self.far_lim)
         self.far_r = b.rho + margin
+        self.same = None  # the support set whose `under` was found equal to ours
 
 
 class _SwitchFrame:
@@ -470,6 +488,52 @@ def _rk4(s, h, c):
     )
 
 
+def _rk4_keep(s, h, c):
+    """:func:`_rk4` (the same arithmetic, so the same new state) that also returns its
+    stage values ``(x, y, vx, vy, omega)`` x 4, flattened (for :func:`_stage_moments`)."""
+    (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, ox, oy, im, iJ) = c
+
+    def acc(x, y, vx, vy, w):
+        X = x - ox
+        Y = y - oy
+        Fx = k00 * X + k01 * Y + f0
+        Fy = k10 * X + k11 * Y + f1
+        Lx = l0 - l2 * X
+        Ly = l1 - l2 * Y
+        ax = (Fx - bt * vx + w * Ly) * im
+        ay = (Fy - bt * vy - w * Lx) * im
+        al = (
+            t0
+            + q0 * X
+            + q1 * Y
+            - (X * Fy - Y * Fx)
+            - (Lx * vy - Ly * vx)
+            - w * (e0 + ex * X + ey * Y + e2 * (X * X + Y * Y))
+        ) * iJ
+        return ax, ay, al
+
+    x, y, th, vx, vy, w = s
+    h2 = 0.5 * h
+    a1, b1, c1 = acc(x, y, vx, vy, w)
+    x2, y2, vx2, vy2, w2 = x + h2 * vx, y + h2 * vy, vx + h2 * a1, vy + h2 * b1, w + h2 * c1
+    a2, b2, c2 = acc(x2, y2, vx2, vy2, w2)
+    x3, y3, vx3, vy3, w3 = x + h2 * vx2, y + h2 * vy2, vx + h2 * a2, vy + h2 * b2, w + h2 * c2
+    a3, b3, c3 = acc(x3, y3, vx3, vy3, w3)
+    x4, y4, vx4, vy4, w4 = x + h * vx3, y + h * vy3, vx + h * a3, vy + h * b3, w + h * c3
+    a4, b4, c4 = acc(x4, y4, vx4, vy4, w4)
+    h6 = h / 6.0
+    new = (
+        x + h6 * (vx + 2 * vx2 + 2 * vx3 + vx4),
+        y + h6 * (vy + 2 * vy2 + 2 * vy3 + vy4),
+        th + h6 * (w + 2 * w2 + 2 * w3 + w4),
+        vx + h6 * (a1 + 2 * a2 + 2 * a3 + a4),
+        vy + h6 * (b1 + 2 * b2 + 2 * b3 + b4),
+        w + h6 * (c1 + 2 * c2 + 2 * c3 + c4),
+    )
+    stages = (x, y, vx, vy, w, x2, y2, vx2, vy2, w2, x3, y3, vx3, vy3, w3, x4, y4, vx4, vy4, w4)
+    return new, stages
+
+
 def _rk4_stages(s, h, acc):
     """RK4 with a generic acceleration function; returns (new state, 4 stage states)."""
     x, y, th, vx, vy, w = s
@@ -526,6 +590,7 @@ class _Body:
         self.consts: ConstantsOfMotion | None = None
         self.coeffs = None
         self.V_A: np.ndarray | None = None
+        self.V_key: bytes | None = None
         self.n_changes = 0
         self.switches: list = []  # last switches (step, old set, new set)
         self.anchor: _Anchor | None = None  # the last full geometric support check
@@ -536,6 +601,7 @@ class _Body:
         self.chatter_until = 0
         self.n_chatter_steps = 0
         self.substeps: list = []  # (sset, coeffs, V_A, start state, h) of the last step
+        self.stages = None  # (substep index, RK4 stage values) kept by step() for cell forces
         self.adv_cache = None  # (coeffs, step-map powers, stage maps, torque coeffs)
         self.rec_n = None
 
@@ -618,7 +684,7 @@ class Plant:
                     )
         self.layout = layout
         self.objects = objects
-        self._hull = _hull_halfplanes(layout.positions)
+        self._hull_cache = None  # the array's convex hull, built on first use (_off_array)
         self._margin = 0.5 * layout.spacing
         self._n_steps = 0
         self._t0 = 0.0
@@ -626,10 +692,11 @@ class Plant:
         for b in self._bodies:
             # candidate cells lie within (rho + margin) * sqrt(2) of the CM
             b.reach = 1.5 * (b.reach + self._margin)
-        self._cf = np.zeros((layout.n_cells, 2))
-        self._cf_idx = np.empty(0, dtype=np.int64)
-        self._cf_valid = True
+        self._cf_w = np.zeros((layout.n_cells, 2))  # written here; users get a read-only view
+        self._cf = self._cf_w.view()
         self._cf.setflags(write=False)
+        self._cf_idx: tuple = ()
+        self._cf_valid = True
         self._last_V = None
         self._ws = None  # advance() workspace
         for b in self._bodies:
@@ -645,6 +712,17 @@ class Plant:
     def state(self) -> np.ndarray:
         """(k, 6) array ``x, y, theta, vx, vy, omega`` of each object's CM (a copy)."""
         return np.array([b.s for b in self._bodies], dtype=float)
+
+    @property
+    def state_rows(self) -> list[tuple[float, ...]]:
+        """:attr:`state` as a list of per-object 6-tuples of floats (no array built: for
+        loops that look at the state after every step)."""
+        return [b.s for b in self._bodies]
+
+    @property
+    def moving(self) -> bool:
+        """True while every object is still moving (no stop status)."""
+        return all(b.status == "moving" for b in self._bodies)
 
     @property
     def supports(self) -> list[np.ndarray]:
@@ -723,6 +801,7 @@ class Plant:
         self._last_V = V
         for b in self._bodies:
             b.substeps = []
+            b.stages = None
             if b.status == "moving":
                 self._advance(b, V, t_start)
         self._n_steps += 1
@@ -807,6 +886,7 @@ class Plant:
                 if j > 0:
                     self._commit(b, Z, done, j, r, rec, nsup)
                     b.substeps = [(b.sset, b.coeffs, b.V_A, tuple(Z[:, j - 1].tolist()), self.dt)]
+                    b.stages = None
                     done += j
                 chunk = min(2 * chunk, _ADV_CHUNK_MAX) if j == m else _ADV_CHUNK_MIN
                 if j == m:
@@ -816,6 +896,7 @@ class Plant:
             # one ordinary step (a support change is possible in it)
             self._n_steps = base + done
             b.substeps = []
+            b.stages = None
             self._advance(b, V, self._t0 + (base + done) * self.dt)
             done += 1
             if r and done % r == 0:
@@ -1032,10 +1113,16 @@ class Plant:
                 self._note_switch(b, old)
             return
         elapsed = 0.0
+        viscous = self.friction == "viscous"
         for _ in range(_MAX_SWITCHES_PER_STEP):
             self._set_velocities(b, V)
-            s1 = self._integrate(b, s0, h_left)
+            if viscous:  # the same RK4 step, keeping its stages for the cell forces
+                s1, st = _rk4_keep(s0, h_left, b.coeffs)
+            else:
+                s1, st = self._integrate(b, s0, h_left), None
             if not self._changed(b, s1):
+                if st is not None:
+                    b.stages = (len(b.substeps), st)
                 b.substeps.append((b.sset, b.coeffs, b.V_A, s0, h_left))
                 b.s = s1
                 return
@@ -1096,8 +1183,11 @@ class Plant:
                 a = None
         if a is None:
             a = self._anchor(b, s)
-        if a.under is not b.sset.under and not np.array_equal(a.under, b.sset.under):
-            return True
+        ss = b.sset
+        if a.same is not ss and a.under is not ss.under:
+            if not np.array_equal(a.under, ss.under):
+                return True
+            a.same = ss
         la = b.lift_anchor
         if (
             la is not None
@@ -1211,9 +1301,12 @@ class Plant:
 
     def _off_array(self, x: float, y: float) -> bool:
         """CM outside, or within 1e-6 spacing of the edge of, the array's convex hull."""
-        if self._hull is None:
+        if self._hull_cache is None:
+            self._hull_cache = (_hull_halfplanes(self.layout.positions),)
+        hull = self._hull_cache[0]
+        if hull is None:
             return True
-        nrm, off = self._hull
+        nrm, off = hull
         sd = nrm @ np.array([x, y]) - off
         return bool(sd.min() <= 1e-6 * self.layout.spacing)
 
@@ -1225,31 +1318,36 @@ class Plant:
         b.sset = None
 
     def _set_velocities(self, b: _Body, V: np.ndarray) -> None:
-        V_A = V[b.sset.active]
-        if b.coeffs is not None and np.array_equal(V_A, b.V_A):
+        ss = b.sset
+        V_A = V[ss.active]
+        key = V_A.tobytes()
+        if b.coeffs is not None and key == b.V_key:
             return
-        if not np.all(np.isfinite(V_A)):
-            raise ValueError("V: wheel velocities must be finite")
-        b.V_A = V_A
-        b.consts = None  # built on demand by constants()
-        geom = b.sset.geom
-        o0, o1 = geom.origin.tolist()
         if self.friction == "viscous":
-            # eq. 18 / 23 directly from the cached M = B^T (B B^T)^-1 (hot path)
+            # eq. 18 / 23 from the cached M = B^T (B B^T)^-1 (hot path): the 9 coefficients
+            # f_o, k_s (rows of c V_A^T M) and tau_o, k_stau (c R M, R_i = P_i x V_i) are one
+            # product of the interleaved V_A with a per-set (2 n_A, 9) matrix
             c = self.mu * b.W
-            G = (c * (V_A.T @ geom.M)).tolist()
-            Pc = geom.Pc
-            R = Pc[:, 0] * V_A[:, 1] - Pc[:, 1] * V_A[:, 0]
-            h0, h1, h2 = (c * (R @ geom.M)).tolist()
-            x0, x1, x2 = (c * geom.calX_M).tolist()
+            vm = ss.vmap
+            if vm is None or vm[0] != c:
+                vm = ss.vmap = _viscous_map(ss, c)
+            g = (V_A.reshape(-1) @ vm[1]).tolist()
+            if not math.isfinite(math.fsum(g)):
+                raise ValueError("V: wheel velocities must be finite")
+            b.V_A = V_A
+            b.V_key = key
+            b.consts = None  # built on demand by constants()
+            x0, x1, x2, o0, o1 = vm[2]
             b.coeffs = (
-                *G[0][1:],
-                *G[1][1:],
-                G[0][0],
-                G[1][0],
-                h1,
-                h2,
-                h0,
+                g[1],
+                g[2],
+                g[4],
+                g[5],
+                g[0],
+                g[3],
+                g[7],
+                g[8],
+                g[6],
                 c,
                 x0,
                 x1,
@@ -1264,6 +1362,13 @@ class Plant:
                 1.0 / b.J,
             )
             return
+        if not np.all(np.isfinite(V_A)):
+            raise ValueError("V: wheel velocities must be finite")
+        b.V_A = V_A
+        b.V_key = key
+        b.consts = None  # built on demand by constants()
+        geom = b.sset.geom
+        o0, o1 = geom.origin.tolist()
         cm = ConstantsOfMotion._from_geometry(geom, V_A, b.W, self.mu, self.friction, self._law)
         b.consts = cm
         ks, fo, kst, tauo, bt, e0, e, e2, L0, L1 = cm._local
@@ -1304,30 +1409,114 @@ class Plant:
         return self.mu * np.sign(V_A - u) * N[:, None]
 
     def _compute_cell_forces(self) -> None:
-        cf = self._cf
-        cf.setflags(write=True)
-        cf[self._cf_idx] = 0.0
+        """Step-averaged traction of every carrying cell (RK4 weights; see
+        :func:`_rk4_moments` for the viscous model, stage by stage otherwise)."""
+        cf = self._cf_w
+        prev = self._cf_idx  # the row sets written by the last call
         written = []
+        viscous = self.friction == "viscous"
         for b in self._bodies:
-            for sset, coeffs, V_A, s0, h in b.substeps:
+            kept = b.stages
+            for j, (sset, coeffs, V_A, s0, h) in enumerate(b.substeps):
                 if h <= 0.0:
                     continue
                 geom = sset.geom
-                if self.friction == "coulomb":
-                    acc = _coulomb_acc(geom, V_A, self.mu * b.W, b.m, b.J)
+                if viscous:
+                    scale = self.mu * b.W / self.dt
+                    if kept is not None and kept[0] == j:
+                        m = _stage_moments(kept[1], h, coeffs[17], coeffs[18], scale)
+                    else:
+                        m = _rk4_moments(s0, h, coeffs, scale)
+                    Mm = geom.M @ m
+                    f = V_A * Mm[:, :1]
+                    f -= Mm[:, 1:3]
+                    f += sset.perp * Mm[:, 3:]
                 else:
-                    acc = _lifted_acc(coeffs)
-                _, st = _rk4_stages(s0, h, acc)
-                f = self._per_cell(b, geom, V_A, st[0]) + self._per_cell(b, geom, V_A, st[3])
-                f += 2.0 * (
-                    self._per_cell(b, geom, V_A, st[1]) + self._per_cell(b, geom, V_A, st[2])
-                )
-                f *= h / (6.0 * self.dt)
-                np.add.at(cf, sset.active, f)
-                written.append(sset.active)
-        self._cf_idx = np.unique(np.concatenate(written)) if written else np.empty(0, np.int64)
-        cf.setflags(write=False)
+                    if self.friction == "coulomb":
+                        acc = _coulomb_acc(geom, V_A, self.mu * b.W, b.m, b.J)
+                    else:
+                        acc = _lifted_acc(coeffs)
+                    _, st = _rk4_stages(s0, h, acc)
+                    f = self._per_cell(b, geom, V_A, st[0]) + self._per_cell(b, geom, V_A, st[3])
+                    f += 2.0 * (
+                        self._per_cell(b, geom, V_A, st[1]) + self._per_cell(b, geom, V_A, st[2])
+                    )
+                    f *= h / (6.0 * self.dt)
+                written.append((sset.active, f))
+        if len(written) == 1 and len(prev) == 1 and prev[0] is written[0][0]:
+            cf[written[0][0]] = f  # the common case: one object, same supports as last time
+        else:
+            for a in prev:  # the rows written last time (all other rows are zero)
+                cf[a] = 0.0
+            for act, f in written:  # act: sorted, no repeats, so += is exact; a cell under
+                cf[act] += f  # two objects, or a set met twice in one step, accumulates
+        self._cf_idx = tuple(act for act, _ in written)
         self._cf_valid = True
+
+
+def _viscous_map(ss: _SupportSet, c: float):
+    """Per support set: ``(c, A, (c calX_M, origin))`` with ``A`` (2 n_A, 9) such that
+    ``V_A.reshape(-1) @ A`` = ``c [V_A^T M (2 rows of 3), R M (3)]``, ``R_i = P_i x V_i``
+    relative to the origin (eq. 18 / 23)."""
+    geom = ss.geom
+    M = geom.M
+    Pc = geom.Pc
+    n = len(M)
+    A = np.zeros((2 * n, 9))
+    A[0::2, 0:3] = M
+    A[1::2, 3:6] = M
+    A[0::2, 6:9] = -Pc[:, 1:2] * M  # R_i = Pc_x V_y - Pc_y V_x
+    A[1::2, 6:9] = Pc[:, 0:1] * M
+    A *= c
+    x0, x1, x2 = (c * geom.calX_M).tolist()
+    o0, o1 = geom.origin.tolist()
+    return (c, A, (x0, x1, x2, o0, o1))
+
+
+def _rk4_moments(s, h, c, scale: float) -> np.ndarray:
+    """The RK4 step of :func:`_rk4` from ``s`` (same stages, same arithmetic), reduced to
+    what the step-averaged viscous traction of the carrying cells needs.
+
+    Cell i carries ``N_i = W M_i . z`` (eq. 13, ``z = (1, X - o_x, Y - o_y)``) and is
+    dragged at ``V_i - u_i`` with ``u_i = (v_x - omega (P_iy - y), v_y + omega (P_ix - x))``
+    the object's velocity at the cell (eq. 14), so its RK4-weighted mean over the step,
+    ``F_i = sum_s w_s mu N_i(s) (V_i - u_i(s))`` with ``w = (1, 2, 2, 1) h / (6 dt)``, is
+
+        F_i = mu W [ V_i (M_i . m_1) - M_i . (m_x, m_y) + (P_iy - o_y, o_x - P_ix) (M_i . m_w) ]
+
+    with the stage moments ``m_q = sum_s w_s z_s q_s`` of ``q = 1``,
+    ``q_x = v_x + omega (Y - o_y)``, ``q_y = v_y - omega (X - o_x)`` and ``q = omega``.
+    Returns the (3, 4) matrix ``[m_1, m_x, m_y, m_w]`` times ``scale`` (= mu W / dt), so
+    that ``M @ result`` gives all four dot products at once for every cell: one small
+    matrix product per step instead of four per-cell evaluations of eq. 13-14."""
+    ox, oy = c[17], c[18]
+    return _stage_moments(_rk4_keep(s, h, c)[1], h, ox, oy, scale)
+
+
+def _stage_moments(stages, h: float, ox: float, oy: float, scale: float) -> np.ndarray:
+    """The (3, 4) stage moments of :func:`_rk4_moments` from the stage values kept by
+    :func:`_rk4_keep` (positions relative to the support origin ``(ox, oy)``)."""
+    (x1, y1, vx, vy, w, x2, y2, vx2, vy2, w2, x3, y3, vx3, vy3, w3, x4, y4, vx4, vy4, w4) = stages
+    X1, Y1, X2, Y2 = x1 - ox, y1 - oy, x2 - ox, y2 - oy
+    X3, Y3, X4, Y4 = x3 - ox, y3 - oy, x4 - ox, y4 - oy
+    o1 = h / 6.0 * scale
+    o2 = 2.0 * o1
+    Z = np.array(
+        [
+            [o1, o2, o2, o1],
+            [o1 * X1, o2 * X2, o2 * X3, o1 * X4],
+            [o1 * Y1, o2 * Y2, o2 * Y3, o1 * Y4],
+        ]
+    )
+    Q = np.array(
+        [
+            [1.0, vx + w * Y1, vy - w * X1, w],
+            [1.0, vx2 + w2 * Y2, vy2 - w2 * X2, w2],
+            [1.0, vx3 + w3 * Y3, vy3 - w3 * X3, w3],
+            [1.0, vx4 + w4 * Y4, vy4 - w4 * X4, w4],
+        ]
+    )
+    return Z @ Q
 
 
 _MONO_PAIRS = tuple((i, j) for i in range(5) for j in range(i, 5))  # z_i z_j, i <= j

@@ -21,11 +21,16 @@ Per-tick sequence of the world task, at each plant-step boundary ``t_i = i dt``:
 
 1. ``now = t_i``; the network is advanced to ``t_i`` (arrivals strictly before ``t_i``).
 2. RTI boundary (every ``rti_period``): sample the hardware — encoder counts from the
-   wheel bank, presence bits from the objects' true poses (:func:`plant.presence`) — into
+   wheel bank, presence bits from the objects' true poses (:func:`plant.presence`'s rule;
+   read from ``Plant.under``, which the plant keeps by the same rule) — into
    the pending HAL inputs; ``latch()`` (inputs become visible to firmware, the duty written
    in the previous tick becomes the applied duty); ``tick.fire(t_i)``; then wait until
    *every* cell task has finished this tick (a counter barrier), so no cell can lag into the
-   next step whatever order trio runs them in.
+   next step whatever order trio runs them in. With ``RunSpec.cell_executor = "direct"``
+   there are no cell tasks: the world task runs every cell's ``CellRuntime.step`` itself,
+   in cell order — one of the orders the tasks could have run in, so the same results
+   (tests/test_run_determinism.py), without trio's per-task wake-up and scheduling cost
+   (at 1,024 cells about half of the whole run; bench/run_bench.py ``*_direct`` rows).
 3. Camera: expose / deliver frames (sans-io, :mod:`supervisor.camera`).
 4. Supervisor control instant (every ``1/control.rate``): the
    :class:`firmware.builtin.LocalisationDriver` takes the reports that arrived before
@@ -39,8 +44,23 @@ Per-tick sequence of the world task, at each plant-step boundary ``t_i = i dt``:
    commands would only grow stale).
 5. Record the trace sample / wheel snapshot if due; check the stop conditions.
 6. Motors and plant: ``wheels.step(duty, plant.cell_forces, dt)`` with the applied duty,
-   then ``plant.step(wheels.surface_velocity)``.
-7. ``await trio.sleep_until(t0 + t_{i+1})`` if ``t_{i+1}`` is a tick or control boundary.
+   then ``plant.step(wheels.surface_velocity)``. On large arrays (``segment_min_cells``)
+   only the wheels that can be under an object this RTI period are stepped every plant
+   step; the others (constant duty, no load) get their exact zero-order-hold solution
+   once, over the elapsed time, whenever the bank is looked at or the world yields to
+   trio (:meth:`EmulatedArray.begin_period`, :meth:`EmulatedArray.sync_hardware`).
+7. ``await trio.sleep_until(t0 + t_{i+1})`` if ``t_{i+1}`` is a tick or control boundary
+   (under a virtual clock with nothing else runnable and no earlier deadline, the clock is
+   jumped there and the world only yields: what autojump would do, ~50 us cheaper).
+
+Cost (issue 6, bench/run_bench.py): per 1 ms plant step of the 18-cell demo (~70 us, i.e.
+~14x real time) the hardware is ~31 us of Python/numpy (plant RK4 + support check ~14 us,
+cell forces ~10 us, wheel ZOH ~7 us: each 10-20 small numpy calls), the cells' firmware
+~12 us (+ ~10 us of trio wake-ups with one task per cell), the network ~3 us, the world
+loop ~9 us. 100x would mean 10 us per emulated millisecond for all of it; the bare trio
+floor for 18 cell tasks is already ~6 us. What would reach it (a compiled per-period
+hardware kernel, cells run by the world task with vectorised firmware) is described in
+the issue-6 notes (bench/run_bench.py's docstring lists the measured rows).
 
 Determinism: inputs to the firmware are latched registers and messages that arrived strictly
 before the tick; outputs are pending registers applied at the next latch; the network orders
@@ -50,17 +70,25 @@ task. Nothing depends on the order trio runs ready tasks in.
 
 from __future__ import annotations
 
+import gc
+import math
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import trio
+import trio.testing
 
 from supervisor.camera import Camera, IdealSensor
 from supervisor.controller import Controller
 from supervisor.runspec import RunSpec
 
-__all__ = ["EmulatedArray", "emulated_world"]
+__all__ = ["CELL_EXECUTORS", "EmulatedArray", "emulated_world"]
+
+#: ``"tasks"``: one trio task per cell, all woken by one :class:`firmware.task.SharedTick`
+#: (DESIGN.md, Time; trio's scheduler picks their order, the results do not depend on it);
+#: ``"direct"``: the world task calls every cell's ``CellRuntime.step`` itself, in cell order.
+CELL_EXECUTORS = ("tasks", "direct")
 
 #: If the supervisor has not heard from every cell after this long, control starts anyway
 #: with what it knows (a permanently crashed cell must not stall the whole run).
@@ -88,6 +116,15 @@ class _Barrier:
 class EmulatedArray:
     """The emulated hardware and the supervisor of one run (see the module docstring)."""
 
+    #: arrays with at least this many cells step the unloaded wheels once per RTI period
+    #: (:meth:`begin_period`); smaller ones step the whole bank every plant step
+    segment_min_cells = 256
+    #: True: step the whole bank with ``WheelBank.step`` every plant step (the plain
+    #: scheme the fast paths are tested against)
+    reference_hardware = False
+    #: margin (x spacing) around each object's bounding box for the loaded sub-bank
+    segment_margin = 1.0
+
     def __init__(
         self,
         spec: RunSpec,
@@ -99,6 +136,7 @@ class EmulatedArray:
         queue_frames: int = 8,
         rx_buffer: int = 256,
         cell_config: Any = None,
+        cell_executor: str | None = None,
     ) -> None:
         import cellnet
         import plant
@@ -159,6 +197,12 @@ class EmulatedArray:
         self.runtimes = make_runtimes(n, fw, self.hal, self.network.endpoints, cell_config, crashes)
         self.tick = SharedTick(rti)
         self._barrier = _Barrier(n)
+        executor = cell_executor if cell_executor is not None else spec.cell_executor
+        if executor not in CELL_EXECUTORS:
+            raise ValueError(
+                f"cell_executor must be one of {', '.join(CELL_EXECUTORS)}, got {executor!r}"
+            )
+        self.cell_executor = executor
         self.tracker = LocalisationTracker(range(n), gateway=self.gateway_cell)
         gw = self.gateway_cell
         self.driver = LocalisationDriver(
@@ -205,6 +249,17 @@ class EmulatedArray:
         self._airtime = _command_airtime(spec.gateway_baud or spec.baud)
         self._duty = np.zeros((n, 2))
         self._ticked = trio.Event()
+        self._fast_wheels = hasattr(self.wheels, "step_fast")
+        # segmented wheel stepping for large arrays (begin_period / sync_hardware)
+        self._sub = None
+        self._seg_steps = 0
+        self._present = np.zeros(n, dtype=bool)
+        self._all_cells = np.arange(n)
+        self._dt = float(spec.dt)
+        self._V = None
+        self._rho = [
+            float(np.sqrt(((o.shape.vertices - o.cm) ** 2).sum(axis=1).max())) for o in self.objects
+        ]
 
     # ------------------------------------------------------------------ queries
     @property
@@ -269,27 +324,32 @@ class EmulatedArray:
 
     def start(self, nursery: trio.Nursery, *, network_task: bool = True) -> None:
         """Start the cell tasks (and the network's task) in ``nursery``."""
-        for rt in self.runtimes:
-            nursery.start_soon(self._cell_task, rt)
+        if self.cell_executor == "tasks":
+            for rt in self.runtimes:
+                nursery.start_soon(self._cell_task, rt)
         if network_task:
             nursery.start_soon(self.network.run)
 
     async def fire_tick(self, t: float) -> None:
         """RTI boundary at ``t``: sample, latch, fire, wait for every cell."""
-        from plant.motor import presence
-
-        if self.plant is not None:
-            present = presence(self.layout, self.objects, self.plant.state[:, :3])
-        else:
-            present = None
+        present = self.presence() if self.plant is not None else None
         self.network.advance(t)  # every arrival strictly before t, in the network's order
+        self.sync_hardware()
         self.hal.write_inputs(self.wheels.encoder_counts, present)
         self.hal.latch()
         self._duty = self.hal.duty_fraction()
-        self._barrier.reset()
-        self.tick.fire(t)
-        if self.n_cells:
-            await self._barrier.event.wait()
+        self.begin_period()
+        tick = self.tick
+        if self.cell_executor == "direct":
+            tick.fire(t)  # (for anyone else waiting on the tick)
+            count = tick.count
+            for rt in self.runtimes:  # in cell order; the same inputs as with tasks
+                rt.step(t, count)
+        else:
+            self._barrier.reset()
+            tick.fire(t)
+            if self.n_cells:
+                await self._barrier.event.wait()
         ticked, self._ticked = self._ticked, trio.Event()
         ticked.set()
 
@@ -338,13 +398,166 @@ class EmulatedArray:
                 self.commands_refused += 1
         self._next_free = t + len(commands) * self._airtime
 
-    def step_hardware(self, dt: float) -> None:
-        """Motors and plant over one step with the applied duty."""
-        if self.plant is not None:
-            self.wheels.step(self._duty, self.plant.cell_forces, dt)
-            self.plant.step(self.wheels.surface_velocity)
+    # ------------------------------------------------------------------ hardware
+    def _wheel_step(self, bank, duty, load, dt: float) -> None:
+        if self._fast_wheels:
+            bank.step_fast(duty, load, dt)
         else:
-            self.wheels.step(self._duty, None, dt)
+            bank.step(duty, load, dt)
+
+    def presence(self) -> np.ndarray:
+        """(n,) bool: the presence bits at the current state (:func:`plant.presence`: a
+        cell's sensing point, its centre, is under an object's outline).
+
+        The plant keeps, for every moving object, exactly that set (``Plant.under``: the
+        cells under the outline by the same boundary rule as :func:`plant.supports`,
+        re-checked at every step end), so it is read from there; an object that stopped
+        is looked up with :func:`plant.presence` itself."""
+        plant = self.plant
+        out = self._present
+        out[:] = False
+        stopped = []
+        for j, (st, under) in enumerate(zip(plant.status, plant.under, strict=True)):
+            if st == "moving":
+                out[under] = True
+            else:
+                stopped.append(j)
+        if stopped:
+            from plant.motor import presence
+
+            poses = plant.state[stopped, :3]
+            out |= presence(self.layout, [self.objects[j] for j in stopped], poses)
+        return out.copy()
+
+    def begin_period(self) -> None:
+        """RTI boundary (after the latch; the wheel bank is in sync): choose how the wheels
+        are stepped until the next boundary.
+
+        Only the wheels of the cells that can carry an object during this period (those in
+        the objects' bounding boxes grown by ``segment_margin`` x spacing; an object cannot
+        move that far in one period) are loaded by the plant. They are stepped every plant
+        step (:class:`_LoadedWheels`: the exact zero-order hold of ``WheelBank.step``); every
+        other wheel runs on constant duty with no load, and its exact ZOH solution is
+        applied once, over the elapsed time, at the next :meth:`sync_hardware`. The
+        composition of ZOH steps is the ZOH over their sum, so this is the same motor
+        trajectory to rounding, at O(supports) cost per plant step instead of O(n_cells).
+        Arrays smaller than ``segment_min_cells`` step every wheel every plant step (the same
+        validation-free ZOH, no geometry per period); runs without objects use
+        ``WheelBank.step``.
+        """
+        self._sub = None
+        self._seg_steps = 0
+        plant = self.plant
+        if plant is None or self.reference_hardware:
+            return
+        if self.n_cells < self.segment_min_cells:  # small array: every wheel, every step
+            self._sub = _LoadedWheels(self.wheels, self._all_cells, self._duty, everything=True)
+            self._V = self.wheels.surface_velocity
+            return
+        layout = self.layout
+        sp = float(layout.spacing)
+        margin = self.segment_margin * sp
+        state = plant.state
+        parts = []
+        for j, obj in enumerate(self.objects):
+            if plant.status[j] != "moving":
+                continue
+            x, y, th, vx, vy, w = state[j].tolist()
+            # distance bound of any point of the object over one period (+ a safety factor)
+            reach = 4.0 * (abs(vx) + abs(vy) + abs(w) * self._rho[j] + 1.0) * self.rti_period
+            if reach > 0.5 * margin:
+                return  # too fast to bound cheaply: step the whole bank this period
+            v = obj.world_vertices((x, y, th))
+            lo = v.min(axis=0) - margin
+            hi = v.max(axis=0) + margin
+            parts.append(layout.cells_in_box(lo[0], lo[1], hi[0], hi[1]))
+        idx = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+        self._sub = _LoadedWheels(self.wheels, idx, self._duty)
+        self._V = self.wheels.surface_velocity
+
+    def sync_hardware(self) -> None:
+        """Bring the whole wheel bank to the current step (see :meth:`begin_period`)."""
+        if self._sub is None or self._seg_steps == 0:
+            return
+        bank = self.wheels
+        if not self._sub.everything:
+            self._wheel_step(bank, self._duty, None, self._seg_steps * self._dt)
+        self._sub.write_back(bank)
+        self._seg_steps = 0
+
+    def step_hardware(self, dt: float) -> None:
+        """Motors and plant over one step with the applied duty (see :meth:`begin_period`).
+
+        The duty comes from the HAL (finite, in [-1, 1]) and the load from the plant, so
+        the hot path skips argument validation (``WheelBank.step_fast`` where the bank has
+        it, :class:`_LoadedWheels` for the loaded subset)."""
+        plant = self.plant
+        sub = self._sub
+        if sub is not None:
+            self._dt = dt
+            V = self._V
+            sub.step(plant.cell_forces, dt, V)
+            plant.step(V)
+            self._seg_steps += 1
+        elif plant is not None:
+            wheels = self.wheels
+            self._wheel_step(wheels, self._duty, plant.cell_forces, dt)
+            plant.step(wheels.surface_velocity)
+        else:
+            self._wheel_step(self.wheels, self._duty, None, dt)
+
+
+class _LoadedWheels:
+    """The wheels of a subset ``idx`` of a :class:`plant.WheelBank` over one RTI period,
+    stepped under the plant's load (see :meth:`EmulatedArray.begin_period`).
+
+    Each step is the exact zero-order hold of ``WheelBank.step`` (plant/motor.py, eq. 1
+    there), written out with the same arithmetic in the same order, so it gives the same
+    numbers; what it leaves out is that method's argument validation (the duty is the
+    HAL's, already in [-1, 1]; the load is the plant's) and the whole-bank work.
+    tests/test_run_hardware.py checks it against ``WheelBank.step``."""
+
+    __slots__ = ("R", "_dt", "_e", "_g", "a", "c", "damping", "everything", "idx", "travel", "v")
+
+    def __init__(self, bank, idx: np.ndarray, duty: np.ndarray, everything: bool = False) -> None:
+        from plant.motor import rotation_matrices
+
+        p = bank.params
+        self.idx = idx
+        self.everything = everything  # idx is every cell of the bank
+        self.v = bank.velocity_local[idx].copy()
+        self.travel = bank.travel[idx].copy()
+        rot = bank.rotations
+        if rot is None or not rot[idx].any():
+            self.R = None
+        else:
+            self.R = rotation_matrices(rot[idx])
+        self.c = p.force_per_duty * np.clip(np.asarray(duty, dtype=float)[idx], -1.0, 1.0)
+        self.damping = p.damping
+        self.a = p.pole
+        self._dt = None
+
+    def step(self, load_world: np.ndarray, dt: float, out_world: np.ndarray) -> None:
+        """One plant step of length ``dt`` under ``load_world`` (n_cells, 2) (world axes);
+        writes the new surface velocities (world axes) into ``out_world[idx]``."""
+        if dt != self._dt:
+            a = self.a
+            self._e = math.exp(-a * dt)
+            self._g = (1.0 - self._e) / a
+            self._dt = dt
+        f = load_world[self.idx]
+        R = self.R
+        if R is not None:
+            f = np.einsum("nji,nj->ni", R, f)
+        v_inf = (self.c - f) / self.damping
+        dv = self.v - v_inf
+        self.travel += v_inf * dt + dv * self._g
+        self.v = v_inf + dv * self._e
+        out_world[self.idx] = self.v if R is None else np.einsum("nij,nj->ni", R, self.v)
+
+    def write_back(self, bank) -> None:
+        bank.velocity_local[self.idx] = self.v
+        bank.travel[self.idx] = self.travel
 
 
 def _kind(f) -> str:
@@ -391,6 +604,24 @@ def _command_airtime(baud: float) -> float:
 # --------------------------------------------------------------------------- the world
 
 
+async def _sleep_until(deadline: float, mock) -> None:
+    """``trio.sleep_until(deadline)``; under a virtual clock (``mock``: a stopped
+    ``MockClock``), when no other task is runnable and no other deadline comes before
+    ``deadline``, the clock is jumped there and we only yield (``checkpoint``) — exactly
+    what autojumping would do next, without its detour through the run loop's idle
+    detection (~50 us per wake-up; the world yields at every RTI tick). Otherwise (a test
+    task woken by a tick, a timer due first) the ordinary sleep, so every other task still
+    sees the world stopped at this boundary."""
+    if mock is not None and mock.rate == 0:
+        delta = deadline - mock.current_time()
+        stats = trio.lowlevel.current_statistics()
+        if delta > 0 and stats.tasks_runnable == 0 and stats.seconds_to_next_deadline >= delta:
+            mock.jump(delta)
+            await trio.lowlevel.checkpoint()
+            return
+    await trio.sleep_until(deadline)
+
+
 async def emulated_world(
     rs,
     stop,
@@ -420,58 +651,90 @@ async def emulated_world(
     control = Periodic(spec.control_rate, dt)
     n_steps = max(1, round(spec.duration / dt))
     watch = _TargetWatch(spec, arr.controller) if spec.closed_loop else None
+    if watch is not None and not watch.enabled:
+        watch = None
     plant = arr.plant
     k = len(arr.objects)
     empty = np.zeros((0, 6))
+    sensor = arr.sensor
+    # a camera only needs the poses at its frame times (it delivers in latest())
+    frame_time = getattr(sensor, "next_frame_time", None)
+    supervise = arr.supervise_enabled
+    clock = trio.lowlevel.current_clock()
+    mock = clock if isinstance(clock, trio.testing.MockClock) and not realtime else None
+    step_hardware = arr.step_hardware
     last = None
     i = 0
+    next_tick = 0
     next_control = control.next_step
+    # The array (tens of GC-tracked objects per cell) is built: keep it out of the cyclic
+    # collector's reach, or every full collection triggered by trio's per-wake-up
+    # allocations traverses all of it (firmware NOTES; ~20 % of the tick loop at 10k cells).
+    # A full collection first (10-20 ms) also resets the collector's long-lived count, without
+    # which full collections come far more often (measured at 1,024 cells: 0.59x -> 0.67x
+    # real time with it); on small arrays it is a few % of a whole run, so skipped there.
+    if arr.n_cells >= 100:
+        gc.collect()
+    gc.freeze()
     try:
         while True:
             t = i * dt
             arr.now = t
             arr.step_index = i
             rs.t = t
-            state = plant.state if plant is not None else empty
-            nsup = plant.n_supports if plant is not None else np.zeros(0, np.int64)
-            last = (t, state, nsup)
-            if i % tick_steps == 0:
+            # the true state at this boundary: float tuples; an array only where one is needed
+            rows = plant.state_rows if plant is not None else []
+            last = (t, rows)
+            if i == next_tick:
                 await arr.fire_tick(t)
-            if arr.sensor is not None:
-                arr.sensor.observe(t, state)
-            if control.due(i) and arr.supervise_enabled:
-                arr.supervise(t)
+                next_tick += tick_steps
+            if sensor is not None and (frame_time is None or t + 1e-12 >= frame_time()):
+                sensor.observe(t, np.array(rows) if k else empty)
+            if i >= next_control:
+                control.due(i)
                 next_control = control.next_step
-            if k and trace.due(i):
-                rs.recorder.sample(t, state, nsup)
-            if wheels.due(i):
+                if supervise:
+                    arr.supervise(t)
+            if k and i >= trace.next_step:
+                trace.due(i)
+                rs.recorder.sample(t, np.array(rows), plant.n_supports)
+            if i >= wheels.next_step:
+                wheels.due(i)
+                arr.sync_hardware()
                 rs.recorder.wheel(t, arr.wheels.surface_velocity)
-            reason = _status_stop(plant) if plant is not None else None
-            if reason is None and watch is not None and watch.update(t, state):
+            reason = None
+            if plant is not None and not plant.moving:
+                reason = _status_stop(plant)
+            if reason is None and watch is not None and watch.update(t, rows):
                 reason = "at_target"
             if reason is None and i >= n_steps:
                 reason = "duration"
             if reason is None and stop:
                 reason = stop.reason
             if reason is not None:
+                arr.sync_hardware()
                 if k:
-                    rs.recorder.sample(t, state, nsup)
+                    rs.recorder.sample(t, np.array(rows), plant.n_supports)
                 rs.recorder.wheel(t, arr.wheels.surface_velocity)
                 rs.stop_reason = reason
                 break
-            arr.step_hardware(dt)
+            step_hardware(dt)
             i += 1
             if hook is not None:
                 hook(i * dt)
-            if i % tick_steps == 0 or i >= next_control:
+            if i == next_tick or i >= next_control:
                 progress.update(i * dt)
-                await trio.sleep_until(t0 + i * dt)
+                arr.sync_hardware()  # other tasks may look at the hardware while we sleep
+                await _sleep_until(t0 + i * dt, mock)
     except KeyboardInterrupt:
         if last is not None and k:
-            rs.recorder.sample(*last)
+            # the state at the last step boundary (support counts as the plant has them now)
+            rs.recorder.sample(last[0], np.array(last[1]), plant.n_supports)
         rs.stop_reason = "interrupted"
         raise
     finally:
+        gc.unfreeze()
+        arr.sync_hardware()
         rs.network = {key: int(v) for key, v in arr.network.counters.items()}
         rs.localisation = arr.localisation_summary()
         rs.extra.update(

@@ -26,7 +26,7 @@ result never depends on the order trio runs ready tasks. At the boundary of step
 
 **Ideal actuators** (``plant.actuators = "ideal"``): no firmware and no network; the wheels
 are exactly at the field's speeds. Open-loop fields are computed once (they are constant in
-the array frame) and the plant is advanced with them in blocks of up to five simulated seconds
+the array frame) and the plant is advanced with them in blocks of up to 30 simulated seconds
 (``Plant.advance``, vectorised between possible support changes; trace samples come out of
 the block), with the stop conditions checked between blocks; closed-loop fields come from
 the controller (eq. 53 + 59/65) with ideal or camera sensing, evaluated vectorised over all
@@ -62,7 +62,7 @@ import trio
 import trio.testing
 
 from supervisor.camera import Camera, IdealSensor
-from supervisor.controller import Controller, nearest_assignment
+from supervisor.controller import Controller, nearest_assignment, wrap_angle
 from supervisor.progress import Progress
 from supervisor.result import RunResult
 from supervisor.runspec import RunSpec
@@ -92,19 +92,64 @@ class Periodic:
 
 
 class Recorder:
-    """Trace samples and wheel snapshots; appends whole samples only (Ctrl-C safe)."""
+    """Trace samples and wheel snapshots; appends whole samples only (Ctrl-C safe).
+
+    Samples are kept as segments ``(t (m,), states (m, k, 6), n_supports (m, k))``: one
+    sample per :meth:`sample`, a whole block of samples per :meth:`block` (the open-loop
+    fast path records 100 Hz samples out of each ``Plant.advance`` call without a Python
+    object per sample). A segment is built completely before one ``list.append``, so an
+    interrupt never leaves half a sample behind.
+    """
 
     def __init__(self, k: int) -> None:
         self.k = k
-        self.samples: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._segs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._last_t = -math.inf
         self.wheels: list[tuple[float, np.ndarray]] = []
 
     def sample(self, t: float, state: np.ndarray, n_supports) -> None:
-        if self.samples and self.samples[-1][0] >= t:
+        if t <= self._last_t:
             return
-        self.samples.append(
-            (float(t), np.array(state, dtype=float), np.array(n_supports, dtype=np.int64))
+        self._segs.append(
+            (
+                np.array([t], dtype=float),
+                np.array(state, dtype=float).reshape(1, self.k, 6),
+                np.array(n_supports, dtype=np.int64).reshape(1, self.k),
+            )
         )
+        self._last_t = float(t)
+
+    def block(self, t: np.ndarray, states: np.ndarray, n_supports: np.ndarray) -> None:
+        """Append samples at increasing times ``t`` (m,) (those not after the last are
+        dropped), ``states`` (m, k, 6), ``n_supports`` (m, k); the arrays are copied."""
+        t = np.asarray(t, dtype=float)
+        keep = t > self._last_t
+        if not keep.any():
+            return
+        seg = (
+            t[keep],
+            np.array(states[keep], dtype=float),
+            np.array(n_supports[keep], dtype=np.int64),
+        )
+        self._segs.append(seg)
+        self._last_t = float(seg[0][-1])
+
+    def truncate(self, t_max: float) -> None:
+        """Drop every sample after ``t_max``."""
+        segs = []
+        for seg in self._segs:
+            keep = seg[0] <= t_max
+            if keep.all():
+                segs.append(seg)
+            elif keep.any():
+                segs.append((seg[0][keep], seg[1][keep], seg[2][keep]))
+        self._segs = segs
+        self._last_t = float(segs[-1][0][-1]) if segs else -math.inf
+
+    @property
+    def samples(self) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """The samples as a list of ``(t, state (k, 6), n_supports (k,))`` (a copy)."""
+        return [(float(t[j]), st[j], ns[j]) for t, st, ns in self._segs for j in range(len(t))]
 
     def wheel(self, t: float, v: np.ndarray) -> None:
         if self.wheels and self.wheels[-1][0] >= t:
@@ -112,10 +157,15 @@ class Recorder:
         self.wheels.append((float(t), np.array(v, dtype=float)))
 
     def arrays(self, n_cells: int):
-        n = len(self.samples)
-        t = np.array([s[0] for s in self.samples], dtype=float)
-        states = np.stack([s[1] for s in self.samples]) if n else np.zeros((0, self.k, 6))
-        nsup = np.stack([s[2] for s in self.samples]) if n else np.zeros((0, self.k), np.int64)
+        segs = self._segs
+        if segs:
+            t = np.concatenate([s[0] for s in segs])
+            states = np.concatenate([s[1] for s in segs])
+            nsup = np.concatenate([s[2] for s in segs])
+        else:
+            t = np.zeros(0)
+            states = np.zeros((0, self.k, 6))
+            nsup = np.zeros((0, self.k), np.int64)
         wt = np.array([w[0] for w in self.wheels], dtype=float)
         wv = np.stack([w[1] for w in self.wheels]) if self.wheels else np.zeros((0, n_cells, 2))
         return t, states, nsup, wt, wv
@@ -219,13 +269,12 @@ class _TargetWatch:
         self.since: float | None = None
 
     def at_target(self, state: np.ndarray) -> bool:
-        from supervisor.controller import wrap_angle
-
         if self.controller is not None and not all(
             oc.on_last_waypoint for oc in self.controller.objects
         ):
             return False
-        for goal, s in zip(self.goals, state, strict=True):
+        rows = state.tolist() if isinstance(state, np.ndarray) else state  # floats: cheap
+        for goal, s in zip(self.goals, rows, strict=True):
             if math.hypot(s[0] - goal[0], s[1] - goal[1]) > self.tol[0]:
                 return False
             if abs(wrap_angle(goal[2] - s[2])) > self.tol[1]:
@@ -234,7 +283,8 @@ class _TargetWatch:
                 return False
         return True
 
-    def update(self, t: float, state: np.ndarray) -> bool:
+    def update(self, t: float, state) -> bool:
+        """``state``: (k, 6) array or a list of per-object rows."""
         if not self.enabled:
             return False
         if self.at_target(state):
@@ -382,7 +432,7 @@ async def _open_loop_blocks(rs, plant, V, spt, n_steps, stop, progress, realtime
     inside a block ends the run at the step after its stop time (its state is frozen there).
     """
     dt = rs.spec.dt
-    block = spt * max(1, round((0.01 if realtime else 5.0) / (spt * dt)))
+    block = spt * max(1, round((0.01 if realtime else 30.0) / (spt * dt)))
     i = 0
     last = (0.0, plant.state, plant.n_supports)
     rs.recorder.sample(*last)
@@ -393,7 +443,7 @@ async def _open_loop_blocks(rs, plant, V, spt, n_steps, stop, progress, realtime
             if reason is not None:
                 t_stop = min(s for s in plant.stop_time if s is not None)
                 i_stop = min(i, math.ceil(t_stop / dt - 1e-9))
-                rs.recorder.samples = [x for x in rs.recorder.samples if x[0] <= i_stop * dt]
+                rs.recorder.truncate(i_stop * dt)
                 rs.recorder.sample(i_stop * dt, plant.state, plant.n_supports)
                 rs.t = i_stop * dt
                 rs.stop_reason = reason
@@ -410,8 +460,9 @@ async def _open_loop_blocks(rs, plant, V, spt, n_steps, stop, progress, realtime
                 return
             m = min(block, n_steps - i)
             states, nsup = plant.advance(V, m, record_every=spt)
-            for j in range(len(states)):
-                rs.recorder.sample((i + (j + 1) * spt) * dt, states[j], nsup[j])
+            if len(states):
+                ts = (i + spt * np.arange(1, len(states) + 1)) * dt
+                rs.recorder.block(ts, states, nsup)
             i += m
             rs.t = i * dt
             last = (rs.t, plant.state, plant.n_supports)

@@ -67,6 +67,10 @@ class RunSpec:
     faults: list[Any] = _field(default_factory=list)
     firmware: str | None = None  # "module:Class"
     rti_period: float | None = None
+    # how the cells' ticks are run (supervisor.emulated): "tasks" = one trio task per cell
+    # woken by the shared tick (DESIGN.md, Time); "direct" = the world task runs every
+    # cell's tick itself, in cell order (same results, no per-cell scheduling cost)
+    cell_executor: str = "tasks"
     scenario: Any = None  # the source Scenario, if any
 
     def replace(self, **changes) -> RunSpec:
@@ -131,6 +135,7 @@ class RunSpec:
             faults=list(scenario.faults),
             firmware=str(cell.firmware),
             rti_period=float(cell.rti_period),
+            cell_executor=str(_get(cell, "executor", "tasks")),
             scenario=scenario,
         )
         if seed is not None:

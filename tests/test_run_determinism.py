@@ -107,3 +107,22 @@ def test_same_trace_whatever_pythonhashseed():
         )
         assert out.returncode == 0, out.stderr
         assert out.stdout.strip() == here
+
+
+def test_direct_cell_executor_gives_the_same_trace():
+    # the world task running every cell's tick itself, in cell order, is one more of the
+    # orders the result must not depend on (supervisor.emulated.CELL_EXECUTORS)
+    spec = demo_spec()
+    h_tasks, _ = digest(spec, 1)
+    h_direct, order = digest(spec.replace(cell_executor="direct"), 2)
+    assert h_direct == h_tasks
+    assert [c for tick, c in order if tick == 5] == list(range(18))
+
+
+def test_unknown_cell_executor_is_refused():
+    import pytest
+
+    from supervisor.emulated import EmulatedArray
+
+    with pytest.raises(ValueError, match="cell_executor"):
+        EmulatedArray(demo_spec().replace(cell_executor="threads"))

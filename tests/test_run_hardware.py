@@ -1,0 +1,245 @@
+"""The emulation's hardware fast paths (issue 6) against independent computations.
+
+* ``Plant.cell_forces`` (step-averaged traction from the RK4 stage moments) against an
+  independent RK4 built from the public per-cell reference (``plant.wrench`` /
+  ``plant.cell_forces`` / ``plant.normal_forces``, eq. 13-14), and against momentum
+  (sum of the step-averaged tractions == m dv/dt);
+* the presence bits the emulation reads from the plant against ``plant.presence``;
+* segmented wheel stepping (large arrays: unloaded wheels advanced once per RTI period)
+  against stepping every wheel every plant step: the same run;
+* the trace recorder's block path against per-sample recording.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import plant
+from supervisor import emulated, orchestrator
+from supervisor.orchestrator import Recorder
+from supervisor.runspec import RunSpec
+from supervisor.scenario import load_scenario, parse_scenario
+
+MU = 5.0
+DT = 1e-3
+
+
+def _rk4_reference(cells, V, obj, s, h):
+    """One RK4 step of the per-cell model on a fixed support set (public API only):
+    new state and the RK4-weighted mean of each cell's traction over the step."""
+
+    def stage(st):
+        N = plant.normal_forces(cells, st[:2], obj.weight)
+        f = plant.cell_forces(cells, N, V, st[:2], st[3:5], st[5], MU)
+        r = cells - st[:2]
+        tau = float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum())
+        acc = np.array([st[3], st[4], st[5], f[:, 0].sum() / obj.mass, f[:, 1].sum() / obj.mass])
+        return np.append(acc, tau / obj.J), f
+
+    k1, f1 = stage(s)
+    k2, f2 = stage(s + 0.5 * h * k1)
+    k3, f3 = stage(s + 0.5 * h * k2)
+    k4, f4 = stage(s + h * k3)
+    new = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return new, (f1 + 2 * f2 + 2 * f3 + f4) / 6.0
+
+
+def test_cell_forces_match_independent_rk4_of_the_per_cell_model():
+    lay = plant.ArrayLayout.grid(8, 8, 0.12)
+    box = plant.RigidObject("box", plant.Shape.rectangle(0.372, 0.252), 1.0)
+    pose = (0.43, 0.41, 0.3)
+    p = plant.Plant(lay, [box], [pose], mu=MU, dt=DT, velocities=[(0.02, -0.01, 0.1)])
+    rng = np.random.default_rng(5)
+    s = np.array([*pose, 0.02, -0.01, 0.1])
+    for _ in range(20):
+        V = rng.normal(0.0, 0.1, (lay.n_cells, 2))
+        sup = p.supports[0]
+        p.step(V)
+        assert np.array_equal(p.supports[0], sup)  # no switch inside these steps
+        new, fbar = _rk4_reference(lay.positions[sup], V[sup], box, s, DT)
+        cf = p.cell_forces
+        scale = np.abs(fbar).max()
+        assert np.abs(cf[sup] - fbar).max() < 1e-12 * max(scale, 1.0)
+        off = np.setdiff1d(np.arange(lay.n_cells), sup)
+        assert not cf[off].any()
+        np.testing.assert_allclose(p.state[0], new, rtol=0, atol=1e-12)
+        # momentum: the step-averaged tractions are exactly what changed the velocity
+        dv = (p.state[0, 3:5] - s[3:5]) * box.mass / DT
+        np.testing.assert_allclose(cf.sum(axis=0), dv, rtol=0, atol=1e-9)
+        s = p.state[0]
+
+
+def test_cell_forces_after_a_support_switch_are_momentum_consistent():
+    # a uniform field drives the box across cell rows: many switches inside steps
+    lay = plant.ArrayLayout.grid(6, 10, 0.12)
+    box = plant.RigidObject("box", plant.Shape.rectangle(0.372, 0.252), 1.0)
+    p = plant.Plant(lay, [box], [(0.3, 0.3, 0.2)], mu=MU, dt=DT)
+    V = np.tile([0.2, 0.03], (lay.n_cells, 1))
+    switches = 0
+    for _ in range(600):
+        before = p.n_support_changes[0]
+        v0 = p.state[0, 3:5].copy()
+        p.step(V)
+        switches += p.n_support_changes[0] > before
+        dv = (p.state[0, 3:5] - v0) * box.mass / DT
+        np.testing.assert_allclose(p.cell_forces.sum(axis=0), dv, rtol=0, atol=1e-9)
+    assert switches >= 3
+
+
+def test_cell_forces_of_two_objects_on_shared_cells_add_up():
+    # objects do not interact, so two objects on one plant == two one-object plants
+    lay = plant.ArrayLayout.grid(6, 8, 0.12)
+    a = plant.RigidObject("a", plant.Shape.rectangle(0.372, 0.252), 1.0)
+    b = plant.RigidObject("b", plant.Shape.rectangle(0.30, 0.30), 1.5)
+    pa, pb = (0.40, 0.30, 0.2), (0.47, 0.33, -0.4)  # overlapping: shared supports
+    both = plant.Plant(lay, [a, b], [pa, pb], mu=MU, dt=DT)
+    one = plant.Plant(lay, [a], [pa], mu=MU, dt=DT)
+    two = plant.Plant(lay, [b], [pb], mu=MU, dt=DT)
+    assert np.intersect1d(both.supports[0], both.supports[1]).size >= 2
+    rng = np.random.default_rng(9)
+    base = rng.normal(0.0, 0.1, (lay.n_cells, 2))
+    for i in range(300):
+        V = base * math.cos(0.02 * i) + (0.15, 0.05)  # a drift: support switches
+        for p in (both, one, two):
+            p.step(V)
+        expect = one.cell_forces + two.cell_forces
+        np.testing.assert_allclose(both.cell_forces, expect, rtol=0, atol=1e-12)
+    assert both.n_support_changes.sum() >= 1
+
+
+def _grid_spec(rows, cols, duration, seed=1):
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    with open(root / "scenarios" / "mdms18_closed_loop.toml", "rb") as fh:
+        d = tomllib.load(fh)
+    d["run"]["duration"] = duration
+    d["run"]["seed"] = seed
+    d["array"].update(rows=rows, cols=cols)
+    d["network"] = {"baud": 38400, "gateway": [rows // 2, cols // 2]}
+    d["control"]["target"] = [0.12 * (cols - 1) / 2 + 0.1, 0.12 * (rows - 1) / 2, 0.0]
+    d["object"][0]["pose"] = [0.12 * (cols - 1) / 2 - 0.1, 0.12 * (rows - 1) / 2, 0.3]
+    return RunSpec.from_scenario(parse_scenario(d, name=f"grid{rows}x{cols}"))
+
+
+def test_fast_wheel_paths_give_the_same_run(monkeypatch):
+    spec = _grid_spec(8, 8, 1.6)
+    used = []
+    orig = emulated.EmulatedArray.begin_period
+
+    def spy(self):
+        orig(self)
+        used.append(None if self._sub is None else self._sub.everything)
+
+    monkeypatch.setattr(emulated.EmulatedArray, "begin_period", spy)
+    runs = {}
+    for name, ref, min_cells, expect in (
+        ("reference", True, 0, None),  # WheelBank.step on every wheel, every plant step
+        ("all", False, 10**9, True),  # every wheel, every step, validation-free ZOH
+        ("segmented", False, 0, False),  # loaded subset per step, the rest once per period
+    ):
+        used.clear()
+        monkeypatch.setattr(emulated.EmulatedArray, "reference_hardware", ref)
+        monkeypatch.setattr(emulated.EmulatedArray, "segment_min_cells", min_cells)
+        runs[name] = orchestrator.run(spec, progress=False)
+        assert used.count(expect) > 0.9 * len(used)  # that path really ran
+    ref = runs["reference"]
+    assert ref.localisation["cells_correct"] == 64
+    moved = np.abs(ref.states[-1, 0, :2] - ref.states[0, 0, :2]).max()
+    assert moved > 0.005  # closed-loop motion, so the wheels are loaded
+    for name in ("all", "segmented"):
+        res = runs[name]
+        assert res.states.shape == ref.states.shape
+        # the exact ZOH over a period == the composition of its plant steps, to rounding
+        np.testing.assert_allclose(res.states, ref.states, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(res.wheel_v, ref.wheel_v, rtol=0, atol=1e-12)
+        assert res.network == ref.network
+
+
+def test_loaded_wheels_step_is_wheelbank_step():
+    rng = np.random.default_rng(4)
+    n = 12
+    rot = rng.integers(0, 4, n)
+    bank = plant.WheelBank(n, rotations=rot)
+    ref = plant.WheelBank(n, rotations=rot)
+    v0 = rng.normal(0, 0.2, (n, 2))
+    bank.velocity_local[:] = v0
+    ref.velocity_local[:] = v0
+    duty = rng.uniform(-1.2, 1.2, (n, 2))  # outside [-1, 1] is clipped by both
+    idx = np.arange(n)
+    sub = emulated._LoadedWheels(bank, idx, duty, everything=True)
+    out = np.zeros((n, 2))
+    for _ in range(7):
+        load = rng.normal(0, 2.0, (n, 2))
+        sub.step(load, DT, out)
+        ref.step(duty, load, DT)
+        assert np.array_equal(out, ref.surface_velocity)
+    sub.write_back(bank)
+    assert np.array_equal(bank.velocity_local, ref.velocity_local)
+    assert np.array_equal(bank.travel, ref.travel)
+    assert np.array_equal(bank.encoder_counts, ref.encoder_counts)
+
+
+def test_wheel_zoh_composes_exactly():
+    # the property the segmented stepping relies on (plant/motor.py, exact ZOH)
+    rng = np.random.default_rng(2)
+    a = plant.WheelBank(5, rotations=np.array([0, 1, 2, 3, 1]))
+    b = plant.WheelBank(5, rotations=np.array([0, 1, 2, 3, 1]))
+    v0 = rng.normal(0, 0.2, (5, 2))
+    a.velocity_local[:] = v0
+    b.velocity_local[:] = v0
+    duty = rng.uniform(-1, 1, (5, 2))
+    for _ in range(10):
+        a.step(duty, None, DT)
+    b.step(duty, None, 10 * DT)
+    np.testing.assert_allclose(a.velocity_local, b.velocity_local, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(a.travel, b.travel, rtol=0, atol=1e-15)
+
+
+def test_presence_from_the_plant_matches_plant_presence(monkeypatch):
+    checked = []
+    orig = emulated.EmulatedArray.presence
+
+    def spy(self):
+        got = orig(self)
+        ref = plant.presence(self.layout, self.objects, self.plant.state[:, :3])
+        assert np.array_equal(got, ref)
+        checked.append(int(got.sum()))
+        return got
+
+    monkeypatch.setattr(emulated.EmulatedArray, "presence", spy)
+    res = orchestrator.run(load_scenario(None), progress=False, duration=2.5)
+    assert len(checked) >= 250 and min(checked) >= 4
+    assert abs(res.states[-1, 0, 0] - res.states[0, 0, 0]) > 0.01
+
+
+def test_recorder_blocks_equal_samples():
+    rng = np.random.default_rng(0)
+    t = np.arange(1, 41) * 0.01
+    states = rng.normal(size=(40, 2, 6))
+    nsup = rng.integers(0, 9, (40, 2))
+    one = Recorder(2)
+    blk = Recorder(2)
+    one.sample(0.0, states[0], nsup[0])
+    blk.sample(0.0, states[0], nsup[0])
+    for j in range(40):
+        one.sample(t[j], states[j], nsup[j])
+    blk.block(t[:25], states[:25], nsup[:25])
+    blk.block(t[20:], states[20:], nsup[20:])  # overlapping times are dropped
+    for r in (one, blk):
+        r.wheel(0.0, np.zeros((3, 2)))
+    a = one.arrays(3)
+    b = blk.arrays(3)
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y)
+    one.truncate(0.2)
+    blk.truncate(0.2)
+    assert len(one.samples) == len(blk.samples) == 21
+    assert blk.samples[-1][0] == pytest.approx(0.2)
+    blk.sample(0.15, states[0], nsup[0])  # not after the last sample: ignored
+    assert len(blk.samples) == 21
+    assert math.isclose(blk.arrays(3)[0][-1], 0.2)
