@@ -716,6 +716,12 @@ class CellSection(_Section):
         description='firmware class as "module:Class" (a firmware.api.CellFirmware subclass)',
     )
     rti_period: PosFloat = Field(0.01, description="real-time interrupt (firmware tick) period, s")
+    executor: Literal["tasks", "direct"] = Field(
+        "tasks",
+        description='how the cells\' ticks run: "tasks" = one trio task per cell woken by the '
+        'shared RTI tick; "direct" = the world task runs every cell\'s tick itself in cell '
+        "order (same results, about twice as fast on large arrays)",
+    )
 
     @field_validator("firmware")
     @classmethod

@@ -126,3 +126,12 @@ def test_unknown_cell_executor_is_refused():
 
     with pytest.raises(ValueError, match="cell_executor"):
         EmulatedArray(demo_spec().replace(cell_executor="threads"))
+
+
+def test_scenario_cell_executor_key_reaches_the_run():
+    from supervisor.scenario import SCENARIO_DIR, loads_scenario
+
+    text = (SCENARIO_DIR / "mdms18_closed_loop.toml").read_text()
+    direct = loads_scenario(text.replace("[cell]", '[cell]\nexecutor = "direct"'), "demo_direct")
+    assert RunSpec.from_scenario(direct).cell_executor == "direct"
+    assert RunSpec.from_scenario(load_scenario(None)).cell_executor == "tasks"
