@@ -26,17 +26,13 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from ._checks import positive
+
 __all__ = ["ArrayLayout"]
 
 
 def _check_spacing(spacing: float, name: str = "spacing") -> float:
-    try:
-        s = float(spacing)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be a number, got {spacing!r}") from None
-    if not np.isfinite(s) or s <= 0.0:
-        raise ValueError(f"{name}: must be a positive finite length in metres, got {spacing!r}")
-    return s
+    return positive(spacing, name, "a positive finite length in metres")
 
 
 def _median_nn_distance(pos: np.ndarray) -> float:

@@ -447,50 +447,15 @@ def _hull_halfplanes(points: np.ndarray):
 
 def _rk4(s, h, c):
     """One classical RK4 step on the lifted right-hand side (pure floats)."""
-    (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, ox, oy, im, iJ) = c
-
-    def acc(x, y, vx, vy, w):
-        X = x - ox
-        Y = y - oy
-        Fx = k00 * X + k01 * Y + f0
-        Fy = k10 * X + k11 * Y + f1
-        Lx = l0 - l2 * X
-        Ly = l1 - l2 * Y
-        ax = (Fx - bt * vx + w * Ly) * im
-        ay = (Fy - bt * vy - w * Lx) * im
-        al = (
-            t0
-            + q0 * X
-            + q1 * Y
-            - (X * Fy - Y * Fx)
-            - (Lx * vy - Ly * vx)
-            - w * (e0 + ex * X + ey * Y + e2 * (X * X + Y * Y))
-        ) * iJ
-        return ax, ay, al
-
-    x, y, th, vx, vy, w = s
-    h2 = 0.5 * h
-    a1, b1, c1 = acc(x, y, vx, vy, w)
-    x2, y2, vx2, vy2, w2 = x + h2 * vx, y + h2 * vy, vx + h2 * a1, vy + h2 * b1, w + h2 * c1
-    a2, b2, c2 = acc(x2, y2, vx2, vy2, w2)
-    x3, y3, vx3, vy3, w3 = x + h2 * vx2, y + h2 * vy2, vx + h2 * a2, vy + h2 * b2, w + h2 * c2
-    a3, b3, c3 = acc(x3, y3, vx3, vy3, w3)
-    x4, y4, vx4, vy4, w4 = x + h * vx3, y + h * vy3, vx + h * a3, vy + h * b3, w + h * c3
-    a4, b4, c4 = acc(x4, y4, vx4, vy4, w4)
-    h6 = h / 6.0
-    return (
-        x + h6 * (vx + 2 * vx2 + 2 * vx3 + vx4),
-        y + h6 * (vy + 2 * vy2 + 2 * vy3 + vy4),
-        th + h6 * (w + 2 * w2 + 2 * w3 + w4),
-        vx + h6 * (a1 + 2 * a2 + 2 * a3 + a4),
-        vy + h6 * (b1 + 2 * b2 + 2 * b3 + b4),
-        w + h6 * (c1 + 2 * c2 + 2 * c3 + c4),
-    )
+    return _rk4_keep(s, h, c)[0]
 
 
 def _rk4_keep(s, h, c):
-    """:func:`_rk4` (the same arithmetic, so the same new state) that also returns its
-    stage values ``(x, y, vx, vy, omega)`` x 4, flattened (for :func:`_stage_moments`)."""
+    """One classical RK4 step on the lifted right-hand side (pure floats), with its stage
+    values ``(x, y, vx, vy, omega)`` x 4, flattened (for :func:`_stage_moments`).
+
+    ``c`` holds the constants of motion of the current support set (eq. 18 and 23, with
+    the damping lifted) relative to the origin ``(ox, oy)``, and ``im``/``iJ`` = 1/m, 1/J."""
     (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, ox, oy, im, iJ) = c
 
     def acc(x, y, vx, vy, w):

@@ -40,6 +40,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import positive
+
 __all__ = ["TipOffError", "normal_forces"]
 
 _COLINEAR_RTOL = 1e-9  # smallest/largest principal extent below which supports are colinear
@@ -82,13 +84,7 @@ def _as_vec2(v, name: str) -> np.ndarray:
 
 
 def _as_weight(weight) -> float:
-    try:
-        w = float(weight)
-    except (TypeError, ValueError):
-        raise ValueError(f"weight: must be a number, got {weight!r}") from None
-    if not np.isfinite(w) or w <= 0.0:
-        raise ValueError(f"weight: must be positive and finite, got {weight!r}")
-    return w
+    return positive(weight, "weight")
 
 
 def _check_carriable(Pc: np.ndarray) -> None:

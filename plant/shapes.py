@@ -27,20 +27,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import positive
+
 __all__ = ["GRAVITY", "RigidObject", "Shape"]
 
 GRAVITY = 9.81
 """Gravitational acceleration used for object weights, m/s^2."""
-
-
-def _positive(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be a number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name}: must be positive and finite, got {value!r}")
-    return v
 
 
 def _segments_intersect(p1, p2, q1, q2, eps: float) -> bool:
@@ -161,8 +153,8 @@ class Shape:
     @classmethod
     def rectangle(cls, width: float, height: float) -> Shape:
         """Rectangle centred at the origin, ``width`` along the object x axis."""
-        w = _positive(width, "width") / 2.0
-        h = _positive(height, "height") / 2.0
+        w = positive(width, "width") / 2.0
+        h = positive(height, "height") / 2.0
         return cls([[-w, -h], [w, -h], [w, h], [-w, h]], kind="rectangle")
 
     @classmethod
@@ -216,7 +208,7 @@ class RigidObject:
             raise ValueError(f"name: must be a string, got {name!r}")
         if not isinstance(shape, Shape):
             raise ValueError(f"shape: must be a plant.Shape, got {type(shape).__name__}")
-        m = _positive(mass, "mass")
+        m = positive(mass, "mass")
         if cm is None:
             c = np.array(shape.centroid, dtype=float)
         else:
@@ -231,7 +223,7 @@ class RigidObject:
             d2 = float(((c - shape.centroid) ** 2).sum())
             inertia = m / shape.area * (shape.polar_moment + shape.area * d2)
         else:
-            inertia = _positive(J, "J")
+            inertia = positive(J, "J")
         object.__setattr__(self, "name", name)
         object.__setattr__(self, "shape", shape)
         object.__setattr__(self, "mass", m)

@@ -65,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import number, positive
 from .normal_forces import _as_cells, _as_vec2, _as_weight, _support_matrix
 
 __all__ = ["FRICTION_MODELS", "ConstantsOfMotion", "NoSlipMotor", "cell_forces", "wrench"]
@@ -128,13 +129,7 @@ def _motor_law(motor) -> tuple[float, float]:
 
 
 def _mu(mu) -> float:
-    try:
-        m = float(mu)
-    except (TypeError, ValueError):
-        raise ValueError(f"mu: must be a number, got {mu!r}") from None
-    if not np.isfinite(m) or m <= 0:
-        raise ValueError(f"mu: must be positive and finite, got {mu!r}")
-    return m
+    return positive(mu, "mu")
 
 
 def _check_vel(V, n: int, name: str = "V") -> np.ndarray:
@@ -147,16 +142,6 @@ def _check_vel(V, n: int, name: str = "V") -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: must be finite")
     return a
-
-
-def _scalar(v, name: str) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be a number, got {v!r}") from None
-    if not np.isfinite(x):
-        raise ValueError(f"{name}: must be finite, got {v!r}")
-    return x
 
 
 def _cell_forces_raw(P, N, V, cm, vel, omega, mu, friction, motor_law):
@@ -195,7 +180,7 @@ def _validate(cells, N, V, cm, vel, omega, mu, friction, motor):
     Vv = _check_vel(V, n)
     c = _as_vec2(cm, "cm")
     v = _as_vec2(vel, "vel")
-    w = _scalar(omega, "omega")
+    w = number(omega, "omega")
     m = _mu(mu) if fr != "no-slip" else 0.0
     law = _motor_law(motor) if fr == "no-slip" else None
     return P, Nn, Vv, c, v, w, m, fr, law
@@ -387,7 +372,7 @@ class ConstantsOfMotion:
         """Net force (2,) and torque about the CM from the constants (eq. 18, 23)."""
         c = _as_vec2(cm, "cm")
         v = _as_vec2(vel, "vel")
-        w = _scalar(omega, "omega")
+        w = number(omega, "omega")
         ks, fo, kst, tauo, bt, e0, e, e2, L0, L1 = self._local
         X = c - self._o
         F = ks @ X + fo
@@ -406,7 +391,7 @@ class ConstantsOfMotion:
         """The same wrench from the array-frame attributes, literally eq. 18 and 23."""
         X = _as_vec2(cm, "cm")
         v = _as_vec2(vel, "vel")
-        w = _scalar(omega, "omega")
+        w = number(omega, "omega")
         F = self.k_s @ X + self.f_o
         L = self.lever[0] - self.lever[1] * X
         f = F - self.b_trans * v + w * np.array([L[1], -L[0]])
