@@ -632,7 +632,7 @@ async def emulated_world(
     array: EmulatedArray | None = None,
 ) -> None:
     """The world task of the full emulation (see the module docstring for the sequence)."""
-    from supervisor.orchestrator import Periodic, _status_stop, _TargetWatch
+    from supervisor.orchestrator import Periodic, _TargetWatch, stop_reason
 
     spec: RunSpec = rs.spec
     arr = array if array is not None else EmulatedArray(spec)
@@ -702,15 +702,8 @@ async def emulated_world(
                 wheels.due(i)
                 arr.sync_hardware()
                 rs.recorder.wheel(t, arr.wheels.surface_velocity)
-            reason = None
-            if plant is not None and not plant.moving:
-                reason = _status_stop(plant)
-            if reason is None and watch is not None and watch.update(t, rows):
-                reason = "at_target"
-            if reason is None and i >= n_steps:
-                reason = "duration"
-            if reason is None and stop:
-                reason = stop.reason
+            live = plant if plant is not None and not plant.moving else None
+            reason = stop_reason(live, watch, t, rows, i, n_steps, stop)
             if reason is not None:
                 arr.sync_hardware()
                 if k:

@@ -61,6 +61,7 @@ import numpy as np
 import trio
 import trio.testing
 
+from cellnet import COUNTER_NAMES
 from supervisor.camera import Camera, IdealSensor
 from supervisor.controller import Controller, nearest_assignment, wrap_angle
 from supervisor.progress import Progress
@@ -302,6 +303,21 @@ def _status_stop(plant) -> str | None:
     return None
 
 
+def stop_reason(plant, watch, t: float, state, i: int, n_steps: int, stop) -> str | None:
+    """Why the run stops after step ``i`` (DESIGN.md order of precedence), or None.
+
+    An object leaving the array or tipping off first, then every object at its target
+    (``watch`` is None in open loop), then the duration, then an outside stop (Ctrl-C)."""
+    reason = _status_stop(plant) if plant is not None else None
+    if reason is None and watch is not None and watch.update(t, state):
+        reason = "at_target"
+    if reason is None and i >= n_steps:
+        reason = "duration"
+    if reason is None and stop:
+        reason = stop.reason
+    return reason
+
+
 # --------------------------------------------------------------------------- ideal path
 
 
@@ -378,13 +394,9 @@ async def _ideal_world(
             if wheels.due(i):
                 rs.recorder.wheel(t, V)
             # stop conditions, on the true state
-            reason = _status_stop(plant)
-            if reason is None and controller is not None and watch.update(t, state):
-                reason = "at_target"
-            if reason is None and i >= n_steps:
-                reason = "duration"
-            if reason is None and stop:
-                reason = stop.reason
+            reason = stop_reason(
+                plant, watch if controller is not None else None, t, state, i, n_steps, stop
+            )
             if reason is not None:
                 rs.recorder.sample(t, state, nsup)
                 rs.recorder.wheel(t, V)
@@ -536,18 +548,7 @@ def _result(rs: _RunState) -> RunResult:
         "converged_at_s": 0.0,
         "protocol": "none (ideal actuators: every cell knows its position)",
     }
-    network = {
-        k: 0
-        for k in (
-            "sent",
-            "delivered",
-            "dropped",
-            "duplicated",
-            "corrupted",
-            "crc_rejected",
-            "overruns",
-        )
-    }
+    network = dict.fromkeys(COUNTER_NAMES, 0)
     network.update(rs.network)
     extra = {
         "actuators": spec.actuators,
