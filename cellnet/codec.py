@@ -24,7 +24,7 @@ import msgpack
 from .errors import MessageError
 from .messages import MESSAGE_TYPES, Flood, Message, Upcast
 
-__all__ = ["SCHEMA_VERSION", "MessageError", "decode", "encode"]
+__all__ = ["SCHEMA_VERSION", "MessageError", "decode", "encode", "encode_wrapper"]
 
 SCHEMA_VERSION = 1
 _MAX_LEN = 4096
@@ -43,6 +43,25 @@ def encode(msg: Message) -> bytes:
     if not isinstance(msg, Message):
         raise ValueError(f"msg must be a cellnet message, got {type(msg).__name__}")
     return msgpack.packb(_to_wire(msg), use_bin_type=True, use_single_float=True)
+
+
+def encode_wrapper(wrapper: Message, inner_bytes: bytes) -> bytes:
+    """``encode(wrapper)`` for a :class:`Flood` / :class:`Upcast` whose inner message is
+    already encoded as ``inner_bytes`` (``== encode(wrapper.inner)``).
+
+    msgpack is concatenative: an array is its header followed by its elements' encodings,
+    each the same as standalone. The wrapper's own fields are packed as a fixarray one
+    element short, whose header byte is bumped by one, and the inner bytes appended —
+    byte for byte ``encode(wrapper)``, without re-walking the inner message (a forwarded
+    broadcast or convergecast keeps its inner message across every hop)."""
+    if type(wrapper) is not Flood and type(wrapper) is not Upcast:
+        raise ValueError(f"wrapper must be a Flood or an Upcast, got {type(wrapper).__name__}")
+    head: list[Any] = [SCHEMA_VERSION, wrapper.TAG]
+    for name, _kind in wrapper._SCHEMA[:-1]:
+        head.append(getattr(wrapper, name))
+    b = msgpack.packb(head, use_bin_type=True, use_single_float=True)
+    # fixarray header 0x90 | n (n <= 15 here: 5 or 6 elements)
+    return bytes((b[0] + 1,)) + b[1:] + inner_bytes
 
 
 def _ext_hook(code: int, data: bytes) -> Any:

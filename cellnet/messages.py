@@ -191,6 +191,19 @@ class Message:
         for name, kind in self._SCHEMA:
             object.__setattr__(self, name, _check(kind, f"{cls}.{name}", getattr(self, name)))
 
+    @classmethod
+    def _trusted(cls, *values: Any) -> Message:
+        """Build a message from field values (in ``_SCHEMA`` order) *without* validation.
+
+        Internal fast path for values that were already validated — fields copied from a
+        received (hence validated) message plus constants known to be in range, e.g. a
+        forwarded wrapper or a relay acknowledgement. The result is equal, field for field,
+        to what the validating constructor would build from the same values."""
+        obj = object.__new__(cls)
+        for (name, _), v in zip(cls._SCHEMA, values, strict=True):
+            object.__setattr__(obj, name, v)
+        return obj
+
 
 @dataclass(frozen=True, slots=True)
 class LocAnnounce(Message):

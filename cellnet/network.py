@@ -72,7 +72,7 @@ from typing import Any, NamedTuple
 
 import trio
 
-from .codec import MessageError, decode, encode
+from .codec import MessageError, decode, encode, encode_wrapper
 from .errors import FrameError
 from .faults import Cut, Fault, LinkFaults, corrupt_wire
 from .flooding import FloodFilter
@@ -102,6 +102,7 @@ COUNTER_NAMES = (
 EXTRA_COUNTER_NAMES = ("queue_full", "decode_errors", "receiver_down", "suppressed", "no_route")
 _ALL_COUNTERS = COUNTER_NAMES + EXTRA_COUNTER_NAMES
 _INF = math.inf
+_CACHE_MAX = 4096  # entries of each encoding cache before it is cleared
 
 
 class Delivery(NamedTuple):
@@ -276,6 +277,8 @@ class CellEndpoint(_Endpoint):
 
     # -- sending ----------------------------------------------------------------------
     def _check_port(self, port: Any) -> Any:
+        if type(port) is Port:  # the common case: already a Port (Port(port) is port)
+            return port
         if port == GATEWAY and isinstance(port, int) and not isinstance(port, bool):
             if not self.is_gateway:
                 raise ValueError(f"port GATEWAY: cell {self.cell} is not the gateway cell")
@@ -299,7 +302,7 @@ class CellEndpoint(_Endpoint):
         net._advance(now)
         if d is None:
             return True
-        return net._submit(d, now, frame(encode(msg)), msg)
+        return net._submit(d, now, net._framed(msg), msg)
 
     def send_raw(self, port: Any, payload: bytes) -> bool:
         """Send arbitrary payload bytes in a good frame (for testing receivers)."""
@@ -330,7 +333,7 @@ class CellEndpoint(_Endpoint):
             net._no_route += 1
             return False
         up = Upcast(self.cell, 0, msg)
-        return net._submit(d, now, frame(encode(up)), up)
+        return net._submit(d, now, frame(encode_wrapper(up, net._encoded(msg))), up)
 
     # -- receiving --------------------------------------------------------------------
     def poll(self, before: float) -> list[tuple[Any, Message]]:
@@ -385,13 +388,16 @@ class CellEndpoint(_Endpoint):
                 return "S"
             self.parent_port = port
             self.hops = msg.hops + 1
-            fwd = Flood(msg.origin, msg.seq, msg.hops + 1, msg.inner)
+            ent = net._flood_forward(msg)
+            fwd = ent[1]
             wire = None
             for p, out in self._out.items():
                 if p in (port, GATEWAY):
                     continue
                 if wire is None:
-                    wire = frame(encode(fwd))
+                    wire = ent[2]
+                    if wire is None:
+                        wire = ent[2] = frame(encode_wrapper(fwd, net._encoded(fwd.inner)))
                 net._submit(out, t, wire, fwd)
             return self._deliver_app(d, t, port, msg.inner, nbytes, msg.origin, self.hops)
         if tp is Upcast:
@@ -400,8 +406,11 @@ class CellEndpoint(_Endpoint):
             if out is None:
                 d.c["no_route"] += 1
                 return "N"
-            up = Upcast(msg.origin, msg.hops + 1, msg.inner)
-            net._submit(out, t, frame(encode(up)), up)
+            if msg.hops < 0xFFFF:  # fields of a received (validated) Upcast
+                up = Upcast._trusted(msg.origin, msg.hops + 1, msg.inner)
+            else:
+                up = Upcast(msg.origin, msg.hops + 1, msg.inner)  # raises: hops out of range
+            net._submit(out, t, frame(encode_wrapper(up, net._encoded(msg.inner))), up)
             return "D"
         return self._deliver_app(d, t, port, msg, nbytes, None, None)
 
@@ -545,6 +554,13 @@ class Network:
         self._no_route = 0
         self._last_time = -_INF
         self._in_flight_lost = 0
+        # Encoding caches (performance only; bounded, never change bytes or order):
+        # message (held, so its id stays unique) -> its msgpack bytes / its frame, and
+        # (origin, seq, hops) of a forwarded flood -> [inner, Flood, wire bytes or None]:
+        # every cell at the same hop distance forwards the same bytes.
+        self._inner_bytes: dict[int, tuple[Message, bytes]] = {}
+        self._fwd_cache: dict[tuple[int, int, int], list] = {}
+        self._wire_cache: dict[int, tuple[Message, bytes]] = {}
 
         self._endpoints = [
             CellEndpoint(self, i, topology.ports(i), self.rx_buffer)
@@ -731,6 +747,50 @@ class Network:
             self._running = False
             self._kick = None
             self._next_event = _INF
+
+    # -- encoding caches ----------------------------------------------------------------
+    def _encoded(self, msg: Message) -> bytes:
+        """``encode(msg)``, cached by identity for messages that travel several hops."""
+        cache = self._inner_bytes
+        ent = cache.get(id(msg))
+        if ent is not None and ent[0] is msg:
+            return ent[1]
+        b = encode(msg)
+        if len(cache) >= _CACHE_MAX:
+            cache.clear()
+        cache[id(msg)] = (msg, b)
+        return b
+
+    def _framed(self, msg: Message) -> bytes:
+        """``frame(encode(msg))``, cached by identity: a relayed message object (e.g. a
+        localisation result passed on hop by hop) is sent again and again unchanged."""
+        cache = self._wire_cache
+        ent = cache.get(id(msg))
+        if ent is not None and ent[0] is msg:
+            return ent[1]
+        w = frame(encode(msg))
+        if len(cache) >= _CACHE_MAX:
+            cache.clear()
+        cache[id(msg)] = (msg, w)
+        return w
+
+    def _flood_forward(self, msg: Flood) -> list:
+        """``[inner, Flood(origin, seq, hops + 1, inner), wire or None]`` for a received
+        flood ``msg``, shared by every cell forwarding the same copy at the same hop count."""
+        key = (msg.origin, msg.seq, msg.hops + 1)
+        cache = self._fwd_cache
+        ent = cache.get(key)
+        inner = msg.inner
+        if ent is None or ent[0] is not inner:
+            if msg.hops < 0xFFFF:  # fields of a received (validated) Flood
+                fwd = Flood._trusted(msg.origin, msg.seq, msg.hops + 1, inner)
+            else:
+                fwd = Flood(msg.origin, msg.seq, msg.hops + 1, inner)  # raises: hops range
+            ent = [inner, fwd, None]
+            if len(cache) >= _CACHE_MAX:
+                cache.clear()
+            cache[key] = ent
+        return ent
 
     # -- the link model -----------------------------------------------------------------
     def _submit(self, d: _Dir, t: float, wire: bytes, msg: Message | None) -> bool:

@@ -13,12 +13,15 @@ from .api import DEFAULT_FIRMWARE, CellConfig, CellContext, CellFirmware, load_f
 from .builtin import BuiltinFirmware, LocalisationDriver, make_loc_poll, make_seed, parse_report
 from .fields import (
     computed_rotational,
+    computed_rotational_at,
     elliptic,
     kinematic_rotational,
+    kinematic_rotational_at,
     pseudoinverse_force_torque,
     radial,
     squeeze,
     uniform,
+    uniform_at,
     uniform_open,
 )
 from .hal import DUTY_MAX, HalBank, Registers, encoder_delta
@@ -65,11 +68,13 @@ __all__ = [
     "SharedTick",
     "WheelPI",
     "computed_rotational",
+    "computed_rotational_at",
     "crash_schedule",
     "elliptic",
     "encoder_delta",
     "fields",
     "kinematic_rotational",
+    "kinematic_rotational_at",
     "load_firmware",
     "make_loc_poll",
     "make_runtimes",
@@ -82,5 +87,6 @@ __all__ = [
     "squeeze",
     "start_cells",
     "uniform",
+    "uniform_at",
     "uniform_open",
 ]

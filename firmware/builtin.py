@@ -47,8 +47,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from cellnet.messages import (
     GATEWAY,
     Command,
@@ -116,13 +114,15 @@ def make_loc_poll(missing=(), epoch: int = 1, everyone: bool = False) -> Report:
     )
 
 
+_KIND_LOC = int(ReportKind.LOCALISATION)
+
+
 def _relay_ack(msg: Report) -> Report:
-    return Report(
-        cell=msg.cell,
-        kind=ReportKind.LOCALISATION,
-        coord=msg.coord,
-        heading=msg.heading,
-        counters=(msg.counters[0], LOC_RELAY_ACK),
+    # Every field is taken from the received (validated) Report or is a constant in range:
+    # the same message as Report(cell=..., kind=LOCALISATION, coord=..., heading=...,
+    # counters=(epoch, LOC_RELAY_ACK)), without re-validating it.
+    return Report._trusted(
+        msg.cell, _KIND_LOC, False, msg.coord, msg.heading, (msg.counters[0], LOC_RELAY_ACK), 0.0
     )
 
 
@@ -180,7 +180,7 @@ class ResultRelay:
     transient loop). Duplicates reaching the supervisor are harmless (idempotent tracker).
     """
 
-    __slots__ = ("base", "cap", "done", "forwarded", "pending")
+    __slots__ = ("_next", "base", "cap", "done", "forwarded", "pending")
 
     def __init__(self, base: float, cap: float) -> None:
         self.base = base
@@ -188,6 +188,9 @@ class ResultRelay:
         self.pending: dict[int, list] = {}
         self.done: dict[int, tuple] = {}
         self.forwarded = 0
+        # min(due) over ``pending``, kept up to date by submit/ack/poll (None: recompute);
+        # lets poll skip the scan when nothing is due (cells near the gateway hold dozens)
+        self._next: float | None = math.inf
 
     @staticmethod
     def key(msg: Report) -> tuple:
@@ -199,15 +202,24 @@ class ResultRelay:
         if cur is not None and self.key(cur[0]) == k:
             return
         self.pending[msg.cell] = [msg, now, self.base]
+        if cur is not None:
+            self._next = None  # the replaced entry may have held the minimum
+        elif self._next is not None and now < self._next:
+            self._next = now
 
     def ack(self, msg: Report) -> None:
         cur = self.pending.get(msg.cell)
         if cur is not None and self.key(cur[0]) == self.key(msg):
             del self.pending[msg.cell]
             self.done[msg.cell] = self.key(msg)
+            if self._next is not None and not cur[1] > self._next:
+                self._next = None  # it held the minimum
 
     def next_due(self) -> float:
-        return min((e[1] for e in self.pending.values()), default=math.inf)
+        nxt = self._next
+        if nxt is None:
+            nxt = self._next = min((e[1] for e in self.pending.values()), default=math.inf)
+        return nxt
 
     def poll(self, ctx: CellContext, now: float, fallback=None) -> None:
         parent = getattr(ctx.endpoint, "parent_port", None) if ctx.endpoint is not None else None
@@ -215,12 +227,18 @@ class ResultRelay:
             parent = fallback  # no flood tree yet: follow the localisation wave back
         if parent is None:
             return
+        if self.next_due() > now:  # nothing due (same outcome as the scan below)
+            return
+        nxt = math.inf
         for entry in self.pending.values():
             if entry[1] <= now:
                 ctx.send(parent, entry[0])
                 self.forwarded += 1
                 entry[1] = now + entry[2]
                 entry[2] = min(self.cap, entry[2] * 2.0)
+            if entry[1] < nxt:
+                nxt = entry[1]
+        self._next = nxt
 
 
 _ROT_T = {  # R(h)^T as (c, s): local = (c*vx + s*vy, -s*vx + c*vy)
@@ -364,9 +382,28 @@ class BuiltinFirmware(CellFirmware):
         self._px = cx
         self._py = cy
         duty = self._duty
+        qx = self._qx
+        qy = self._qy
+        if (
+            dx == 0
+            and dy == 0
+            and self._rqx == 0
+            and self._rqy == 0
+            and qx.integrator == 0
+            and qy.integrator == 0
+            and not qx.saturated
+            and not qy.saturated
+            and qx._fast
+            and qy._fast
+        ):
+            # an idle cell at rest (most of a large array): FixedPI.update(0, 0) with a zero
+            # integrator is the identity on its state and returns duty 0 (e = p = inc = 0)
+            duty[i] = 0
+            duty[i + 1] = 0
+            return
         # FixedPI output is within ±duty_max <= DUTY_MAX: no further saturation needed
-        duty[i] = self._qx.update(self._rqx, dx)
-        duty[i + 1] = self._qy.update(self._rqy, dy)
+        duty[i] = qx.update(self._rqx, dx)
+        duty[i + 1] = qy.update(self._rqy, dy)
 
     def _wheels_generic(self, ctx: CellContext) -> None:
         cx, cy = ctx.hal.encoder_counts
@@ -490,19 +527,35 @@ class BuiltinFirmware(CellFirmware):
             self._ref_expires = math.inf
             return
         px, py = pos
-        msg, _t_rx = min(
-            fresh,
-            key=lambda mt: ((mt[0].pose[0] - px) ** 2 + (mt[0].pose[1] - py) ** 2, mt[0].object_id),
-        )
+        if len(fresh) == 1:  # one object commanded (the common case): nothing to choose
+            msg = fresh[0][0]
+        else:
+            msg, _t_rx = min(
+                fresh,
+                key=lambda mt: (
+                    (mt[0].pose[0] - px) ** 2 + (mt[0].pose[1] - py) ** 2,
+                    mt[0].object_id,
+                ),
+            )
         self.command = msg
         self._ref_expires = min(t + timeout for _, t in fresh)
-        rel = np.array([[px - msg.pose[0], py - msg.pose[1]]])
-        V = fields.uniform_open(rel, msg.velocity)
+        # one cell's row of the fields, as plain floats (fields.*_at: the same IEEE
+        # operations as the vectorised functions, bitwise equal, without numpy dispatch)
+        rx = px - msg.pose[0]
+        ry = py - msg.pose[1]
+        vx = float(msg.velocity[0])
+        vy = float(msg.velocity[1])
         if msg.rot_mode == RotMode.COMPUTED:
-            V = V + fields.computed_rotational(rel, msg.rot_command, 1.0, 1.0, self.config.v_max)
+            wx, wy = fields.computed_rotational_at(
+                rx, ry, msg.rot_command, 1.0, 1.0, self.config.v_max
+            )
+            vx += wx
+            vy += wy
         elif msg.rot_mode == RotMode.KINEMATIC:
-            V = V + fields.kinematic_rotational(rel, msg.rot_command, 1.0)
-        self._set_reference(float(V[0, 0]), float(V[0, 1]))
+            wx, wy = fields.kinematic_rotational_at(rx, ry, msg.rot_command, 1.0)
+            vx += wx
+            vy += wy
+        self._set_reference(vx, vy)
 
     def _set_reference(self, vx: float, vy: float) -> None:
         """World-frame wheel reference → cell frame (learned heading) → Q4 for the loops."""

@@ -40,6 +40,15 @@ and torque, every cell evaluates its own row):
 Superposition (§4.2) is plain addition of the returned arrays, because the
 viscous model is linear in ``V``.
 
+Scalar per-cell path: :func:`uniform_at`, :func:`computed_rotational_at` and
+:func:`kinematic_rotational_at` evaluate the same equations (53, 59, 65) for *one*
+cell with plain Python floats and return a ``(vx, vy)`` tuple.  A cell's firmware
+evaluates its own row only, and a numpy call on a ``(1, 2)`` array costs tens of
+microseconds of dispatch for a few flops.  The scalar functions perform the same
+IEEE operations in the same order as the vectorised ones (the saturation speed uses
+``np.hypot``, the same libm routine), so the results are bitwise equal; the tests check
+them against the vectorised functions on random inputs.
+
 Arguments are validated; a bad argument raises :class:`ValueError` naming it.
 """
 
@@ -52,13 +61,16 @@ import numpy as np
 
 __all__ = [
     "computed_rotational",
+    "computed_rotational_at",
     "elliptic",
     "kinematic_rotational",
+    "kinematic_rotational_at",
     "normal_forces_eq13",
     "pseudoinverse_force_torque",
     "radial",
     "squeeze",
     "uniform",
+    "uniform_at",
     "uniform_open",
 ]
 
@@ -309,6 +321,70 @@ def kinematic_rotational(cells_rel, torque_d: float, alpha: float) -> np.ndarray
     td = _finite(torque_d, "torque_d")
     a = _positive(alpha, "alpha")
     return td * a * np.stack([-p[:, 1], p[:, 0]], axis=1)
+
+
+# --------------------------------------------------------------------------- scalar path
+
+
+def _xy(x, y, name: str) -> tuple[float, float]:
+    return _finite(x, f"{name}[0]"), _finite(y, f"{name}[1]")
+
+
+def uniform_at(force: Sequence[float], mu: float, weight: float) -> tuple[float, float]:
+    """Eq. 53 for one cell: ``(f_x / (mu W), f_y / (mu W))`` as plain floats.
+
+    The same values as a row of :func:`uniform` (the field does not depend on the
+    cell's position).
+    """
+    try:
+        fx, fy = force
+    except (TypeError, ValueError) as exc:
+        raise ValueError("force: must be a pair (x, y)") from exc
+    fx = _finite(fx, "force")
+    fy = _finite(fy, "force")
+    mw = _positive(mu, "mu") * _positive(weight, "weight")
+    return fx / mw, fy / mw
+
+
+def computed_rotational_at(
+    x: float, y: float, torque: float, mu: float, weight: float, v_max: float | None = None
+) -> tuple[float, float]:
+    """Eq. 59 (with the optional saturation) for one cell at ``(x, y)`` relative to the CM.
+
+    The same values as a row of :func:`computed_rotational`: ``tau / (mu W) (-y, x) / r^2``,
+    zero at the CM (``r = 0``), scaled down to magnitude ``v_max`` when faster.
+    """
+    x, y = _xy(x, y, "cell_rel")
+    tau = _finite(torque, "torque")
+    mw = _positive(mu, "mu") * _positive(weight, "weight")
+    vmax = None if v_max is None else _positive(v_max, "v_max")
+    r2 = x * x + y * y
+    if not r2 > 0.0:
+        return 0.0, 0.0
+    k = tau / mw
+    vx = k * -y / r2
+    vy = k * x / r2
+    if vmax is not None:
+        speed = float(np.hypot(vx, vy))  # the vectorised path's libm hypot
+        if speed > vmax:
+            f = vmax / speed
+            vx *= f
+            vy *= f
+    return vx, vy
+
+
+def kinematic_rotational_at(
+    x: float, y: float, torque_d: float, alpha: float
+) -> tuple[float, float]:
+    """Eq. 65 for one cell at ``(x, y)`` relative to the CM: ``tau_d alpha (-y, x)``.
+
+    The same values as a row of :func:`kinematic_rotational`.
+    """
+    x, y = _xy(x, y, "cell_rel")
+    td = _finite(torque_d, "torque_d")
+    a = _positive(alpha, "alpha")
+    k = td * a
+    return k * -y, k * x
 
 
 def normal_forces_eq13(cells_rel, weight: float = 1.0) -> np.ndarray:

@@ -517,7 +517,20 @@ class _LoadedWheels:
     HAL's, already in [-1, 1]; the load is the plant's) and the whole-bank work.
     tests/test_run_hardware.py checks it against ``WheelBank.step``."""
 
-    __slots__ = ("R", "_dt", "_e", "_g", "a", "c", "damping", "everything", "idx", "travel", "v")
+    __slots__ = (
+        "R",
+        "_dt",
+        "_e",
+        "_g",
+        "_sel",
+        "a",
+        "c",
+        "damping",
+        "everything",
+        "idx",
+        "travel",
+        "v",
+    )
 
     def __init__(self, bank, idx: np.ndarray, duty: np.ndarray, everything: bool = False) -> None:
         from plant.motor import rotation_matrices
@@ -525,6 +538,8 @@ class _LoadedWheels:
         p = bank.params
         self.idx = idx
         self.everything = everything  # idx is every cell of the bank
+        # every cell: a basic slice (a view, no gather/scatter copies per plant step)
+        self._sel = slice(None) if everything else idx
         self.v = bank.velocity_local[idx].copy()
         self.travel = bank.travel[idx].copy()
         rot = bank.rotations
@@ -545,7 +560,7 @@ class _LoadedWheels:
             self._e = math.exp(-a * dt)
             self._g = (1.0 - self._e) / a
             self._dt = dt
-        f = load_world[self.idx]
+        f = load_world[self._sel]
         R = self.R
         if R is not None:
             f = np.einsum("nji,nj->ni", R, f)
@@ -553,7 +568,7 @@ class _LoadedWheels:
         dv = self.v - v_inf
         self.travel += v_inf * dt + dv * self._g
         self.v = v_inf + dv * self._e
-        out_world[self.idx] = self.v if R is None else np.einsum("nij,nj->ni", R, self.v)
+        out_world[self._sel] = self.v if R is None else np.einsum("nij,nj->ni", R, self.v)
 
     def write_back(self, bank) -> None:
         bank.velocity_local[self.idx] = self.v

@@ -232,7 +232,7 @@ def test_kinematic_rotational_zero_force_and_eq66_torque(sc, torque_d, alpha, ma
     scale = (1 + abs(torque_d) * alpha) * W
     np.testing.assert_allclose(f, 0.0, atol=1e-9 * scale)
     assert tau == pytest.approx(expected, abs=1e-9 * scale)
-    if torque_d != 0:
+    if abs(expected) > 1e-9 * scale:  # (a subnormal torque_d underflows to tau = 0)
         assert np.sign(tau) == np.sign(torque_d)
 
 

@@ -1,0 +1,164 @@
+"""Encoding shortcuts of the network layer: wrapper bytes by concatenation, trusted
+constructors, and the forwarding caches — byte for byte the plain encode/frame path."""
+
+from __future__ import annotations
+
+import numpy as np
+import trio
+import trio.testing
+
+from cellnet import Network, Topology
+from cellnet.codec import decode, encode, encode_wrapper
+from cellnet.framing import frame, unframe
+from cellnet.messages import (
+    SUPERVISOR,
+    Command,
+    Flood,
+    LocAnnounce,
+    Port,
+    Report,
+    ReportKind,
+    RotMode,
+    Upcast,
+    UserMessage,
+)
+
+
+def _inners(rng):
+    out = []
+    for _ in range(40):
+        out.append(
+            Command(
+                int(rng.integers(0, 2**32)),
+                int(rng.integers(0, 256)),
+                tuple(float(x) for x in rng.normal(size=3)),
+                tuple(float(x) for x in rng.normal(size=2)),
+                RotMode.KINEMATIC,
+                float(rng.normal()),
+                float(rng.uniform(0, 100)),
+            )
+        )
+        out.append(
+            Report(
+                int(rng.integers(0, 2**32)),
+                ReportKind.LOCALISATION,
+                bool(rng.integers(0, 2)),
+                (int(rng.integers(-(2**31), 2**31)), int(rng.integers(0, 50))),
+                int(rng.integers(0, 4)),
+                tuple(int(x) for x in rng.integers(0, 2**32, size=int(rng.integers(0, 8)))),
+                float(rng.uniform(0, 10)),
+            )
+        )
+        out.append(UserMessage(int(rng.integers(0, 65536)), bytes(rng.integers(0, 256, 40))))
+        out.append(LocAnnounce((1, 2), 3, Port.W, int(rng.integers(0, 2**32))))
+    return out
+
+
+def test_encode_wrapper_is_byte_for_byte_encode():
+    rng = np.random.default_rng(3)
+    for inner in _inners(rng):
+        ib = encode(inner)
+        for origin, seq, hops in [(SUPERVISOR, 0, 0), (5, 2**32 - 1, 127), (2**31 - 1, 7, 65535)]:
+            fl = Flood(origin, seq, hops, inner)
+            assert encode_wrapper(fl, ib) == encode(fl)
+            assert decode(encode_wrapper(fl, ib)) == fl
+            up = Upcast(origin, hops, inner)
+            assert encode_wrapper(up, ib) == encode(up)
+            assert Upcast._trusted(origin, hops, inner) == up
+
+
+def test_trusted_constructor_equals_the_validating_one():
+    from firmware.builtin import LOC_RELAY_ACK, _relay_ack
+
+    rng = np.random.default_rng(4)
+    for m in _inners(rng):
+        if isinstance(m, Report) and m.counters:
+            ack = _relay_ack(m)
+            ref = Report(
+                cell=m.cell,
+                kind=ReportKind.LOCALISATION,
+                coord=m.coord,
+                heading=m.heading,
+                counters=(m.counters[0], LOC_RELAY_ACK),
+            )
+            assert ack == ref
+            assert encode(ack) == encode(ref)
+            assert [type(getattr(ack, f)) for f, _ in Report._SCHEMA] == [
+                type(getattr(ref, f)) for f, _ in Report._SCHEMA
+            ]
+
+
+def _flood_run(n_rows: int, n_cols: int, n_floods: int):
+    """Broadcast floods and upcasts on a grid; return every frame's bytes as sent."""
+    idx = np.array([(r, c) for r in range(n_rows) for c in range(n_cols)])
+    net = Network(Topology.from_grid(idx), baud=19200, seed=1, gateway=(0, 0), log=True)
+    sent = []
+    orig = net._submit
+
+    def spy(d, t, wire, msg):
+        sent.append((d.id, wire))
+        if msg is not None:  # the carried object is what the bytes say
+            assert decode(unframe(wire)) == msg
+        return orig(d, t, wire, msg)
+
+    net._submit = spy
+
+    async def main():
+        sup = net.supervisor
+        for k in range(n_floods):
+            sup.broadcast(Command(k, 0, (0.1 * k, 0.2, 0.3), (0.01, -0.02), RotMode.NONE, 0.0))
+            await trio.sleep(0.2)
+            for c in (n_rows * n_cols - 1, n_cols + 1):
+                net.endpoint(c).poll(trio.current_time())
+                net.endpoint(c).send_up(Report(c, ReportKind.PRESENCE, True, (0, 0), 0, (k,)))
+            await trio.sleep(0.2)
+            for c in range(n_rows * n_cols):
+                net.endpoint(c).poll(trio.current_time())
+        await trio.sleep(1.0)
+        net.advance(trio.current_time())
+
+    trio.run(main, clock=trio.testing.MockClock(autojump_threshold=0))
+    return sent, net
+
+
+def test_forwarded_floods_and_upcasts_are_the_plain_encoding():
+    sent, net = _flood_run(5, 6, 4)
+    # every flood and upcast reached everyone: 30 cells x 4 floods delivered, with
+    # forwards at every hop count sharing the cached bytes
+    floods = [w for _, w in sent if isinstance(decode(unframe(w)), Flood)]
+    ups = [w for _, w in sent if isinstance(decode(unframe(w)), Upcast)]
+    assert len(ups) >= 8 and len(floods) > 4 * 30
+    for w in floods + ups:  # re-encoding the decoded message gives the same bytes
+        m = decode(unframe(w))
+        assert encode(m) == unframe(w)
+    hops = {decode(unframe(w)).hops for w in floods}
+    assert hops == set(range(0, 11))  # 5 x 6 grid from (0, 0): received at 0 .. 9, +1
+    assert len(net._fwd_cache) > 0 and len(net._inner_bytes) > 0
+
+
+def test_caches_change_no_byte_and_no_order():
+    """The same run with the encoding caches bypassed sends the same frames in the same
+    order on the same links, and ends with the same counters."""
+    cached, net1 = _flood_run(4, 5, 3)
+
+    orig_init = Network.__init__
+
+    def uncached_init(self, *a, **kw):
+        orig_init(self, *a, **kw)
+        self._encoded = encode
+        self._framed = lambda m: frame(encode(m))
+        self._flood_forward = lambda m: [
+            m.inner,
+            Flood(m.origin, m.seq, m.hops + 1, m.inner),
+            None,
+        ]
+
+    Network.__init__ = uncached_init
+    try:
+        plain, net2 = _flood_run(4, 5, 3)
+    finally:
+        Network.__init__ = orig_init
+    assert len(net2._fwd_cache) == 0
+    assert cached == plain
+    assert net1.counters == net2.counters
+    assert net1.delivery_log == net2.delivery_log
