@@ -294,19 +294,16 @@ class CellEndpoint(_Endpoint):
         port = self._check_port(port)
         if not isinstance(msg, Message) or isinstance(msg, (Flood, Upcast)):
             raise ValueError(f"msg must be an application message, got {type(msg).__name__}")
-        if not self._up:
-            return False
-        d = self._out.get(port)
-        net = self._net
-        now = net._now()
-        net._advance(now)
-        if d is None:
-            return True
-        return net._submit(d, now, net._framed(msg), msg)
+        return self._send_frame(port, lambda: self._net._framed(msg), msg)
 
     def send_raw(self, port: Any, payload: bytes) -> bool:
         """Send arbitrary payload bytes in a good frame (for testing receivers)."""
         port = self._check_port(port)
+        return self._send_frame(port, lambda: frame(payload), None)
+
+    def _send_frame(self, port, make_wire, msg) -> bool:
+        """The common tail of :meth:`send` and :meth:`send_raw`: catch the network up to now,
+        then queue the frame ``make_wire()`` on ``port`` (built only if it goes somewhere)."""
         if not self._up:
             return False
         d = self._out.get(port)
@@ -315,7 +312,7 @@ class CellEndpoint(_Endpoint):
         net._advance(now)
         if d is None:
             return True
-        return net._submit(d, now, frame(payload), None)
+        return net._submit(d, now, make_wire(), msg)
 
     def send_up(self, msg: Message) -> bool:
         """Convergecast ``msg`` to the supervisor along the flood tree (via ``parent_port``).
