@@ -102,6 +102,13 @@ def _finite(value, name: str) -> float:
     return v
 
 
+def _non_negative(value, name: str) -> float:
+    v = _finite(value, name)
+    if v < 0.0:
+        raise ValueError(f"{name}: must be >= 0, got {v}")
+    return v
+
+
 def _positive(value, name: str) -> float:
     v = _finite(value, name)
     if v <= 0.0:
@@ -177,9 +184,7 @@ def squeeze(cells, speed: float, axis_y: float = 0.0) -> np.ndarray:
         ``(n, 2)`` wheel velocities, m/s.
     """
     p = _cells(cells)
-    s = _finite(speed, "speed")
-    if s < 0.0:
-        raise ValueError(f"speed: must be >= 0, got {s}")
+    s = _non_negative(speed, "speed")
     ay = _finite(axis_y, "axis_y")
     V = np.zeros_like(p)
     V[:, 1] = -s * np.sign(p[:, 1] - ay)
@@ -220,9 +225,7 @@ def radial(cells, speed: float, centre: Sequence[float] = (0.0, 0.0)) -> np.ndar
         ``(n, 2)`` wheel velocities, m/s.
     """
     p = _cells(cells)
-    s = _finite(speed, "speed")
-    if s < 0.0:
-        raise ValueError(f"speed: must be >= 0, got {s}")
+    s = _non_negative(speed, "speed")
     c = _vec2(centre, "centre")
     d = c - p
     r = np.hypot(d[:, 0], d[:, 1])

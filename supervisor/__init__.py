@@ -7,8 +7,7 @@ The public names below are re-exported lazily (PEP 562): ``import supervisor`` s
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from supervisor._lazy import lazy_exports
 
 _EXPORTS = {
     "load_scenario": "supervisor.scenario",
@@ -28,12 +27,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'supervisor' has no attribute {name!r}") from None
-    return getattr(importlib.import_module(module), name)
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 def __dir__() -> list[str]:

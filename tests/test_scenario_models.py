@@ -44,6 +44,19 @@ target = [0.30, 0.20, 0.0]
 """
 
 
+SECTIONS = (
+    RunSection,
+    ArraySection,
+    PlantSection,
+    ObjectSpec,
+    ControlSection,
+    SensingSection,
+    NetworkSection,
+    FaultSpec,
+    CellSection,
+)
+
+
 def test_minimal_scenario_defaults_match_design():
     sc = loads_scenario(MINIMAL, name="mini")
     assert sc.name == "mini"
@@ -76,18 +89,7 @@ def test_models_are_frozen_and_forbid_extra():
     sc = loads_scenario(MINIMAL)
     with pytest.raises(pydantic.ValidationError):
         sc.run.seed = 3
-    for model in (
-        RunSection,
-        ArraySection,
-        PlantSection,
-        ObjectSpec,
-        ControlSection,
-        SensingSection,
-        NetworkSection,
-        FaultSpec,
-        CellSection,
-        Scenario,
-    ):
+    for model in (*SECTIONS, Scenario):
         assert model.model_config["extra"] == "forbid"
 
 
@@ -252,17 +254,7 @@ def test_shipped_wheel_speeds_plausible():
 
 def test_reference_lists_every_key():
     ref = scenario_reference()
-    for model in (
-        RunSection,
-        ArraySection,
-        PlantSection,
-        ObjectSpec,
-        ControlSection,
-        SensingSection,
-        NetworkSection,
-        FaultSpec,
-        CellSection,
-    ):
+    for model in SECTIONS:
         for name in model.model_fields:
             assert f"| `{name}` |" in ref, name
     doc = ROOT / "docs" / "reference.md"

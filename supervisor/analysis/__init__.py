@@ -6,8 +6,7 @@ Re-exported lazily, like :mod:`supervisor`, so that one analysis does not import
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from supervisor._lazy import lazy_exports
 
 _EXPORTS = {
     "orientability": "supervisor.analysis.orientability",
@@ -24,9 +23,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'supervisor.analysis' has no attribute {name!r}") from None
-    return getattr(importlib.import_module(module), name)
+__getattr__ = lazy_exports(__name__, _EXPORTS)
