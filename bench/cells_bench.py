@@ -82,13 +82,12 @@ async def ticker(tick: SharedTick, ticks: int, before=None, after=None) -> float
 async def floor(n: int, ticks: int) -> tuple[float, float]:
     tick = SharedTick(T, t0=T)
 
-    async def idle(seen):  # run_cell without the runtime.step call
-        while True:
-            seen = await tick.wait(seen)
+    def idle(now, count):  # run_cell without the runtime.step call
+        pass
 
     async with trio.open_nursery() as nursery:
         for _ in range(n):
-            nursery.start_soon(idle, 0)
+            nursery.start_soon(tick.serve, idle, 0)
         wall = await ticker(tick, ticks)
         nursery.cancel_scope.cancel()
     assert tick.count == ticks

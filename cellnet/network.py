@@ -312,6 +312,8 @@ class CellEndpoint(_Endpoint):
         net._advance(now)
         if d is None:
             return True
+        if not net._admit(d, now):  # refused before the frame is built
+            return False
         return net._submit(d, now, make_wire(), msg)
 
     def send_up(self, msg: Message) -> bool:
@@ -790,13 +792,21 @@ class Network:
         return ent
 
     # -- the link model -----------------------------------------------------------------
-    def _submit(self, d: _Dir, t: float, wire: bytes, msg: Message | None) -> bool:
+    def _admit(self, d: _Dir, t: float) -> bool:
+        """Has direction ``d``'s sender queue room for one more frame at ``t``? (frames
+        whose transmission has started by ``t`` have left it); counts ``queue_full`` if not."""
         waiting = d.waiting
         while waiting and waiting[0] <= t:
             waiting.popleft()
         if len(waiting) >= d.queue_limit:
             d.c["queue_full"] += 1
             return False
+        return True
+
+    def _submit(self, d: _Dir, t: float, wire: bytes, msg: Message | None) -> bool:
+        if not self._admit(d, t):
+            return False
+        waiting = d.waiting
         n = len(wire)
         start = d.busy_until if d.busy_until > t else t
         end = start + 10.0 * n / d.baud

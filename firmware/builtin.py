@@ -45,6 +45,7 @@ these encodings): :func:`make_seed`, :func:`make_loc_poll`, :func:`parse_report`
 
 from __future__ import annotations
 
+import heapq
 import math
 
 from cellnet.messages import (
@@ -178,9 +179,21 @@ class ResultRelay:
     in flight, and a relay that had already passed a result on may now be *below* the cell
     it passed it to, so "already done" cannot be trusted (it would lose the result in a
     transient loop). Duplicates reaching the supervisor are harmless (idempotent tracker).
+
+    :meth:`poll` sends the due entries in order of due time (then of submission) until the
+    parent port's transmit queue refuses one (``ctx.send`` returns False): that entry and
+    the ones after it stay due and are tried again at the next poll, without backoff — a
+    full UART queue is local back-pressure, not a lost frame. An accepted entry is due
+    again after its interval (doubling up to ``cap``) unless acknowledged first.
+
+    Cost: the due times are kept in a heap of ``(due, order, cell)`` with lazy deletion
+    (an item whose entry was acknowledged, replaced or rescheduled is dropped when it
+    reaches the top), so a poll costs O(log n) per entry sent, not a scan of every pending
+    entry — cells near the gateway hold hundreds while the results of a large array pour
+    through them (tests/test_firmware_fastpaths.py checks it against a plain scan).
     """
 
-    __slots__ = ("_next", "base", "cap", "done", "forwarded", "pending")
+    __slots__ = ("_heap", "_order", "base", "cap", "done", "forwarded", "pending", "refused")
 
     def __init__(self, base: float, cap: float) -> None:
         self.base = base
@@ -188,38 +201,53 @@ class ResultRelay:
         self.pending: dict[int, list] = {}
         self.done: dict[int, tuple] = {}
         self.forwarded = 0
-        # min(due) over ``pending``, kept up to date by submit/ack/poll (None: recompute);
-        # lets poll skip the scan when nothing is due (cells near the gateway hold dozens)
-        self._next: float | None = math.inf
+        self.refused = 0  # sends refused by a full transmit queue (retried at the next poll)
+        self._heap: list[tuple[float, int, int]] = []
+        self._order = 0
 
     @staticmethod
     def key(msg: Report) -> tuple:
         return (msg.coord, msg.heading, msg.counters[0])
+
+    def _schedule(self, cell: int, entry: list) -> None:
+        # entry[3]: the order of its live heap item (an item with another order is stale)
+        self._order += 1
+        entry[3] = self._order
+        heapq.heappush(self._heap, (entry[1], self._order, cell))
 
     def submit(self, msg: Report, now: float) -> None:
         k = self.key(msg)
         cur = self.pending.get(msg.cell)
         if cur is not None and self.key(cur[0]) == k:
             return
-        self.pending[msg.cell] = [msg, now, self.base]
-        if cur is not None:
-            self._next = None  # the replaced entry may have held the minimum
-        elif self._next is not None and now < self._next:
-            self._next = now
+        entry = [msg, now, self.base, 0]
+        self.pending[msg.cell] = entry
+        self._schedule(msg.cell, entry)
 
     def ack(self, msg: Report) -> None:
         cur = self.pending.get(msg.cell)
         if cur is not None and self.key(cur[0]) == self.key(msg):
             del self.pending[msg.cell]
             self.done[msg.cell] = self.key(msg)
-            if self._next is not None and not cur[1] > self._next:
-                self._next = None  # it held the minimum
+            if len(self._heap) > 4 * len(self.pending) + 64:  # mostly stale items: rebuild
+                self._heap = [(e[1], e[3], c) for c, e in self.pending.items()]
+                heapq.heapify(self._heap)
+
+    def _top(self):
+        """The live heap item with the earliest due time (stale items popped), or None."""
+        heap = self._heap
+        pending = self.pending
+        while heap:
+            _due, order, cell = heap[0]
+            e = pending.get(cell)
+            if e is not None and e[3] == order:
+                return heap[0]
+            heapq.heappop(heap)
+        return None
 
     def next_due(self) -> float:
-        nxt = self._next
-        if nxt is None:
-            nxt = self._next = min((e[1] for e in self.pending.values()), default=math.inf)
-        return nxt
+        top = self._top()
+        return math.inf if top is None else top[0]
 
     def poll(self, ctx: CellContext, now: float, fallback=None) -> None:
         parent = getattr(ctx.endpoint, "parent_port", None) if ctx.endpoint is not None else None
@@ -227,18 +255,20 @@ class ResultRelay:
             parent = fallback  # no flood tree yet: follow the localisation wave back
         if parent is None:
             return
-        if self.next_due() > now:  # nothing due (same outcome as the scan below)
-            return
-        nxt = math.inf
-        for entry in self.pending.values():
-            if entry[1] <= now:
-                ctx.send(parent, entry[0])
-                self.forwarded += 1
-                entry[1] = now + entry[2]
-                entry[2] = min(self.cap, entry[2] * 2.0)
-            if entry[1] < nxt:
-                nxt = entry[1]
-        self._next = nxt
+        heap = self._heap
+        while True:
+            top = self._top()
+            if top is None or top[0] > now:
+                return
+            entry = self.pending[top[2]]
+            if not ctx.send(parent, entry[0]):
+                self.refused += 1
+                return  # the queue is full: this and every later entry stay due
+            heapq.heappop(heap)
+            self.forwarded += 1
+            entry[1] = now + entry[2]
+            entry[2] = min(self.cap, entry[2] * 2.0)
+            self._schedule(top[2], entry)
 
 
 _ROT_T = {  # R(h)^T as (c, s): local = (c*vx + s*vy, -s*vx + c*vy)

@@ -62,8 +62,19 @@ class SharedTick:
     """One RTI tick shared by every cell task.
 
     ``count`` ticks have fired so far; ``now`` is the time of the last one. Cells call
-    ``seen = await tick.wait(seen)``; the ticker calls :meth:`fire` (or runs :meth:`run`).
+    ``seen = await tick.wait(seen)`` or run ``await tick.serve(fn)``; the ticker calls
+    :meth:`fire` (or runs :meth:`run`), and an orchestrator that must not go on before
+    every cell has handled the tick awaits :meth:`join` after firing.
+
+    Waiting tasks park themselves directly with trio's low-level
+    ``wait_task_rescheduled`` in an insertion-ordered dict, and :meth:`fire` reschedules
+    every one of them: what ``trio.Event`` does through its ``ParkingLot``, without the
+    two extra coroutine layers per wake-up (~15 % more wake-ups per second at 18 and at
+    1,024 tasks; bench/cells_bench.py measures the floor with this class). A cancelled
+    waiter removes itself (O(1)), so cancelling 10,000 waiting cells stays linear.
     """
+
+    __slots__ = ("_finished", "_join_n", "_joiner", "_parked", "count", "now", "period", "t0")
 
     def __init__(self, period: float, t0: float = 0.0) -> None:
         if not (isinstance(period, int | float) and math.isfinite(period) and period > 0):
@@ -72,20 +83,87 @@ class SharedTick:
         self.t0 = float(t0)
         self.count = 0
         self.now = self.t0
-        self._event = trio.Event()
+        self._parked: dict[trio.lowlevel.Task, None] = {}
+        self._finished = 0  # serve() handler calls completed since the last fire
+        self._joiner: trio.lowlevel.Task | None = None
+        self._join_n = 0
 
     def fire(self, now: float | None = None) -> None:
         """Start tick number ``count + 1`` at time ``now`` (default: trio's clock)."""
         self.count += 1
         self.now = trio.current_time() if now is None else float(now)
-        event, self._event = self._event, trio.Event()
-        event.set()
+        self._finished = 0
+        parked = self._parked
+        if parked:
+            self._parked = {}
+            reschedule = trio.lowlevel.reschedule
+            for task in parked:
+                reschedule(task)
 
     async def wait(self, seen: int) -> int:
         """Wait until a tick newer than ``seen`` has fired; return its number."""
         while self.count <= seen:
-            await self._event.wait()
+            await self._park(trio.lowlevel.current_task())
         return self.count
+
+    def _park(self, task):
+        """Park ``task`` until the next :meth:`fire` (the awaitable of
+        ``wait_task_rescheduled``; a cancelled task takes itself out of ``_parked``).
+        Only the current ``_parked`` can hold a parked task: :meth:`fire` swaps it out
+        and reschedules everything in it, so the abort looks there."""
+        self._parked[task] = None
+
+        def abort(_raise_cancel):
+            self._parked.pop(task, None)
+            return trio.lowlevel.Abort.SUCCEEDED
+
+        return trio.lowlevel.wait_task_rescheduled(abort)
+
+    async def serve(self, fn: Callable[[float, int], Any], seen: int | None = None) -> None:
+        """Call ``fn(now, count)`` once per tick fired after tick ``seen`` (default: the
+        current ``count``), forever: the loop of a cell task.
+
+        The same as ``while True: seen = await tick.wait(seen); fn(tick.now, seen)`` — a
+        tick fired twice before the task runs is seen once, as the newer one — written as
+        one loop so a wake-up creates no coroutine for the wait (cells_bench's floor and
+        the emulation's cell tasks both use it)."""
+        if seen is None:
+            seen = self.count
+        task = trio.lowlevel.current_task()
+        wait = trio.lowlevel.wait_task_rescheduled
+
+        def abort(_raise_cancel):
+            self._parked.pop(task, None)
+            return trio.lowlevel.Abort.SUCCEEDED
+
+        while True:
+            while self.count <= seen:
+                self._parked[task] = None  # (fire() swaps the dict: look it up each time)
+                await wait(abort)
+            seen = self.count
+            fn(self.now, seen)
+            self._finished += 1
+            if self._joiner is not None and self._finished >= self._join_n:
+                joiner, self._joiner = self._joiner, None
+                trio.lowlevel.reschedule(joiner)
+
+    async def join(self, n: int) -> None:
+        """Wait until ``n`` :meth:`serve` handler calls have completed since the last
+        :meth:`fire` (a barrier: with ``n`` cell tasks serving the tick, every cell has
+        run this tick). A task that had not parked yet when the tick fired (just
+        started) still counts once it has run its handler for it."""
+        if self._finished >= n:
+            return
+        if self._joiner is not None:
+            raise RuntimeError("SharedTick.join: another task is already joining")
+        self._joiner = trio.lowlevel.current_task()
+        self._join_n = n
+
+        def abort(_raise_cancel):
+            self._joiner = None
+            return trio.lowlevel.Abort.SUCCEEDED
+
+        await trio.lowlevel.wait_task_rescheduled(abort)
 
     async def run(
         self,
@@ -237,11 +315,7 @@ async def run_cell(runtime: CellRuntime, tick: SharedTick, seen: int | None = No
     runs). :func:`start_cells` passes the count at the moment it is called, so a tick fired
     before trio gets round to starting the task is not missed.
     """
-    if seen is None:
-        seen = tick.count
-    while True:
-        seen = await tick.wait(seen)
-        runtime.step(tick.now, seen)
+    await tick.serve(runtime.step, seen)
 
 
 def start_cells(nursery: trio.Nursery, runtimes: Sequence[CellRuntime], tick: SharedTick) -> None:

@@ -25,7 +25,7 @@ Per-tick sequence of the world task, at each plant-step boundary ``t_i = i dt``:
    read from ``Plant.under``, which the plant keeps by the same rule) — into
    the pending HAL inputs; ``latch()`` (inputs become visible to firmware, the duty written
    in the previous tick becomes the applied duty); ``tick.fire(t_i)``; then wait until
-   *every* cell task has finished this tick (a counter barrier), so no cell can lag into the
+   *every* cell task has finished this tick (``SharedTick.join``: a counter barrier), so no cell can lag into the
    next step whatever order trio runs them in. With ``RunSpec.cell_executor = "direct"``
    there are no cell tasks: the world task runs every cell's ``CellRuntime.step`` itself,
    in cell order — one of the orders the tasks could have run in, so the same results
@@ -93,24 +93,6 @@ CELL_EXECUTORS = ("tasks", "direct")
 #: If the supervisor has not heard from every cell after this long, control starts anyway
 #: with what it knows (a permanently crashed cell must not stall the whole run).
 LOCALISATION_TIMEOUT = 5.0
-
-
-class _Barrier:
-    """Counts the cells that finished the current tick."""
-
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self.done = 0
-        self.event = trio.Event()
-
-    def reset(self) -> None:
-        self.done = 0
-        self.event = trio.Event()
-
-    def arrive(self) -> None:
-        self.done += 1
-        if self.done >= self.n:
-            self.event.set()
 
 
 class EmulatedArray:
@@ -196,7 +178,6 @@ class EmulatedArray:
         )
         self.runtimes = make_runtimes(n, fw, self.hal, self.network.endpoints, cell_config, crashes)
         self.tick = SharedTick(rti)
-        self._barrier = _Barrier(n)
         executor = cell_executor if cell_executor is not None else spec.cell_executor
         if executor not in CELL_EXECUTORS:
             raise ValueError(
@@ -314,13 +295,8 @@ class EmulatedArray:
 
     # ------------------------------------------------------------------ tasks
     async def _cell_task(self, rt) -> None:
-        tick = self.tick
-        seen = 0  # started before the first tick fires: catch tick 1 too
-        barrier = self._barrier
-        while True:
-            seen = await tick.wait(seen)
-            rt.step(tick.now, seen)
-            barrier.arrive()
+        # started before the first tick fires: seen = 0 catches tick 1 too
+        await self.tick.serve(rt.step, 0)
 
     def start(self, nursery: trio.Nursery, *, network_task: bool = True) -> None:
         """Start the cell tasks (and the network's task) in ``nursery``."""
@@ -346,10 +322,8 @@ class EmulatedArray:
             for rt in self.runtimes:  # in cell order; the same inputs as with tasks
                 rt.step(t, count)
         else:
-            self._barrier.reset()
             tick.fire(t)
-            if self.n_cells:
-                await self._barrier.event.wait()
+            await tick.join(self.n_cells)  # every cell task has run this tick
         ticked, self._ticked = self._ticked, trio.Event()
         ticked.set()
 

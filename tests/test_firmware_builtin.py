@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import trio
+import trio.testing
 
 from cellnet import Network, Topology
 from cellnet.messages import Command, ReportKind, RotMode
@@ -269,3 +270,65 @@ async def test_crash_stops_wheels_and_forwarding_then_reboots_clean(autojump_clo
     assert ups[11] is False and ups[25] is True  # down during [0.1, 0.2)
     assert rt.firmware.ticks == 10  # new instance: counted since the reboot at 0.2 s
     assert hal.duty_pending[0].tolist() == [10, -10]
+
+
+async def test_shared_tick_wakes_each_waiter_once_and_cancelled_waiters_leave():
+    """Every waiting task wakes exactly once per fire (two fires before it runs: it sees
+    the newer tick once), by ``wait`` and by ``serve`` alike; a cancelled waiter is removed
+    from the tick and is not rescheduled by a later fire."""
+    tick = SharedTick(T)
+    seen_by = {i: [] for i in range(6)}
+    scopes = {}
+
+    async def waiter(i):  # even: tick.wait in a loop; odd: tick.serve (the cell tasks')
+        with trio.CancelScope() as cs:
+            scopes[i] = cs
+            if i % 2:
+                await tick.serve(lambda now, count: seen_by[i].append(count), 0)
+            seen = 0
+            while True:
+                seen = await tick.wait(seen)
+                seen_by[i].append(seen)
+
+    async with trio.open_nursery() as nursery:
+        for i in range(6):
+            nursery.start_soon(waiter, i)
+        await trio.testing.wait_all_tasks_blocked()
+        assert len(tick._parked) == 6
+        tick.fire(0.0)
+        tick.fire(0.01)  # two fires before anyone runs: each waiter sees the newest once
+        await trio.testing.wait_all_tasks_blocked()
+        for i in (1, 4):
+            scopes[i].cancel()
+        await trio.testing.wait_all_tasks_blocked()
+        assert len(tick._parked) == 4 and all(len(v) == 1 for v in seen_by.values())
+        tick.fire(0.02)
+        await trio.testing.wait_all_tasks_blocked()
+        nursery.cancel_scope.cancel()
+    assert tick._parked == {}
+    for i, seen in seen_by.items():
+        assert seen == ([2] if i in (1, 4) else [2, 3]), (i, seen)
+
+
+async def test_shared_tick_join_waits_for_every_served_handler():
+    """join(n) returns only once n serve() handlers have run the tick just fired, also for
+    a task started before the fire that had not parked yet; it returns at once when they
+    have already run."""
+    tick = SharedTick(T)
+    log = []
+
+    async def cell(i):
+        await tick.serve(lambda now, count: log.append((count, i)), 0)
+
+    async with trio.open_nursery() as nursery:
+        for i in range(3):
+            nursery.start_soon(cell, i)
+        tick.fire(0.0)  # before any of them has run (none parked)
+        await tick.join(3)
+        assert sorted(log) == [(1, 0), (1, 1), (1, 2)]
+        for k in (2, 3):
+            tick.fire(0.01 * k)
+            await tick.join(3)
+            assert sorted(log[-3:]) == [(k, 0), (k, 1), (k, 2)] and len(log) == 3 * k
+        await tick.join(3)  # nothing new fired: the count is already there
+        nursery.cancel_scope.cancel()
