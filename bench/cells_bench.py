@@ -2,9 +2,10 @@
 
 For 18, 1,000 and 10,000 cells, in one run, in virtual time (MockClock, autojump):
 
-* **floor** — the bare design: N trio tasks wait on one :class:`firmware.task.SharedTick`
-  exactly as :func:`firmware.task.run_cell` does (``seen = await tick.wait(seen)``), the
-  same ticker loop as the cells run fires it, and the tasks do nothing else.
+* **floor** — the bare design: N trio tasks served by one :class:`firmware.task.SharedTick`
+  exactly as :func:`firmware.task.run_cell` is (``await tick.serve(fn)``: parked with trio's
+  low-level ``wait_task_rescheduled``, all rescheduled by one ``fire``), the same ticker loop
+  as the cells run fires it, and the handler does nothing.
 * **cells** — N :func:`firmware.task.run_cell` tasks running the built-in firmware on the
   real ``cellnet`` endpoints (idle network: localised cells, one kinematic-field command
   already received, so every tick does the built-in firmware's real work: poll the inbox,

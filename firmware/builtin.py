@@ -118,13 +118,27 @@ def make_loc_poll(missing=(), epoch: int = 1, everyone: bool = False) -> Report:
 _KIND_LOC = int(ReportKind.LOCALISATION)
 
 
+_ACKS: dict[int, tuple[Report, Report]] = {}  # id(result) -> (result, its ack)
+
+
 def _relay_ack(msg: Report) -> Report:
-    # Every field is taken from the received (validated) Report or is a constant in range:
-    # the same message as Report(cell=..., kind=LOCALISATION, coord=..., heading=...,
-    # counters=(epoch, LOC_RELAY_ACK)), without re-validating it.
-    return Report._trusted(
+    """The hop-by-hop acknowledgement of the relayed result ``msg``.
+
+    Every field is taken from the received (validated) Report or is a constant in range:
+    the same message as Report(cell=..., kind=LOCALISATION, coord=..., heading=...,
+    counters=(epoch, LOC_RELAY_ACK)), without re-validating it. A result travels hop by
+    hop as the same (immutable) object, so its ack is memoised by identity: every hop
+    sends the same ack object, whose frame the network then encodes only once."""
+    ent = _ACKS.get(id(msg))
+    if ent is not None and ent[0] is msg:
+        return ent[1]
+    ack = Report._trusted(
         msg.cell, _KIND_LOC, False, msg.coord, msg.heading, (msg.counters[0], LOC_RELAY_ACK), 0.0
     )
+    if len(_ACKS) >= 4096:
+        _ACKS.clear()
+    _ACKS[id(msg)] = (msg, ack)  # holds msg, so its id cannot be reused while cached
+    return ack
 
 
 def parse_report(msg: Report) -> dict:

@@ -53,14 +53,15 @@ Per-tick sequence of the world task, at each plant-step boundary ``t_i = i dt``:
    (under a virtual clock with nothing else runnable and no earlier deadline, the clock is
    jumped there and the world only yields: what autojump would do, ~50 us cheaper).
 
-Cost (issue 6, bench/run_bench.py): per 1 ms plant step of the 18-cell demo (~70 us, i.e.
-~14x real time) the hardware is ~31 us of Python/numpy (plant RK4 + support check ~14 us,
-cell forces ~10 us, wheel ZOH ~7 us: each 10-20 small numpy calls), the cells' firmware
-~12 us (+ ~10 us of trio wake-ups with one task per cell), the network ~3 us, the world
-loop ~9 us. 100x would mean 10 us per emulated millisecond for all of it; the bare trio
-floor for 18 cell tasks is already ~6 us. What would reach it (a compiled per-period
-hardware kernel, cells run by the world task with vectorised firmware) is described in
-the issue-6 notes (bench/run_bench.py's docstring lists the measured rows).
+Cost (issue 6, bench/run_bench.py): per 1 ms plant step of the 18-cell demo (~60 us, i.e.
+~17x real time) the hardware is ~30 us of Python/numpy (plant RK4 + support check ~14 us,
+cell forces ~10 us, wheel ZOH ~6 us: each 10-20 small numpy calls or ~150 float operations),
+the cells' firmware ~12 us (+ ~7 us of trio wake-ups with one task per cell), the network
+~3 us, the world loop ~8 us. 100x would mean 10 us per emulated millisecond for all of it;
+the bare trio floor for 18 cell tasks is already ~5 us. What would reach it (a compiled
+per-period hardware kernel, cells run by the world task with vectorised firmware) and why a
+JIT compiler does not pay for itself on the demo is in the issue-6 notes
+(bench/run_bench.py's docstring lists the measured rows).
 
 Determinism: inputs to the firmware are latched registers and messages that arrived strictly
 before the tick; outputs are pending registers applied at the next latch; the network orders

@@ -86,6 +86,9 @@ def test_trusted_constructor_equals_the_validating_one():
             assert [type(getattr(ack, f)) for f, _ in Report._SCHEMA] == [
                 type(getattr(ref, f)) for f, _ in Report._SCHEMA
             ]
+            assert _relay_ack(m) is ack  # memoised by identity: every hop sends this object
+            twin = Report(m.cell, m.kind, m.present, m.coord, m.heading, m.counters, m.t)
+            assert _relay_ack(twin) == ack  # an equal result (another object): an equal ack
 
 
 def _flood_run(n_rows: int, n_cols: int, n_floods: int):
