@@ -296,6 +296,18 @@ class CellEndpoint(_Endpoint):
             raise ValueError(f"msg must be an application message, got {type(msg).__name__}")
         return self._send_frame(port, lambda: self._net._framed(msg), msg)
 
+    def tx_pending(self, port: Any) -> int:
+        """Frames queued on own ``port`` whose transmission has not started yet (the level
+        of a UART driver's transmit queue; the frame on the line is not counted). 0 for a
+        port without a link or while the cell is down."""
+        port = self._check_port(port)
+        d = self._out.get(port)
+        if d is None or not self._up:
+            return 0
+        now = self._net._now()
+        waiting = d.waiting
+        return sum(1 for start in waiting if start > now)
+
     def send_raw(self, port: Any, payload: bytes) -> bool:
         """Send arbitrary payload bytes in a good frame (for testing receivers)."""
         port = self._check_port(port)
@@ -314,7 +326,7 @@ class CellEndpoint(_Endpoint):
             return True
         if not net._admit(d, now):  # refused before the frame is built
             return False
-        return net._submit(d, now, make_wire(), msg)
+        return net._enqueue(d, now, make_wire(), msg)
 
     def send_up(self, msg: Message) -> bool:
         """Convergecast ``msg`` to the supervisor along the flood tree (via ``parent_port``).
@@ -804,8 +816,13 @@ class Network:
         return True
 
     def _submit(self, d: _Dir, t: float, wire: bytes, msg: Message | None) -> bool:
+        """Queue ``wire`` on direction ``d`` at ``t`` if its sender queue has room."""
         if not self._admit(d, t):
             return False
+        return self._enqueue(d, t, wire, msg)
+
+    def _enqueue(self, d: _Dir, t: float, wire: bytes, msg: Message | None) -> bool:
+        """:meth:`_submit` once :meth:`_admit` has said yes (serialise, faults, arrival)."""
         waiting = d.waiting
         n = len(wire)
         start = d.busy_until if d.busy_until > t else t

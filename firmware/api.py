@@ -130,6 +130,13 @@ class CellContext:
             return False
         return self.endpoint.send(port, msg)
 
+    def tx_pending(self, port) -> int:
+        """Frames queued on own port ``port`` that have not started transmission: firmware
+        can hold data back while the line is busy and send it together. 0 with no network
+        or an endpoint (a test double) that does not report its queue."""
+        level = getattr(self.endpoint, "tx_pending", None)
+        return 0 if level is None else level(port)
+
     def send_up(self, msg) -> bool:
         """Send ``msg`` to the supervisor by convergecast along the flood tree."""
         if self.endpoint is None:

@@ -19,7 +19,13 @@ tick handler:
   was localised from: the localisation wave is itself a spanning tree rooted at the
   gateway). Under 30 % frame loss a plain ``send_up`` over h hops
   arrives with probability 0.7^h (4 % at 9 hops); hop-by-hop retransmission makes arrival
-  certain as long as a path exists. Conflicts and presence changes use plain ``send_up``
+  certain as long as a path exists. Results that are due together at a relay travel in one
+  frame (``LOC_RESULTS``, up to ``RESULTS_MAX`` results packed two counters each,
+  acknowledged by a 23-byte ``LOC_RESULTS_ACK`` naming the batch's sequence number): all
+  the array's results converge on the gateway's one link, and with a frame and an
+  acknowledgement per result per hop that link was the bottleneck (32 x 32 cells: every
+  result in after 10.1 s, the supervisor's commands refused two times in three behind the
+  acknowledgements; batched, 3.6 s). Conflicts and presence changes use plain ``send_up``
   (best effort; the encodings are in :func:`parse_report`).
 * **Presence** — the latched sensor bit must be stable for ``debounce_ticks`` ticks before
   a change counts; each debounced change is reported as ``Report(kind=PRESENCE)``.
@@ -91,6 +97,18 @@ LOC_RESULT = 0
 LOC_CONFLICT = 1
 #: ``Report.counters[1]`` of a hop-by-hop acknowledgement of a relayed result.
 LOC_RELAY_ACK = 2
+#: ``Report.counters[1]`` of a batch of relayed results: ``counters = (epoch, LOC_RESULTS,
+#: seq, cell_1, packed_1, ..., cell_k, packed_k)`` (:func:`pack_result`), k <=
+#: ``RESULTS_MAX``; ``seq`` numbers the sending relay's batches.
+LOC_RESULTS = 3
+#: ``Report.counters[1]`` of the hop-by-hop acknowledgement of a batch:
+#: ``counters = (epoch, LOC_RESULTS_ACK, seq)`` (a few bytes, so that it comes back well
+#: within the retransmission interval even behind a busy link).
+LOC_RESULTS_ACK = 4
+#: results per batch frame (~90 bytes on the wire at 10; a Report holds at most 15)
+RESULTS_MAX = 10
+#: batches a relay remembers for their acknowledgements
+INFLIGHT_MAX = 64
 #: ``Report.cell`` of the supervisor's localisation poll (flooded to every cell).
 LOC_POLL_CELL = 0xFFFFFFFF
 _OFF = 1 << 31  # offset for signed values carried in u32 counters
@@ -116,6 +134,37 @@ def make_loc_poll(missing=(), epoch: int = 1, everyone: bool = False) -> Report:
 
 
 _KIND_LOC = int(ReportKind.LOCALISATION)
+_PACK_LIM = 1 << 14  # packed rows and columns: 15-bit two's complement
+
+
+def pack_result(coord, heading: int) -> int | None:
+    """A localisation result ``(row, col), heading`` as one u32 counter of a
+    ``LOC_RESULTS`` batch — row and column as 15-bit two's complement, heading in the low
+    2 bits — or None if the coordinate does not fit (|row|, |col| >= 2^14: such a result
+    travels alone, as a ``LOC_RESULT`` Report)."""
+    r, c = coord
+    if not (-_PACK_LIM <= r < _PACK_LIM and -_PACK_LIM <= c < _PACK_LIM):
+        return None
+    return ((r & 0x7FFF) << 17) | ((c & 0x7FFF) << 2) | (heading & 3)
+
+
+def unpack_result(packed: int) -> tuple[tuple[int, int], int]:
+    """The inverse of :func:`pack_result`: ``((row, col), heading)``."""
+    r = (packed >> 17) & 0x7FFF
+    c = (packed >> 2) & 0x7FFF
+    r = r - 0x8000 if r >= _PACK_LIM else r
+    c = c - 0x8000 if c >= _PACK_LIM else c
+    return (r, c), packed & 3
+
+
+def _batch_entries(msg: Report) -> list[tuple[int, tuple[int, int], int]]:
+    """``[(cell, coord, heading), ...]`` of a ``LOC_RESULTS`` Report."""
+    cnt = msg.counters
+    return [(cnt[i], *unpack_result(cnt[i + 1])) for i in range(3, len(cnt) - 1, 2)]
+
+
+def _is_batch(cnt: tuple) -> bool:
+    return len(cnt) >= 5 and cnt[1] == LOC_RESULTS and len(cnt) % 2 == 1
 
 
 _ACKS: dict[int, tuple[Report, Report]] = {}  # id(result) -> (result, its ack)
@@ -141,15 +190,33 @@ def _relay_ack(msg: Report) -> Report:
     return ack
 
 
+def _batch_ack(msg: Report) -> Report:
+    """The hop-by-hop acknowledgement of the ``LOC_RESULTS`` batch ``msg``: its epoch and
+    sequence number under ``LOC_RESULTS_ACK`` (fields of the received, validated Report)."""
+    cnt = msg.counters
+    return Report._trusted(
+        msg.cell, _KIND_LOC, False, (0, 0), 0, (cnt[0], LOC_RESULTS_ACK, cnt[2]), 0.0
+    )
+
+
 def parse_report(msg: Report) -> dict:
     """Decode a cell's Report for the supervisor.
 
     Returns a dict with ``type`` one of ``"result"`` (cell, coord, heading, epoch),
+    ``"results"`` (a relayed batch: ``results`` = [(cell, coord, heading)], epoch),
     ``"conflict"`` (cell, port, claimed_coord, claimed_heading, own_coord, own_heading,
     epoch), ``"presence"`` (cell, present, coord or None, t) or ``"other"`` (the message).
     """
     if msg.kind == ReportKind.LOCALISATION and len(msg.counters) >= 2:
         epoch, flag = msg.counters[0], msg.counters[1]
+        if _is_batch(msg.counters):
+            return {
+                "type": "results",
+                "cell": msg.cell,  # the relay that sent the batch
+                "results": _batch_entries(msg),
+                "epoch": epoch,
+                "t": msg.t,
+            }
         if flag == LOC_RESULT:
             return {
                 "type": "result",
@@ -187,41 +254,63 @@ def parse_report(msg: Report) -> dict:
 class ResultRelay:
     """Store-and-forward relay of localisation results towards the supervisor (per-hop ARQ).
 
-    ``pending``: reported cell -> [Report, due time, interval]; ``done``: cell -> the result
-    last acknowledged upstream (statistics only). A result received again after it was
-    acknowledged upstream is forwarded again: the flood tree can change while results are
-    in flight, and a relay that had already passed a result on may now be *below* the cell
-    it passed it to, so "already done" cannot be trusted (it would lose the result in a
-    transient loop). Duplicates reaching the supervisor are harmless (idempotent tracker).
+    ``pending``: reported cell -> [(coord, heading, epoch), due time, interval, order,
+    last send time, sends]; ``done``: cell -> the result last acknowledged upstream
+    (statistics only). A result
+    received again after it was acknowledged upstream is forwarded again: the flood tree
+    can change while results are in flight, and a relay that had already passed a result
+    on may now be *below* the cell it passed it to, so "already done" cannot be trusted (it
+    would lose the result in a transient loop). Duplicates reaching the supervisor are
+    harmless (idempotent tracker).
 
-    :meth:`poll` sends the due entries in order of due time (then of submission) until the
-    parent port's transmit queue refuses one (``ctx.send`` returns False): that entry and
-    the ones after it stay due and are tried again at the next poll, without backoff — a
-    full UART queue is local back-pressure, not a lost frame. An accepted entry is due
-    again after its interval (doubling up to ``cap``) unless acknowledged first.
+    :meth:`poll` sends the due entries in order of due time (then of scheduling), packed
+    up to ``RESULTS_MAX`` to a frame (``LOC_RESULTS``: consecutive due entries of one epoch
+    whose coordinates pack; an entry with nothing to share its frame, or whose coordinate
+    does not pack, goes alone as a plain ``LOC_RESULT`` Report), until the parent
+    port's transmit queue refuses a frame (``ctx.send`` returns False): its entries and the
+    ones after them stay due and are tried again at the next poll, without backoff — a
+    full UART queue is local back-pressure, not a lost frame. While a frame already waits
+    for the line (``ctx.tx_pending(parent)``) nothing more is queued: results that come in
+    meanwhile wait in the relay and leave together, in one batch, when the line is free. An accepted entry is due
+    again after its interval unless acknowledged first: the retransmission timeout ``rto``
+    at its first send, doubling up to ``cap`` after that. ``rto`` adapts to the link as in
+    TCP (RFC 6298, with Karn's rule: only results acknowledged after a single send give a
+    round-trip sample, and a retransmission backs ``rto`` off to its own interval until the
+    next sample): ``max(2 srtt, srtt + 4 rttvar)`` within ``[base, cap]``, so a
+    slow link (a 10-result batch is 88 ms of 9600-baud airtime) is not flooded with
+    retransmissions of frames that are merely still on their way. Results
+    that reach a cell during one tick go on in the same frame at the end of that tick (the
+    firmware polls the relay in its tick handler, after the messages): near the gateway,
+    where results from the whole array converge on one link, a batch replaces up to ten
+    frames and their ten acknowledgements.
 
     Cost: the due times are kept in a heap of ``(due, order, cell)`` with lazy deletion
     (an item whose entry was acknowledged, replaced or rescheduled is dropped when it
     reaches the top), so a poll costs O(log n) per entry sent, not a scan of every pending
-    entry — cells near the gateway hold hundreds while the results of a large array pour
-    through them (tests/test_firmware_fastpaths.py checks it against a plain scan).
+    entry (tests/test_firmware_fastpaths.py checks it against a plain scan).
     """
 
-    __slots__ = ("_heap", "_order", "base", "cap", "done", "forwarded", "pending", "refused")
+    __slots__ = ("_heap", "_inflight", "_order", "_seq", "base", "batches", "cap", "done")
+    __slots__ += ("forwarded", "held", "pending", "refused", "rto", "rttvar", "srtt")
 
     def __init__(self, base: float, cap: float) -> None:
         self.base = base
         self.cap = cap
         self.pending: dict[int, list] = {}
         self.done: dict[int, tuple] = {}
-        self.forwarded = 0
-        self.refused = 0  # sends refused by a full transmit queue (retried at the next poll)
+        self.forwarded = 0  # entries sent (a batch counts each of its results)
+        self.batches = 0  # frames sent
+        self.refused = 0  # frames refused by a full transmit queue (retried at the next poll)
+        self.held = 0  # polls that held due entries back behind a frame waiting for the line
         self._heap: list[tuple[float, int, int]] = []
         self._order = 0
-
-    @staticmethod
-    def key(msg: Report) -> tuple:
-        return (msg.coord, msg.heading, msg.counters[0])
+        self._seq = 0  # sequence number of the last batch sent
+        # seq -> [(cell, key)] of the last INFLIGHT_MAX batches sent, for their acks (an
+        # ack that comes after its batch was forgotten only costs a retransmission)
+        self._inflight: dict[int, list] = {}
+        self.rto = base  # retransmission timeout of a first send [s]
+        self.srtt: float | None = None  # smoothed round trip [s]
+        self.rttvar = 0.0
 
     def _schedule(self, cell: int, entry: list) -> None:
         # entry[3]: the order of its live heap item (an item with another order is stale)
@@ -229,23 +318,45 @@ class ResultRelay:
         entry[3] = self._order
         heapq.heappush(self._heap, (entry[1], self._order, cell))
 
-    def submit(self, msg: Report, now: float) -> None:
-        k = self.key(msg)
-        cur = self.pending.get(msg.cell)
-        if cur is not None and self.key(cur[0]) == k:
+    def submit(self, cell: int, coord, heading: int, epoch: int, now: float) -> None:
+        """Queue cell ``cell``'s result towards the supervisor (due at once); the same
+        result already queued is left as it is."""
+        key = (coord, heading, epoch)
+        cur = self.pending.get(cell)
+        if cur is not None and cur[0] == key:
             return
-        entry = [msg, now, self.base, 0]
-        self.pending[msg.cell] = entry
-        self._schedule(msg.cell, entry)
+        entry = [key, now, 0.0, 0, 0.0, 0]
+        self.pending[cell] = entry
+        self._schedule(cell, entry)
 
-    def ack(self, msg: Report) -> None:
-        cur = self.pending.get(msg.cell)
-        if cur is not None and self.key(cur[0]) == self.key(msg):
-            del self.pending[msg.cell]
-            self.done[msg.cell] = self.key(msg)
+    def ack(self, cell: int, coord, heading: int, epoch: int, now: float) -> None:
+        """The parent acknowledged this result (at ``now``): stop sending it."""
+        self._ack(cell, (coord, heading, epoch), now)
+
+    def ack_batch(self, seq: int, now: float) -> None:
+        """The parent acknowledged batch ``seq`` (at ``now``): stop sending its results."""
+        for cell, key in self._inflight.pop(seq, ()):
+            self._ack(cell, key, now)
+
+    def _ack(self, cell: int, key: tuple, now: float) -> None:
+        cur = self.pending.get(cell)
+        if cur is not None and cur[0] == key:
+            if cur[5] == 1:  # sent once: an unambiguous round trip (Karn)
+                self._rtt_sample(now - cur[4])
+            del self.pending[cell]
+            self.done[cell] = key
             if len(self._heap) > 4 * len(self.pending) + 64:  # mostly stale items: rebuild
                 self._heap = [(e[1], e[3], c) for c, e in self.pending.items()]
                 heapq.heapify(self._heap)
+
+    def _rtt_sample(self, r: float) -> None:
+        if self.srtt is None:
+            self.srtt, self.rttvar = r, 0.5 * r
+        else:
+            self.rttvar += 0.25 * (abs(self.srtt - r) - self.rttvar)
+            self.srtt += 0.125 * (r - self.srtt)
+        rto = max(2.0 * self.srtt, self.srtt + 4.0 * self.rttvar)
+        self.rto = min(self.cap, max(self.base, rto))
 
     def _top(self):
         """The live heap item with the earliest due time (stale items popped), or None."""
@@ -263,26 +374,77 @@ class ResultRelay:
         top = self._top()
         return math.inf if top is None else top[0]
 
-    def poll(self, ctx: CellContext, now: float, fallback=None) -> None:
+    def poll(self, ctx: CellContext, now: float, fallback=None, sender: int = 0) -> None:
+        """Send what is due at ``now`` to the parent (``sender``: this cell's id, the
+        ``cell`` of its batch frames)."""
         parent = getattr(ctx.endpoint, "parent_port", None) if ctx.endpoint is not None else None
         if parent is None:
             parent = fallback  # no flood tree yet: follow the localisation wave back
         if parent is None:
             return
         heap = self._heap
+        pending = self.pending
         while True:
             top = self._top()
             if top is None or top[0] > now:
                 return
-            entry = self.pending[top[2]]
-            if not ctx.send(parent, entry[0]):
-                self.refused += 1
-                return  # the queue is full: this and every later entry stay due
+            if ctx.tx_pending(parent):  # a frame is already waiting for the line: hold
+                self.held += 1  # the due entries back and send them together later
+                return
             heapq.heappop(heap)
-            self.forwarded += 1
-            entry[1] = now + entry[2]
-            entry[2] = min(self.cap, entry[2] * 2.0)
-            self._schedule(top[2], entry)
+            cells = [top[2]]
+            (coord, heading, epoch) = pending[top[2]][0]
+            items = [top]
+            packed = pack_result(coord, heading)
+            if packed is not None:  # gather the due entries that can share its frame
+                counters = [top[2], packed]
+                while len(items) < RESULTS_MAX:
+                    nxt = self._top()
+                    if nxt is None or nxt[0] > now:
+                        break
+                    k = pending[nxt[2]][0]
+                    p = pack_result(k[0], k[1])
+                    if k[2] != epoch or p is None:
+                        break
+                    heapq.heappop(heap)
+                    items.append(nxt)
+                    cells.append(nxt[2])
+                    counters += (nxt[2], p)
+            batch = len(items) > 1
+            if batch:  # every value is a u32 in range (cell ids, packed results, the epoch)
+                seq = (self._seq + 1) & 0xFFFFFFFF
+                cnt = (epoch, LOC_RESULTS, seq, *counters)
+                msg = Report._trusted(sender, _KIND_LOC, False, (0, 0), 0, cnt, 0.0)
+            else:  # alone: the plain result (7 bytes shorter than a batch of one)
+                msg = Report._trusted(
+                    top[2], _KIND_LOC, False, coord, heading, (epoch, LOC_RESULT), 0.0
+                )
+            if not ctx.send(parent, msg):
+                self.refused += 1
+                for it in items:  # still live (their entries were not touched): due again
+                    heapq.heappush(heap, it)
+                return  # the queue is full: these and every later entry stay due
+            self.batches += 1
+            if batch:
+                self._seq = seq
+                inflight = self._inflight
+                inflight[seq] = [(c, pending[c][0]) for c in cells]
+                if len(inflight) > INFLIGHT_MAX:
+                    del inflight[next(iter(inflight))]  # the oldest
+            for cell in cells:
+                entry = pending[cell]
+                self.forwarded += 1
+                if entry[5]:  # a retransmission: back the timer off too (RFC 6298 5.5)
+                    iv = entry[2]
+                    if iv > self.rto:
+                        self.rto = iv
+                else:
+                    iv = self.rto
+                entry[1] = now + iv
+                entry[2] = min(self.cap, iv * 2.0)
+                entry[4] = now
+                entry[5] += 1
+                self._schedule(cell, entry)
 
 
 _ROT_T = {  # R(h)^T as (c, s): local = (c*vx + s*vy, -s*vx + c*vy)
@@ -319,6 +481,7 @@ class BuiltinFirmware(CellFirmware):
         self.command: Command | None = None
         self.reference_world = (0.0, 0.0)
         self.reference_local = (0.0, 0.0)
+        self._pos = None  # (coord, position) of the last localisation result
         self._ref_expires = math.inf
         self._loc_next: float | None = None
         self._px = self._py = 0  # encoder counters at the previous tick
@@ -386,16 +549,12 @@ class BuiltinFirmware(CellFirmware):
         elif (
             isinstance(msg, Report)
             and msg.kind == ReportKind.LOCALISATION
-            and len(msg.counters) == 2
-            and msg.counters[1] in (LOC_RESULT, LOC_RELAY_ACK)
+            and self._relayed(ctx, port, msg, now)
         ):
-            if msg.counters[1] == LOC_RELAY_ACK:
-                self.relay.ack(msg)
-            else:  # a result from a child: acknowledge on that link, queue it upwards
-                ctx.send(port, _relay_ack(msg))
-                self.relay.submit(msg, now)
-                self.relay.poll(ctx, now, self._fallback_parent())
+            # queued results go on at the end of this tick (on_tick polls the relay), in
+            # one batch with everything else that arrived during the tick
             self._relay_next = self.relay.next_due()
+            self._due = -math.inf
             return
         else:
             self.stats["bad_messages"] += 1
@@ -403,6 +562,29 @@ class BuiltinFirmware(CellFirmware):
         self._perform(ctx, actions)
         if (loc.coord, loc.heading) != was:
             self._update_reference(now)
+
+    def _relayed(self, ctx: CellContext, port, msg: Report, now: float) -> bool:
+        """Handle a relayed result, batch or acknowledgement; False if ``msg`` is none."""
+        cnt = msg.counters
+        flag = cnt[1] if len(cnt) >= 2 else None
+        relay = self.relay
+        if _is_batch(cnt):
+            # from a child: acknowledge the batch on that link, queue every result upwards
+            ctx.send(port, _batch_ack(msg))
+            for cell, coord, heading in _batch_entries(msg):
+                relay.submit(cell, coord, heading, cnt[0], now)
+            return True
+        if flag == LOC_RESULTS_ACK and len(cnt) == 3:
+            relay.ack_batch(cnt[2], now)
+            return True
+        if flag == LOC_RESULT and len(cnt) == 2:
+            ctx.send(port, _relay_ack(msg))
+            relay.submit(msg.cell, msg.coord, msg.heading, cnt[0], now)
+            return True
+        if flag == LOC_RELAY_ACK and len(cnt) == 2:
+            relay.ack(msg.cell, msg.coord, msg.heading, cnt[0], now)
+            return True
+        return False
 
     def on_sensor(self, ctx: CellContext, present: bool) -> None:
         self._raw = present
@@ -465,7 +647,7 @@ class BuiltinFirmware(CellFirmware):
         if self._loc_next is not None and now >= self._loc_next:
             self._perform(ctx, self.loc.poll(now))
         if now >= self._relay_next:
-            self.relay.poll(ctx, now, self._fallback_parent())
+            self.relay.poll(ctx, now, self._fallback_parent(), self.config.cell)
             self._relay_next = self.relay.next_due()
         # presence debounce
         if self._stable < self.config.debounce_ticks:
@@ -495,18 +677,10 @@ class BuiltinFirmware(CellFirmware):
                 ctx.send(a.port, LocAck(a.coord, Port(a.port), a.epoch))
             elif isinstance(a, SendRequest):
                 ctx.send(a.port, LocRequest(0))
-            elif isinstance(a, ReportResult):
-                rep = Report(
-                    cell=cell,
-                    kind=ReportKind.LOCALISATION,
-                    coord=a.coord,
-                    heading=a.heading,
-                    counters=(a.epoch, LOC_RESULT),
-                    t=ctx.now,
-                )
-                self.relay.submit(rep, ctx.now)
-                self.relay.poll(ctx, ctx.now, self._fallback_parent())
+            elif isinstance(a, ReportResult):  # sent by the relay at the end of the tick
+                self.relay.submit(cell, a.coord, a.heading, a.epoch, ctx.now)
                 self._relay_next = self.relay.next_due()
+                self._due = -math.inf
             elif isinstance(a, ReportConflict):
                 port = 4 if a.port is None or a.port < 0 else a.port
                 ctx.send_up(
@@ -556,47 +730,55 @@ class BuiltinFirmware(CellFirmware):
         loc = self.loc
         if loc is None or not loc.localised:
             return None
-        s = self.config.spacing
-        return (loc.coord[1] * s, loc.coord[0] * s)
+        coord = loc.coord
+        pos = self._pos
+        if pos is None or pos[0] is not coord:  # computed once per localisation result
+            s = self.config.spacing
+            pos = self._pos = (coord, (coord[1] * s, coord[0] * s))
+        return pos[1]
 
     def _update_reference(self, now: float) -> None:
         timeout = self.config.command_timeout
-        fresh = [(m, t) for m, t in self.commands.values() if now - t < timeout]
         pos = self.position
-        if not fresh or pos is None:
-            if self.command is not None and not fresh:
+        # the fresh command (younger than the timeout) whose object CM is nearest, ties to
+        # the lower object id; and when the first fresh one expires
+        msg = None
+        n_fresh = 0
+        best = (math.inf, 0)
+        expires = math.inf
+        for m, t in self.commands.values():
+            if not now - t < timeout:
+                continue
+            n_fresh += 1
+            if t + timeout < expires:
+                expires = t + timeout
+            if pos is not None:
+                d = ((m.pose[0] - pos[0]) ** 2 + (m.pose[1] - pos[1]) ** 2, m.object_id)
+                if msg is None or d < best:
+                    msg, best = m, d
+        if msg is None:
+            if self.command is not None and not n_fresh:
                 self.stats["stale_stops"] += 1
             self.command = None
             self._set_reference(0.0, 0.0)
             self._ref_expires = math.inf
             return
-        px, py = pos
-        if len(fresh) == 1:  # one object commanded (the common case): nothing to choose
-            msg = fresh[0][0]
-        else:
-            msg, _t_rx = min(
-                fresh,
-                key=lambda mt: (
-                    (mt[0].pose[0] - px) ** 2 + (mt[0].pose[1] - py) ** 2,
-                    mt[0].object_id,
-                ),
-            )
         self.command = msg
-        self._ref_expires = min(t + timeout for _, t in fresh)
-        # one cell's row of the fields, as plain floats (fields.*_at: the same IEEE
-        # operations as the vectorised functions, bitwise equal, without numpy dispatch)
-        rx = px - msg.pose[0]
-        ry = py - msg.pose[1]
-        vx = float(msg.velocity[0])
-        vy = float(msg.velocity[1])
-        if msg.rot_mode == RotMode.COMPUTED:
-            wx, wy = fields.computed_rotational_at(
-                rx, ry, msg.rot_command, 1.0, 1.0, self.config.v_max
-            )
+        self._ref_expires = expires
+        # one cell's row of the fields, as plain floats (the scalar kernels of fields.*_at:
+        # the same IEEE operations as the vectorised functions, bitwise equal, without numpy
+        # dispatch; a Command's numbers were validated finite when it was decoded)
+        rx = pos[0] - msg.pose[0]
+        ry = pos[1] - msg.pose[1]
+        vx, vy = msg.velocity
+        mode = msg.rot_mode
+        if mode == RotMode.KINEMATIC:
+            wx, wy = fields._kinematic_xy(rx, ry, msg.rot_command * 1.0)  # alpha = 1
             vx += wx
             vy += wy
-        elif msg.rot_mode == RotMode.KINEMATIC:
-            wx, wy = fields.kinematic_rotational_at(rx, ry, msg.rot_command, 1.0)
+        elif mode == RotMode.COMPUTED:
+            # mu = W = 1: rot_command is tau / (mu W) already
+            wx, wy = fields._computed_xy(rx, ry, msg.rot_command / 1.0, self.config.v_max)
             vx += wx
             vy += wy
         self._set_reference(vx, vy)
@@ -649,7 +831,11 @@ class LocalisationDriver:
             info = (
                 parse_report(msg) if isinstance(msg, Report) else {"type": "other", "message": msg}
             )
-            if info["type"] == "result":
+            if info["type"] == "results":
+                for cell, coord, heading in info["results"]:
+                    tr.on_result(cell, coord, heading, info["epoch"], now)
+                sup.send(_batch_ack(msg))  # the last hop of the relay
+            elif info["type"] == "result":
                 tr.on_result(info["cell"], info["coord"], info["heading"], info["epoch"], now)
                 sup.send(_relay_ack(msg))  # the last hop of the relay
             elif info["type"] == "conflict":

@@ -361,10 +361,15 @@ def computed_rotational_at(
     tau = _finite(torque, "torque")
     mw = _positive(mu, "mu") * _positive(weight, "weight")
     vmax = None if v_max is None else _positive(v_max, "v_max")
+    return _computed_xy(x, y, tau / mw, vmax)
+
+
+def _computed_xy(x: float, y: float, k: float, vmax: float | None) -> tuple[float, float]:
+    """:func:`computed_rotational_at` on validated floats, ``k = tau / (mu W)`` (the
+    firmware's hot path: a received Command is validated on arrival)."""
     r2 = x * x + y * y
     if not r2 > 0.0:
         return 0.0, 0.0
-    k = tau / mw
     vx = k * -y / r2
     vy = k * x / r2
     if vmax is not None:
@@ -386,7 +391,11 @@ def kinematic_rotational_at(
     x, y = _xy(x, y, "cell_rel")
     td = _finite(torque_d, "torque_d")
     a = _positive(alpha, "alpha")
-    k = td * a
+    return _kinematic_xy(x, y, td * a)
+
+
+def _kinematic_xy(x: float, y: float, k: float) -> tuple[float, float]:
+    """:func:`kinematic_rotational_at` on validated floats, ``k = tau_d alpha``."""
     return k * -y, k * x
 
 

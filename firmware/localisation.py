@@ -47,7 +47,8 @@ Robustness to the faults of cellnet (drop, duplicate, reorder, corrupt → CRC d
   ``report_interval·2^m`` up to ``max_reports`` times, or until the supervisor confirms with
   ``receive_poll(epoch, confirmed=True)``; a supervisor poll naming the cell (or all cells)
   makes it report again (``max_reports`` more times). The supervisor polls for the missing
-  cells with backoff (1 s doubling to ``poll_interval``) until complete; each poll is a
+  cells with backoff (1 s doubling to ``poll_interval``, and never while new results are
+  still arriving: ``poll_quiet``) until complete; each poll is a
   flood, so it also repairs the flood tree along which the convergecast travels. The :class:`LocalisationTracker` counts distinct cells; cells cut
   off by a partition never report and are listed by :attr:`LocalisationTracker.unlocalised`.
 """
@@ -408,6 +409,8 @@ class LocalisationTracker:
     seed_interval: float = 0.25
     seed_max_interval: float = 4.0
     poll_interval: float = 2.0
+    #: a poll waits until no new result has arrived for this long [s]
+    poll_quiet: float = 0.5
     results: dict[int, tuple[tuple[int, int], int]] = field(default_factory=dict)
     result_times: dict[int, float] = field(default_factory=dict)
     conflicts: list[tuple[int, ReportConflict]] = field(default_factory=list)
@@ -424,6 +427,7 @@ class LocalisationTracker:
         # and back off to poll_interval
         self._poll_iv = min(1.0, float(self.poll_interval))
         self._poll_due: float | None = self._poll_iv
+        self._last_new: float | None = None  # when the last new result arrived
 
     # events
     def on_result(self, cell: int, coord, heading: int, epoch: int, now: float) -> None:
@@ -435,6 +439,7 @@ class LocalisationTracker:
         if self.results.get(cell) != new:
             self.results[cell] = new
             self.result_times[cell] = now
+            self._last_new = now
         if cell == self.gateway:
             self._seed_due = None
         if self.converged_at is None and self.complete:
@@ -457,8 +462,17 @@ class LocalisationTracker:
         return True
 
     def poll_due(self, now: float) -> list[int] | None:
-        """Missing cells to poll now (a list, possibly long), or None when not due."""
+        """Missing cells to poll now (a list, possibly long), or None when not due.
+
+        While new results keep arriving (the last one less than ``poll_quiet`` ago) the
+        poll waits: the missing results are most likely in flight behind them, queued at
+        the gateway link, and a poll of many cells (every cell, beyond 31) would only make
+        every cell send its result again into the same queue."""
         if self._poll_due is None or now < self._poll_due or self.complete:
+            return None
+        last = self._last_new
+        if last is not None and now - last < self.poll_quiet:
+            self._poll_due = last + self.poll_quiet
             return None
         self._poll_iv = min(float(self.poll_interval), self._poll_iv * 2.0)
         self._poll_due = now + self._poll_iv

@@ -163,3 +163,27 @@ def test_network_validation():
     # a port without a link accepts and forgets
     assert net.endpoint(0).send(Port.W, Heartbeat(0))
     assert net.counters["sent"] == 0
+
+
+async def test_tx_pending_counts_the_frames_still_waiting_for_the_line(autojump_clock):
+    """tx_pending(port) = frames queued on the port whose transmission has not started: the
+    one on the line is not counted, each start (at 10·B/baud intervals) takes one off."""
+    net = Network(TWO, baud=19200, queue_frames=3)
+    a, b = net.endpoint(0), net.endpoint(1)
+    msgs = [Heartbeat(0, i, 0.0) for i in range(4)]
+    T = 10 * nbytes(msgs[0]) / 19200
+    async with trio.open_nursery() as n:
+        n.start_soon(net.run)
+        await trio.sleep(0.5)
+        t0 = trio.current_time()
+        assert a.tx_pending(Port.E) == 0
+        for k, m in enumerate(msgs):
+            assert a.send(Port.E, m)
+            assert a.tx_pending(Port.E) == k  # the first went onto the line at once
+        for k in (1, 2, 3):
+            await trio.sleep_until(t0 + k * T + T / 2)
+            assert a.tx_pending(Port.E) == 3 - k
+        assert a.tx_pending(Port.N) == 0 and b.tx_pending(Port.W) == 0  # no link / idle
+        a.up = False
+        assert a.tx_pending(Port.E) == 0
+        n.cancel_scope.cancel()

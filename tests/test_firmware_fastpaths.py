@@ -6,9 +6,20 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from cellnet.messages import Report, ReportKind
-from firmware.builtin import ResultRelay
+from firmware.builtin import (
+    INFLIGHT_MAX,
+    LOC_RESULT,
+    LOC_RESULTS,
+    RESULTS_MAX,
+    ResultRelay,
+    pack_result,
+    parse_report,
+    unpack_result,
+)
 from firmware.pi import FixedPI
 from plant.motor import MotorParams
 
@@ -29,13 +40,16 @@ def test_idle_wheel_shortcut_is_the_pi_update(kp, ki):
 
 class _Ctx:
     """A CellContext stand-in whose transmit queue refuses the sends listed in ``refuse``
-    (by call number)."""
+    (by call number) and reports a frame waiting for the line at the ``tx_pending`` calls
+    listed in ``busy``."""
 
-    def __init__(self, refuse=()):
+    def __init__(self, refuse=(), busy=()):
         self.endpoint = None
         self.sent = []
         self.calls = 0
         self.refuse = set(refuse)
+        self.level_calls = 0
+        self.busy = set(busy)
 
     def send(self, port, msg):
         self.calls += 1
@@ -44,91 +58,222 @@ class _Ctx:
         self.sent.append((port, msg))
         return True
 
+    def tx_pending(self, port):
+        self.level_calls += 1
+        return 1 if self.level_calls in self.busy else 0
+
 
 class _ScanRelay:
-    """The relay's specification as a plain scan (no heap): due entries are sent in order
-    of (due time, order of scheduling) until a send is refused; a sent entry is due again
-    after its interval, which doubles up to the cap."""
+    """The relay's specification as a plain scan (no heap): due entries are taken in order
+    of (due time, order of scheduling) and sent up to RESULTS_MAX to a LOC_RESULTS frame
+    (consecutive entries of one epoch whose coordinates pack; an entry with none to share
+    its frame, or that does not pack, goes alone as a plain LOC_RESULT) until a frame is
+    refused; a sent entry is due again after its interval, which doubles up to the cap."""
 
     def __init__(self, base, cap):
         self.base, self.cap = base, cap
         self.pending = {}
         self.order = 0
         self.forwarded = 0
+        self.seq = 0
+        self.inflight = {}  # seq -> [(cell, key)], the last INFLIGHT_MAX batches
+        self.rto, self.srtt, self.rttvar = base, None, 0.0
 
-    def submit(self, msg, now):
-        cur = self.pending.get(msg.cell)
-        if cur is not None and ResultRelay.key(cur[0]) == ResultRelay.key(msg):
+    def submit(self, cell, coord, heading, epoch, now):
+        cur = self.pending.get(cell)
+        if cur is not None and cur[0] == (coord, heading, epoch):
             return
         self.order += 1
-        self.pending[msg.cell] = [msg, now, self.base, self.order]
+        # key, due, interval, order, last send time, sends
+        self.pending[cell] = [(coord, heading, epoch), now, None, self.order, None, 0]
 
-    def ack(self, msg):
-        cur = self.pending.get(msg.cell)
-        if cur is not None and ResultRelay.key(cur[0]) == ResultRelay.key(msg):
-            del self.pending[msg.cell]
+    def ack(self, cell, coord, heading, epoch, now):
+        cur = self.pending.get(cell)
+        if cur is not None and cur[0] == (coord, heading, epoch):
+            if cur[5] == 1:  # RFC 6298 estimator, Karn's rule
+                r = now - cur[4]
+                if self.srtt is None:
+                    self.srtt, self.rttvar = r, r / 2
+                else:
+                    self.rttvar = 0.75 * self.rttvar + 0.25 * abs(self.srtt - r)
+                    self.srtt = 0.875 * self.srtt + 0.125 * r
+                self.rto = min(self.cap, max(self.base, 2 * self.srtt, self.srtt + 4 * self.rttvar))
+            del self.pending[cell]
 
-    def poll(self, ctx, now, fallback):
-        due = sorted((e[1], e[3], c) for c, e in self.pending.items() if e[1] <= now)
-        for _, _, c in due:
-            e = self.pending[c]
-            if not ctx.send(fallback, e[0]):
+    def ack_batch(self, seq, now):
+        for cell, key in self.inflight.pop(seq, ()):
+            self.ack(cell, *key, now)
+
+    def poll(self, ctx, now, fallback, sender):
+        due = [
+            c
+            for _, _, c in sorted((e[1], e[3], c) for c, e in self.pending.items())
+            if self.pending[c][1] <= now
+        ]
+        i = 0
+        while i < len(due):
+            if ctx.tx_pending(fallback):  # a frame waits for the line: hold everything
                 return
-            self.forwarded += 1
-            e[1] = now + e[2]
-            e[2] = min(self.cap, 2.0 * e[2])
-            self.order += 1
-            e[3] = self.order
+            coord, heading, epoch = self.pending[due[i]][0]
+            group = [due[i]]
+            if pack_result(coord, heading) is not None:
+                for c in due[i + 1 :]:
+                    k = self.pending[c][0]
+                    if len(group) == RESULTS_MAX or k[2] != epoch or pack_result(*k[:2]) is None:
+                        break
+                    group.append(c)
+            if len(group) == 1:
+                msg = Report(
+                    due[i], ReportKind.LOCALISATION, False, coord, heading, (epoch, LOC_RESULT)
+                )
+            else:
+                counters = [epoch, LOC_RESULTS, self.seq + 1]
+                for c in group:
+                    counters += [c, pack_result(*self.pending[c][0][:2])]
+                msg = Report(sender, ReportKind.LOCALISATION, counters=tuple(counters))
+            if not ctx.send(fallback, msg):
+                return
+            if len(msg.counters) > 2:
+                self.seq += 1
+                self.inflight[self.seq] = [(c, self.pending[c][0]) for c in group]
+                while len(self.inflight) > INFLIGHT_MAX:
+                    del self.inflight[min(self.inflight)]
+            for c in group:
+                e = self.pending[c]
+                self.forwarded += 1
+                if e[5]:  # a retransmission backs the timer off to its interval
+                    iv = e[2]
+                    self.rto = max(self.rto, iv)
+                else:
+                    iv = self.rto
+                e[1] = now + iv
+                e[2] = min(self.cap, 2.0 * iv)
+                e[4] = now
+                e[5] += 1
+                self.order += 1
+                e[3] = self.order
+            i += len(group)
 
     def next_due(self):
         return min((e[1] for e in self.pending.values()), default=math.inf)
 
 
 def test_result_relay_heap_matches_a_plain_scan():
-    """Random submit / ack / poll sequences with a transmit queue that sometimes refuses:
-    the heap-indexed relay sends exactly what the plain scan of its specification sends, in
-    the same order, and agrees on every entry's due time and on next_due()."""
+    """Random submit / ack / poll sequences with a transmit queue that sometimes refuses,
+    two epochs and some coordinates too large to pack: the heap-indexed relay sends exactly
+    the frames the plain scan of its specification sends, in the same order, and agrees on
+    every entry's due time and on next_due()."""
     rng = np.random.default_rng(11)
+    batched = 0
     for trial in range(40):
         refuse = set(rng.choice(np.arange(1, 400), size=40, replace=False).tolist())
+        busy = set(rng.choice(np.arange(1, 400), size=60, replace=False).tolist())
         a = ResultRelay(0.05, 0.8)
         b = _ScanRelay(0.05, 0.8)
-        ca, cb = _Ctx(refuse), _Ctx(refuse)
+        ca, cb = _Ctx(refuse, busy), _Ctx(refuse, busy)
         now = 0.0
         for _ in range(300):
             now += float(rng.choice([0.0, 0.01, 0.03, 0.2]))
-            op = rng.integers(0, 3)
-            cell = int(rng.integers(0, 12))
-            msg = Report(
-                cell, ReportKind.LOCALISATION, False, (cell, int(rng.integers(0, 2))), 0, (1, 0)
-            )
-            if op == 0:
-                a.submit(msg, now)
-                b.submit(msg, now)
-            elif op == 1:
-                a.ack(msg)
-                b.ack(msg)
+            op = rng.integers(0, 5)
+            cell = int(rng.integers(0, 24))
+            row = cell if rng.random() < 0.9 else 20000 + cell  # 20000: does not pack
+            args = (cell, (row, int(rng.integers(-3, 3))), int(rng.integers(0, 4)))
+            epoch = 1 if rng.random() < 0.85 else 2
+            if op <= 1:
+                a.submit(*args, epoch, now)
+                b.submit(*args, epoch, now)
+            elif op == 2:
+                a.ack(*args, epoch, now)
+                b.ack(*args, epoch, now)
+            elif op == 3:
+                seq = int(rng.integers(max(0, b.seq - 80), b.seq + 2))  # some forgotten
+                a.ack_batch(seq, now)
+                b.ack_batch(seq, now)
             else:
-                a.poll(ca, now, fallback=2)
-                b.poll(cb, now, fallback=2)
+                a.poll(ca, now, fallback=2, sender=99)
+                b.poll(cb, now, fallback=2, sender=99)
             assert a.next_due() == b.next_due()
-            assert {c: e[:3] for c, e in a.pending.items()} == {
-                c: e[:3] for c, e in b.pending.items()
+            assert a.rto == pytest.approx(b.rto, rel=1e-12) and a.srtt == pytest.approx(b.srtt)
+            assert {c: (e[0], e[1], e[5]) for c, e in a.pending.items()} == {
+                c: (e[0], e[1], e[5]) for c, e in b.pending.items()
             }
         assert ca.sent == cb.sent and a.forwarded == b.forwarded, trial
         assert ca.calls == cb.calls and a.refused == len(refuse & set(range(1, ca.calls + 1)))
+        assert a.batches == len(ca.sent) and ca.level_calls == cb.level_calls
+        assert a.held == len(busy & set(range(1, ca.level_calls + 1)))
+        batched += sum(len(m.counters) > 5 for _, m in ca.sent)
+    assert batched > 50  # the batching path was exercised
 
 
 def test_result_relay_keeps_refused_entries_due():
-    """A send refused by a full queue is neither counted as forwarded nor backed off: the
-    entry is due at the next poll with its interval unchanged."""
+    """A frame refused by a full queue is neither counted as forwarded nor backed off: its
+    entries are due at the next poll with their intervals unchanged."""
     r = ResultRelay(0.05, 0.8)
-    msg = Report(3, ReportKind.LOCALISATION, False, (0, 3), 0, (1, 0))
-    r.submit(msg, 1.0)
+    r.submit(3, (0, 3), 1, 1, 1.0)
+    r.submit(4, (0, 4), 2, 1, 1.0)
     ctx = _Ctx(refuse={1})
-    r.poll(ctx, 1.0, fallback=0)
+    r.poll(ctx, 1.0, fallback=0, sender=7)
     assert ctx.sent == [] and r.forwarded == 0 and r.refused == 1
-    assert r.next_due() == 1.0 and r.pending[3][2] == 0.05
-    r.poll(ctx, 1.01, fallback=0)
-    assert ctx.sent == [(0, msg)] and r.forwarded == 1
+    assert r.next_due() == 1.0 and r.pending[3][5] == 0  # not sent, not backed off
+    r.poll(ctx, 1.01, fallback=0, sender=7)
+    ((port, msg),) = ctx.sent
+    assert port == 0 and msg.cell == 7 and r.forwarded == 2 and r.batches == 1
+    assert parse_report(msg)["results"] == [(3, (0, 3), 1), (4, (0, 4), 2)]
     assert r.next_due() == pytest.approx(1.06) and r.pending[3][2] == 0.1
+    assert msg.counters[2] == 1  # the first batch sent (the refused attempt took no number)
+    r.ack_batch(1, 1.03)
+    assert r.pending == {} and r.next_due() == math.inf
+    r.submit(5, (1, 0), 3, 1, 2.0)  # alone: the plain result, acknowledged as such
+    r.poll(ctx, 2.0, fallback=1, sender=7)
+    port, msg = ctx.sent[-1]
+    assert port == 1 and parse_report(msg) == {
+        "type": "result",
+        "cell": 5,
+        "coord": (1, 0),
+        "heading": 3,
+        "epoch": 1,
+        "t": 0.0,
+    }
+    r.ack(5, (1, 0), 3, 1, 2.02)
+    assert r.pending == {}
+
+
+@given(st.integers(-(2**14), 2**14 - 1), st.integers(-(2**14), 2**14 - 1), st.integers(0, 3))
+def test_packed_results_round_trip(row, col, heading):
+    p = pack_result((row, col), heading)
+    assert 0 <= p < 2**32 and unpack_result(p) == ((row, col), heading)
+
+
+def test_unpackable_coordinates_are_refused():
+    for coord in [(2**14, 0), (0, -(2**14) - 1), (-(2**20), 5)]:
+        assert pack_result(coord, 0) is None
+
+
+def test_result_relay_timeout_adapts_to_a_slow_link():
+    """Acks that take 0.15 s (a batch on a slow link) with a 0.05 s base timeout: the
+    first results are retransmitted and back the timer off; once a result is acknowledged
+    after a single send, the estimator (RFC 6298) sets rto = max(2 srtt, srtt + 4 rttvar);
+    from then on results are not retransmitted before their acknowledgement arrives."""
+    r = ResultRelay(0.05, 1.0)
+    ctx = _Ctx()
+    t = 0.0
+    in_flight = []  # (ack time, cell)
+    retransmitted = []
+    for k in range(60):
+        t = round(t + 0.01, 10)
+        if k % 3 == 0 and k < 45:
+            r.submit(k, (0, k), 0, 1, t)
+        for when, cell in [x for x in in_flight if x[0] <= t + 1e-12]:
+            in_flight.remove((when, cell))
+            r.ack(cell, (0, cell), 0, 1, t)
+        before = len(ctx.sent)
+        r.poll(ctx, t, fallback=0, sender=9)
+        for _, msg in ctx.sent[before:]:
+            cells = [msg.cell] if msg.counters[1] == LOC_RESULT else msg.counters[3::2]
+            for c in cells:
+                if any(c == x[1] for x in in_flight) or c in r.done:
+                    retransmitted.append((t, c))
+                in_flight.append((round(t + 0.15, 10), c))
+    assert r.srtt == pytest.approx(0.15)
+    assert r.rto >= 2 * 0.15 - 1e-9
+    assert retransmitted and max(t for t, _ in retransmitted) < 0.3  # only at the start

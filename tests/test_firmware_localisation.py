@@ -135,8 +135,10 @@ def test_tracker_knows_completion_and_scores_against_truth() -> None:
     tr.on_result(1, (0, 1), 0, 1, 1.1)
     tr.on_result(1, (0, 1), 0, 1, 1.2)  # duplicate
     assert tr.unlocalised == [2] and not tr.complete
-    assert tr.poll_due(0.5) is None and tr.poll_due(1.5) == [2]  # first poll after 1 s
-    assert tr.poll_due(3.0) is None and tr.poll_due(3.5) == [2]  # then every 2 s
+    assert tr.poll_due(0.5) is None  # first poll after 1 s ...
+    assert tr.poll_due(1.5) is None  # ... once no new result came for 0.5 s (last: 1.1 s)
+    assert tr.poll_due(1.6) == [2]
+    assert tr.poll_due(3.5) is None and tr.poll_due(3.6) == [2]  # then every 2 s
     tr.on_result(2, (0, 2), 3, 1, 6.0)
     assert tr.complete and tr.converged_at == 6.0
     s = tr.summary(true_coords=[(0, 0), (0, 1), (0, 2)], true_headings=[0, 0, 0])
@@ -367,3 +369,39 @@ async def test_many_cells_converge_and_cost_is_reported(autojump_clock) -> None:
         f"\n{len(indices)} cells, 30 % drop + dup + reorder + corrupt: converged at "
         f"{tracker.converged_at:.2f} s; firmware sent {sent}; wire: {net.counters}"
     )
+
+
+def test_tracker_does_not_poll_while_results_stream_in() -> None:
+    """New results every 0.3 s (a queue at the gateway link draining) hold the poll back;
+    duplicates of known results do not; once the stream stops the poll comes quiet s later."""
+    tr = LocalisationTracker(range(40), gateway=0, poll_quiet=0.5)
+    for k in range(20):
+        t = 0.9 + 0.3 * k
+        tr.on_result(k, (0, k), 0, 1, t)
+        assert tr.poll_due(t + 0.25) is None
+    last = 0.9 + 0.3 * 19
+    tr.on_result(3, (0, 3), 0, 1, last + 0.2)  # a duplicate: not new
+    assert tr.poll_due(last + 0.45) is None
+    assert tr.poll_due(last + 0.5) == list(range(20, 40))
+
+
+def test_batched_results_reach_the_supervisor_sooner(monkeypatch) -> None:
+    """12 x 12 cells, gateway in a corner, 9600 baud: every result arrives, the gateway's
+    relay packs several results per frame, and batching (RESULTS_MAX = 10) gets the last
+    result in sooner, with fewer frames on the wire, than one result per frame
+    (RESULTS_MAX = 1: the unbatched protocol). Each variant in its own trio run."""
+    import firmware.builtin as fb
+
+    idx = [(r, c) for r in range(12) for c in range(12)]
+    runs = {}
+    for rmax in (10, 1):
+        monkeypatch.setattr(fb, "RESULTS_MAX", rmax)
+        rts, tracker, net, _ = trio.run(
+            emulate, idx, [0] * len(idx), clock=trio.testing.MockClock(autojump_threshold=0)
+        )
+        gw = rts[0].firmware.relay
+        runs[rmax] = (tracker.converged_at, net.counters["sent"], gw.forwarded, gw.batches)
+        assert tracker.complete and tracker.summary(true_coords=idx)["cells_correct"] == 144
+    (t10, sent10, fwd10, frames10), (t1, sent1, fwd1, frames1) = runs[10], runs[1]
+    assert frames1 == fwd1 and frames10 < 0.5 * fwd10  # the gateway shared its frames
+    assert t10 < t1 and sent10 < sent1, runs
