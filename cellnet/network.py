@@ -170,7 +170,7 @@ class _Frame:
 class _Endpoint:
     # __slots__ throughout: one allocation per endpoint, so the idle poll of 10,000 cells
     # per tick touches one small object per cell (cache footprint), not object + dict.
-    __slots__ = ("_inbox", "_net", "_out", "_ready", "_waiter")
+    __slots__ = ("_flood_outs", "_inbox", "_net", "_out", "_ready", "_waiter")
 
     def __init__(self, net: Network) -> None:
         self._net = net
@@ -178,6 +178,7 @@ class _Endpoint:
         self._ready: deque[Any] = deque()
         self._waiter: trio.Event | None = None
         self._out: dict[Any, _Dir] = {}
+        self._flood_outs: dict[Any, list[_Dir]] = {}  # in-port -> directions a flood goes on
 
     def _push_inbox(self, d: _Dir, item: Delivery, nbytes: int) -> None:
         self._inbox.append((item, nbytes))
@@ -401,15 +402,16 @@ class CellEndpoint(_Endpoint):
             self.hops = msg.hops + 1
             ent = net._flood_forward(msg)
             fwd = ent[1]
-            wire = None
-            for p, out in self._out.items():
-                if p in (port, GATEWAY):
-                    continue
+            outs = self._flood_outs.get(port)
+            if outs is None:  # every link but the one it came in on (and the gateway's)
+                outs = [o for p, o in self._out.items() if p != port and p != GATEWAY]
+                self._flood_outs[port] = outs
+            if outs:
+                wire = ent[2]
                 if wire is None:
-                    wire = ent[2]
-                    if wire is None:
-                        wire = ent[2] = frame(encode_wrapper(fwd, net._encoded(fwd.inner)))
-                net._submit(out, t, wire, fwd)
+                    wire = ent[2] = frame(encode_wrapper(fwd, net._encoded(fwd.inner)))
+                for out in outs:
+                    net._submit(out, t, wire, fwd)
             return self._deliver_app(d, t, port, msg.inner, nbytes, msg.origin, self.hops)
         if tp is Upcast:
             out = self._out.get(self.parent_port) if self.parent_port is not None else None
@@ -832,9 +834,11 @@ class Network:
         seq = d.frames
         d.frames += 1
         faults = d.faults
-        if not faults:
+        if not faults:  # the common case, _push inlined
             d.busy_until = end
-            self._push(end, d, _Frame(d, seq, wire, msg, n, start, False))
+            heapq.heappush(self._heap, (end, d.id, seq, _Frame(d, seq, wire, msg, n, start, False)))
+            if end < self._next_event and self._n_waiters:
+                self._wake_run()
             return True
         copies = faults.decide(start, end)
         if copies is None:
@@ -876,7 +880,7 @@ class Network:
             self.delivery_log.append((t, d.id, fr.seq, fr.lost))
             return
         dst = d.dst
-        if not dst.up:
+        if not dst._up:
             d.c["receiver_down"] += 1
             outcome = "R"
         else:
