@@ -439,12 +439,16 @@ class CellEndpoint(_Endpoint):
 class SupervisorEndpoint(_Endpoint):
     """The supervisor PC's end of the gateway link."""
 
-    __slots__ = ("next_seq", "up")
+    __slots__ = ("_up", "next_seq")
 
     def __init__(self, net: Network) -> None:
         super().__init__(net)
-        self.up = True
+        self._up = True  # the PC never crashes (the network reads _up of any receiver)
         self.next_seq = 0
+
+    @property
+    def up(self) -> bool:
+        return self._up
 
     def broadcast(self, msg: Message) -> bool:
         """Flood ``msg`` to every reachable cell (origin ``SUPERVISOR``, next sequence number).

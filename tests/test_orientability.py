@@ -102,6 +102,15 @@ def test_support_intervals_and_torque_match_the_plant(w, h, off, data):
     # uses the exact outline. They may only disagree on slivers of orientation that narrow.
     assume(hi - lo > 1e-6)
     theta = 0.5 * (lo + hi)
+    # ...and a midpoint can itself be a degenerate orientation, with lattice points exactly
+    # on the outline (w = h = 2 at theta = 0: the edges run through two columns of cells),
+    # where the grown and the exact outline disagree: keep 1e-7 spacings clear of it.
+    g = np.arange(-8, 9)
+    P = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2) - np.asarray(off)
+    ct, st_ = math.cos(theta), math.sin(theta)
+    qx = ct * P[:, 0] + st_ * P[:, 1]
+    qy = -st_ * P[:, 0] + ct * P[:, 1]
+    assume(np.abs(np.maximum(np.abs(qx) - w / 2, np.abs(qy) - h / 2)).min() > 1e-7)
     c_plant, idx, layout, centre = plant_c(w, h, off, theta)
     got = r.supports_at(theta)
     want = (layout.positions[idx] - centre) / 0.1

@@ -47,8 +47,11 @@ def test_without_liftoff_equals_eq8_and_min_norm_least_squares(n, seed):
     if np.any(N_ls < 1e-9):
         return  # lift-off case: covered below
     N = normal_forces(P, cm, W)
-    assert pytest.approx(N_ls, rel=1e-8, abs=1e-9) == N
-    assert pytest.approx(_eq8_direct(P, cm, W), rel=1e-8, abs=1e-9) == N
+    # three solvers of the same (possibly ill-conditioned: nearly colinear supports far
+    # from the origin) system agree to within rounding amplified by its condition number
+    rel = max(1e-8, 1e-14 * np.linalg.cond(B))
+    assert pytest.approx(N_ls, rel=rel, abs=1e-9) == N
+    assert pytest.approx(_eq8_direct(P, cm, W), rel=rel, abs=1e-9) == N
 
 
 @settings(max_examples=40, deadline=None)
