@@ -94,6 +94,8 @@ CELL_EXECUTORS = ("tasks", "direct")
 #: If the supervisor has not heard from every cell after this long, control starts anyway
 #: with what it knows (a permanently crashed cell must not stall the whole run).
 LOCALISATION_TIMEOUT = 5.0
+#: cyclic-GC thresholds while the world runs (see emulated_world)
+_GC_THRESHOLDS = (50000, 20, 20)
 
 
 class EmulatedArray:
@@ -666,6 +668,14 @@ async def emulated_world(
     if arr.n_cells >= 100:
         gc.collect()
     gc.freeze()
+    # Everything the run creates from now on (messages in flight, relay entries, encoding
+    # caches, heap frames) is young; with the default thresholds (700, 10, 10) trio's
+    # per-wake-up allocations trigger a full collection, which traverses all of it, every
+    # ~0.4 emulated s at 1,024 cells (15 in a 6 s run, ~18 % of the wall time). With
+    # (50000, 20, 20): 2 full collections, 0.84x -> 1.03x real time (bench/run_bench.py
+    # grid32x32; demo and 100 cells +3-5 %). Restored when the world task ends.
+    thresholds = gc.get_threshold()
+    gc.set_threshold(*(max(a, b) for a, b in zip(thresholds, _GC_THRESHOLDS, strict=True)))
     try:
         while True:
             t = i * dt
@@ -717,6 +727,7 @@ async def emulated_world(
         raise
     finally:
         gc.unfreeze()
+        gc.set_threshold(*thresholds)
         arr.sync_hardware()
         rs.network = {key: int(v) for key, v in arr.network.counters.items()}
         rs.localisation = arr.localisation_summary()

@@ -243,3 +243,24 @@ def test_recorder_blocks_equal_samples():
     blk.sample(0.15, states[0], nsup[0])  # not after the last sample: ignored
     assert len(blk.samples) == 21
     assert math.isclose(blk.arrays(3)[0][-1], 0.2)
+
+
+def test_gc_thresholds_are_raised_during_the_run_and_restored_after():
+    """The world task raises the cyclic collector's thresholds to at least _GC_THRESHOLDS
+    while it runs (full collections would traverse every object the run creates) and puts
+    the caller's thresholds back afterwards."""
+    import gc
+
+    before = gc.get_threshold()
+    seen = []
+    spec = RunSpec.from_scenario(load_scenario(None))
+    try:
+        gc.set_threshold(900, 11, 12)
+        orchestrator.run(
+            spec, duration=0.05, progress=False, hook=lambda t: seen.append(gc.get_threshold())
+        )
+        after = gc.get_threshold()
+    finally:
+        gc.set_threshold(*before)
+    assert seen and all(th == emulated._GC_THRESHOLDS for th in seen)
+    assert after == (900, 11, 12)
