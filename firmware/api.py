@@ -61,7 +61,8 @@ class CellConfig:
     debounce_ticks : presence must be stable this many ticks before a change is reported
     v_max : wheel-speed limit [m/s] for the computed rotational field (None: none), and the
         magnitude every wheel reference is clipped to
-    loc_base_interval, loc_max_interval : localisation retry backoff [s]
+    loc_base_interval, loc_max_interval : localisation retry backoff [s]; for the built-in
+        result relay, the bounds of its adaptive retransmission timeout
     report_interval, max_reports : localisation-result re-report backoff [s] and count
         (1 by default: the built-in relay retransmits hop by hop until acknowledged)
     extra : free-form settings for user firmware
