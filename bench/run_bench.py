@@ -36,7 +36,10 @@ the array included: notes give it separately, with the ratio without it)
 kept, since the machine may be shared. ``cells x`` = the same but counting only the wall
 time spent from firing
 the tick until every cell has finished it (cell tasks + trio scheduling + their network
-sends); ``peak MiB`` = ``ru_maxrss`` of the row's subprocess.
+sends); ``peak MiB`` = ``ru_maxrss`` of the row's subprocess. The notes also give the
+ratio per second of the process's CPU time (``time.process_time``: without the time the
+process waited for a CPU or the hypervisor gave the CPU to someone else), to tell a slow
+run from a busy machine.
 """
 
 from __future__ import annotations
@@ -204,9 +207,11 @@ def run_full(row: str) -> dict:
         # the machine is shared: short rows are repeated and the fastest run kept
         for _ in range(REPEATS.get(row.removesuffix("_direct"), 1)):
             acc.update(cells=0.0, ticks=0, build=0.0)
+            c0 = time.process_time()
             t0 = time.perf_counter()
             res = orchestrator.run(spec, progress=False)
             wall = time.perf_counter() - t0
+            acc["cpu"] = time.process_time() - c0
             if best is None or wall < best[0]:
                 best = (wall, res, dict(acc))
     finally:
@@ -231,6 +236,7 @@ def run_full(row: str) -> dict:
         "stop": res.stop_reason,
         "build_s": acc.get("build", 0.0),
         "ratio_run": sim / (wall - acc.get("build", 0.0)),
+        "ratio_cpu": sim / acc["cpu"],
         "localised": f"{res.localisation.get('cells_correct')}/{n}",
         "peak_mib": peak_mib(),
     }
@@ -242,17 +248,22 @@ def run_ideal(row: str) -> dict:
     sc = scenario_for(row)
     orchestrator.run(sc, progress=False, duration=0.5)  # warm-up (imports, caches)
     best = None
+    cpu = None
     for _ in range(5):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         res = orchestrator.run(sc, progress=False)
         wall = time.perf_counter() - t0
+        c = time.process_time() - c0
         best = wall if best is None else min(best, wall)
+        cpu = c if cpu is None else min(cpu, c)
     return {
         "row": row,
         "cells": res.layout.n_cells,
         "sim_s": res.sim_time_s,
         "wall_s": best,
         "ratio": res.sim_time_s / best,
+        "ratio_cpu": res.sim_time_s / cpu,
         "stop": res.stop_reason,
         "peak_mib": peak_mib(),
     }
@@ -323,6 +334,8 @@ def fmt(r: dict) -> str:
     fl = f"{r['floor_x']:.2f}" if "floor_x" in r else ""
     cl = f"{r['cells_x']:.2f}" if "cells_x" in r else ""
     note = f"{r['sim_s']:.2f} s emulated in {r['wall_s']:.2f} s, stop={r['stop']}"
+    if "ratio_cpu" in r:  # per second of this process's CPU time: what host load hides
+        note += f", {r['ratio_cpu']:.3g}x per CPU s"
     if "localised" in r:
         note += f", localised {r['localised']}"
     if r.get("build_s", 0.0) > 0.05:
