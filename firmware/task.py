@@ -4,16 +4,18 @@ Theory of operation
 -------------------
 Every cell's microcontroller runs its RTI handler every ``rti_period``. A periodic
 ``trio.sleep`` in each of N cell tasks would cost N timer-heap operations per tick; instead
-:class:`SharedTick` holds one ``trio.Event`` per tick that *all* cell tasks wait on, and a
-single ticker (the orchestrator, or :meth:`SharedTick.run`) fires it at the tick boundary
-(DESIGN.md, Time: ~7× cheaper). Firing swaps in a fresh event and sets the old one, so every
-waiting cell wakes exactly once per tick.
+every cell task parks on one :class:`SharedTick` and a single ticker (the orchestrator, or
+:meth:`SharedTick.run`) fires it at the tick boundary (DESIGN.md, Time: ~7× cheaper).
+Firing swaps in a fresh set of parked tasks and reschedules the old one, so every waiting
+cell wakes exactly once per tick; :meth:`SharedTick.join` lets the ticker wait until every
+cell has run the tick.
 
 :class:`CellRuntime` is the sans-trio per-cell executive (testable without trio): on each
 tick it handles the crash schedule, delivers the messages the endpoint received strictly
 before the tick time (``endpoint.poll(before=now)``, in the network's deterministic order),
 reports a presence-bit edge, and calls the firmware's ``on_tick``. :func:`run_cell` is the
-trio task around it: ``await tick.wait(); runtime.step(...)``, forever.
+trio task around it: ``await tick.serve(runtime.step)`` — ``runtime.step(now, tick)`` once per
+tick, forever.
 
 Determinism: during a tick a cell reads only its latched HAL inputs and messages that
 arrived before the tick, and writes only its own pending HAL outputs and its own ports, so
@@ -69,9 +71,10 @@ class SharedTick:
     Waiting tasks park themselves directly with trio's low-level
     ``wait_task_rescheduled`` in an insertion-ordered dict, and :meth:`fire` reschedules
     every one of them: what ``trio.Event`` does through its ``ParkingLot``, without the
-    two extra coroutine layers per wake-up (~15 % more wake-ups per second at 18 and at
-    1,024 tasks; bench/cells_bench.py measures the floor with this class). A cancelled
-    waiter removes itself (O(1)), so cancelling 10,000 waiting cells stays linear.
+    extra coroutine layers per wake-up (the same serve loop on an Event: 383k / 370k
+    wake-ups per second with 18 / 1,024 tasks; on this class 457k / 497k, best of four in
+    one run). A cancelled waiter removes itself (O(1)), so cancelling 10,000 waiting cells
+    stays linear.
     """
 
     __slots__ = ("_finished", "_join_n", "_joiner", "_parked", "count", "now", "period", "t0")
