@@ -305,9 +305,7 @@ class CellEndpoint(_Endpoint):
         d = self._out.get(port)
         if d is None or not self._up:
             return 0
-        now = self._net._now()
-        waiting = d.waiting
-        return sum(1 for start in waiting if start > now)
+        return len(self._net._waiting(d, self._net._now()))
 
     def send_raw(self, port: Any, payload: bytes) -> bool:
         """Send arbitrary payload bytes in a good frame (for testing receivers)."""
@@ -813,13 +811,19 @@ class Network:
     def _admit(self, d: _Dir, t: float) -> bool:
         """Has direction ``d``'s sender queue room for one more frame at ``t``? (frames
         whose transmission has started by ``t`` have left it); counts ``queue_full`` if not."""
-        waiting = d.waiting
-        while waiting and waiting[0] <= t:
-            waiting.popleft()
-        if len(waiting) >= d.queue_limit:
+        if len(self._waiting(d, t)) >= d.queue_limit:
             d.c["queue_full"] += 1
             return False
         return True
+
+    @staticmethod
+    def _waiting(d: _Dir, t: float) -> deque[float]:
+        """Direction ``d``'s sender queue at ``t``: the start times of its frames that have
+        not started by then (those that have are dropped from the front)."""
+        waiting = d.waiting
+        while waiting and waiting[0] <= t:
+            waiting.popleft()
+        return waiting
 
     def _submit(self, d: _Dir, t: float, wire: bytes, msg: Message | None) -> bool:
         """Queue ``wire`` on direction ``d`` at ``t`` if its sender queue has room."""

@@ -392,7 +392,6 @@ class ResultRelay:
                 self.held += 1  # the due entries back and send them together later
                 return
             heapq.heappop(heap)
-            cells = [top[2]]
             (coord, heading, epoch) = pending[top[2]][0]
             items = [top]
             packed = pack_result(coord, heading)
@@ -408,7 +407,6 @@ class ResultRelay:
                         break
                     heapq.heappop(heap)
                     items.append(nxt)
-                    cells.append(nxt[2])
                     counters += (nxt[2], p)
             batch = len(items) > 1
             if batch:  # every value is a u32 in range (cell ids, packed results, the epoch)
@@ -428,10 +426,10 @@ class ResultRelay:
             if batch:
                 self._seq = seq
                 inflight = self._inflight
-                inflight[seq] = [(c, pending[c][0]) for c in cells]
+                inflight[seq] = [(it[2], pending[it[2]][0]) for it in items]
                 if len(inflight) > INFLIGHT_MAX:
                     del inflight[next(iter(inflight))]  # the oldest
-            for cell in cells:
+            for _due, _order, cell in items:
                 entry = pending[cell]
                 self.forwarded += 1
                 if entry[5]:  # a retransmission: back the timer off too (RFC 6298 5.5)
@@ -554,7 +552,6 @@ class BuiltinFirmware(CellFirmware):
             # queued results go on at the end of this tick (on_tick polls the relay), in
             # one batch with everything else that arrived during the tick
             self._relay_next = self.relay.next_due()
-            self._due = -math.inf
             return
         else:
             self.stats["bad_messages"] += 1
@@ -680,7 +677,6 @@ class BuiltinFirmware(CellFirmware):
             elif isinstance(a, ReportResult):  # sent by the relay at the end of the tick
                 self.relay.submit(cell, a.coord, a.heading, a.epoch, ctx.now)
                 self._relay_next = self.relay.next_due()
-                self._due = -math.inf
             elif isinstance(a, ReportConflict):
                 port = 4 if a.port is None or a.port < 0 else a.port
                 ctx.send_up(

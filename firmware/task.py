@@ -111,16 +111,20 @@ class SharedTick:
 
     def _park(self, task):
         """Park ``task`` until the next :meth:`fire` (the awaitable of
-        ``wait_task_rescheduled``; a cancelled task takes itself out of ``_parked``).
-        Only the current ``_parked`` can hold a parked task: :meth:`fire` swaps it out
-        and reschedules everything in it, so the abort looks there."""
+        ``wait_task_rescheduled``)."""
         self._parked[task] = None
+        return trio.lowlevel.wait_task_rescheduled(self._unparker(task))
+
+    def _unparker(self, task):
+        """The abort callback of a parked ``task``: a cancelled task takes itself out of
+        ``_parked``. Only the current ``_parked`` can hold a parked task (:meth:`fire`
+        swaps it out and reschedules everything in it), so the callback looks there."""
 
         def abort(_raise_cancel):
             self._parked.pop(task, None)
             return trio.lowlevel.Abort.SUCCEEDED
 
-        return trio.lowlevel.wait_task_rescheduled(abort)
+        return abort
 
     async def serve(self, fn: Callable[[float, int], Any], seen: int | None = None) -> None:
         """Call ``fn(now, count)`` once per tick fired after tick ``seen`` (default: the
@@ -134,11 +138,7 @@ class SharedTick:
             seen = self.count
         task = trio.lowlevel.current_task()
         wait = trio.lowlevel.wait_task_rescheduled
-
-        def abort(_raise_cancel):
-            self._parked.pop(task, None)
-            return trio.lowlevel.Abort.SUCCEEDED
-
+        abort = self._unparker(task)  # built once, not per wake-up
         while True:
             while self.count <= seen:
                 self._parked[task] = None  # (fire() swaps the dict: look it up each time)

@@ -25,8 +25,8 @@ Per-tick sequence of the world task, at each plant-step boundary ``t_i = i dt``:
    read from ``Plant.under``, which the plant keeps by the same rule) — into
    the pending HAL inputs; ``latch()`` (inputs become visible to firmware, the duty written
    in the previous tick becomes the applied duty); ``tick.fire(t_i)``; then wait until
-   *every* cell task has finished this tick (``SharedTick.join``: a counter barrier), so no cell can lag into the
-   next step whatever order trio runs them in. With ``RunSpec.cell_executor = "direct"``
+   *every* cell task has finished this tick (``SharedTick.join``: a counter barrier), so no
+   cell can lag into the next step whatever order trio runs them in. With ``RunSpec.cell_executor = "direct"``
    there are no cell tasks: the world task runs every cell's ``CellRuntime.step`` itself,
    in cell order — one of the orders the tasks could have run in, so the same results
    (tests/test_run_determinism.py), without trio's per-task wake-up and scheduling cost
