@@ -1,6 +1,12 @@
 """Benchmark of whole runs: every issue-6 target measured in one run, one table.
 
-Run: ``.venv/bin/python bench/run_bench.py [--quick] [--rows NAME,NAME...]`` (~3-4 min).
+Run: ``.venv/bin/python bench/run_bench.py [--rows NAME,NAME...] [--base REV]`` (~1 min;
+twice that with ``--base``).
+
+``--base REV`` checks the commit REV out into a temporary folder (``git worktree``) and runs
+every row there too, alternating base and this checkout row by row, so that both are
+measured in one run on the same machine (figures move up to 4x between machines and 10-15 %
+between runs on a shared one); each row then prints its speed-up over the base.
 
 Every row runs in its own subprocess (``--row NAME``; the child prints one JSON line), so
 the peak memory of a row (``ru_maxrss`` of that child: imports included, ~100 MiB) and its
@@ -45,15 +51,15 @@ run from a busy machine.
 from __future__ import annotations
 
 import argparse
-import copy
+import contextlib
 import gc
 import json
 import math
 import resource
 import subprocess
 import sys
+import tempfile
 import time
-import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,49 +93,9 @@ def peak_mib() -> float:
 # --------------------------------------------------------------------------- scenarios
 
 
-def _toml(name: str) -> dict:
-    with open(SCEN / name, "rb") as fh:
-        return tomllib.load(fh)
-
-
-def grid_scenario(rows: int, cols: int, boxes: int, duration: float):
-    """The demo's closed loop (kinematic field, camera) on a rows x cols array."""
-    from supervisor.scenario import parse_scenario
-
-    d = copy.deepcopy(_toml("mdms18_closed_loop.toml"))
-    d["run"]["duration"] = duration
-    d["array"].update(rows=rows, cols=cols)
-    sp = d["array"]["spacing"]
-    cx, cy = sp * (cols - 1) / 2, sp * (rows - 1) / 2
-    d["network"] = {"baud": 38400, "gateway": [rows // 2, cols // 2]}
-    d["control"].pop("target", None)
-    objs = []
-    if boxes == 1:
-        objs.append(
-            {
-                "name": "box",
-                "size": [0.372, 0.252],
-                "mass": 1.0,
-                "pose": [cx - 0.1, cy, 0.3],
-                "target": [cx + 0.1, cy, 0.0],
-            }
-        )
-    else:
-        for j, dx in enumerate((-0.25 * cols * sp, 0.25 * cols * sp)):
-            objs.append(
-                {
-                    "name": f"box{j}",
-                    "size": [0.372, 0.252],
-                    "mass": 1.0 + 0.2 * j,
-                    "pose": [cx + dx - 0.1, cy, 0.3],
-                    "target": [cx + dx + 0.1, cy, 0.0],
-                }
-            )
-    d["object"] = objs
-    return parse_scenario(d, name=f"grid{rows}x{cols}")
-
-
 def scenario_for(row: str):
+    from grids import grid_scenario
+
     from supervisor.scenario import load_scenario
 
     row = row.removesuffix("_direct")
@@ -346,11 +312,64 @@ def fmt(r: dict) -> str:
     )
 
 
+def child(root: Path, row: str) -> dict:
+    """Run ``row`` in a subprocess of the checkout at ``root`` (its own bench/run_bench.py,
+    its own packages first on sys.path) and return the row's JSON."""
+    proc = subprocess.run(
+        [sys.executable, str(root / "bench" / "run_bench.py"), "--row", row],
+        capture_output=True,
+        text=True,
+        cwd=root,
+    )
+    try:
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+    except (IndexError, json.JSONDecodeError):
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"row": row, "error": tail}
+
+
+@contextlib.contextmanager
+def base_checkout(rev: str):
+    """The commit ``rev`` checked out into a temporary folder (``git worktree``), removed
+    after; yields ``(path, full hash)``."""
+    full = subprocess.run(
+        ["git", "rev-parse", "--verify", f"{rev}^{{commit}}"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    with tempfile.TemporaryDirectory(prefix="mdms-bench-base-") as tmp:
+        path = Path(tmp) / "base"
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", "-q", str(path), full], cwd=ROOT, check=True
+        )
+        try:
+            yield path, full
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=ROOT)
+
+
+def speed(r: dict) -> float:
+    """The row's figure of merit, larger = faster (plant_scaling: its inverse cost ratio)."""
+    if "error" in r:
+        return math.nan
+    if r["row"] == "plant_scaling":
+        return 1.0 / r["us_small"]
+    return r["ratio"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--row", help="(internal) run one row, print JSON")
     ap.add_argument("--rows", help="comma-separated subset of rows")
     ap.add_argument("--json", help="also write the results to this JSON file")
+    ap.add_argument(
+        "--base",
+        metavar="REV",
+        help="also run every row on commit REV (checked out into a temporary folder), "
+        "alternating with this checkout row by row, and print the speed-up",
+    )
     args = ap.parse_args()
     if args.row:
         print(json.dumps(run_row(args.row)))
@@ -360,26 +379,37 @@ def main() -> None:
         "mdms run benchmark — virtual time (MockClock); one subprocess per row; "
         "emul/wall = emulated s per wall s"
     )
+    head = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    ).stdout.strip()
     print(
         f"{'scenario':<28} {'cells':>9} {'emul/wall':>10} {'floor x':>8} {'cells x':>8} "
         f"{'peak MiB':>9} {'target':>9}  notes"
     )
     results = []
     t_all = time.perf_counter()
-    for row in rows:
-        proc = subprocess.run(
-            [sys.executable, __file__, "--row", row], capture_output=True, text=True, cwd=ROOT
-        )
-        try:
-            r = json.loads(proc.stdout.strip().splitlines()[-1])
-        except (IndexError, json.JSONDecodeError):
-            tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-            r = {"row": row, "error": tail}
-        results.append(r)
-        print(fmt(r), flush=True)
+    with contextlib.ExitStack() as stack:
+        base = stack.enter_context(base_checkout(args.base)) if args.base else None
+        if base is not None:
+            print(f"(each row: base {base[1][:12]} first, then this checkout {head or '?'})")
+        for row in rows:
+            if base is not None:
+                b = child(base[0], row)
+                b["commit"] = base[1]
+                print(fmt(b) + "  [base]", flush=True)
+            r = child(ROOT, row)
+            r["commit"] = head
+            if base is not None:
+                r["base"] = b
+                r["speedup"] = speed(r) / speed(b)
+                print(fmt(r) + f"  [this: {r['speedup']:.2f}x base]", flush=True)
+            else:
+                print(fmt(r), flush=True)
+            results.append(r)
     print(
-        f"(plant_scaling: emul/wall column = cost ratio 10,000 / 100 cells; "
-        f"floor x / cells x: target <= 2; total {time.perf_counter() - t_all:.0f} s)"
+        f"(plant_scaling: emul/wall column = cost ratio 10,000 / 100 cells, speed-up from the "
+        f"100-cell step cost; floor x / cells x: target <= 2; total "
+        f"{time.perf_counter() - t_all:.0f} s)"
     )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))

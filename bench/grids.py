@@ -1,0 +1,56 @@
+"""The grid shapes of the whole-run benchmarks: the demo's closed loop on larger arrays.
+
+:func:`grid_scenario` is the one definition of bench/run_bench.py's ``grid*`` rows; the golden
+trace digests (tests/golden/) run two of them too, so both always use the same shapes.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+
+SCEN = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+def _toml(name: str) -> dict:
+    with open(SCEN / name, "rb") as fh:
+        return tomllib.load(fh)
+
+
+def grid_scenario(rows: int, cols: int, boxes: int, duration: float):
+    """The demo's closed loop (kinematic field, camera) on a rows x cols array: 38,400 baud,
+    the gateway in the middle, one box (or two, side by side) moved 0.2 m in x."""
+    from supervisor.scenario import parse_scenario
+
+    d = copy.deepcopy(_toml("mdms18_closed_loop.toml"))
+    d["run"]["duration"] = duration
+    d["array"].update(rows=rows, cols=cols)
+    sp = d["array"]["spacing"]
+    cx, cy = sp * (cols - 1) / 2, sp * (rows - 1) / 2
+    d["network"] = {"baud": 38400, "gateway": [rows // 2, cols // 2]}
+    d["control"].pop("target", None)
+    objs = []
+    if boxes == 1:
+        objs.append(
+            {
+                "name": "box",
+                "size": [0.372, 0.252],
+                "mass": 1.0,
+                "pose": [cx - 0.1, cy, 0.3],
+                "target": [cx + 0.1, cy, 0.0],
+            }
+        )
+    else:
+        for j, dx in enumerate((-0.25 * cols * sp, 0.25 * cols * sp)):
+            objs.append(
+                {
+                    "name": f"box{j}",
+                    "size": [0.372, 0.252],
+                    "mass": 1.0 + 0.2 * j,
+                    "pose": [cx + dx - 0.1, cy, 0.3],
+                    "target": [cx + dx + 0.1, cy, 0.0],
+                }
+            )
+    d["object"] = objs
+    return parse_scenario(d, name=f"grid{rows}x{cols}")

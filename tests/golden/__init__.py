@@ -1,0 +1,1 @@
+"""Golden trace digests: the behaviour lock (see cases.py)."""

@@ -1,0 +1,77 @@
+"""The golden cases: what is run, and how its trace digest is computed.
+
+Every shipped scenario under both cell executors ("tasks": one trio task per cell;
+"direct": the world task runs the cells in cell order), and two grid shapes of
+bench/run_bench.py (bench/grids.py) with short durations. The committed table is
+``digests.json`` beside this file; ``python tests/golden/update.py`` regenerates it.
+
+Rule (DESIGN.md, Determinism): a commit that changes a digest updates the table in the
+same commit and says why in its message.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+TABLE = Path(__file__).with_name("digests.json")
+EXECUTORS = ("tasks", "direct")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One golden run: a shipped scenario file (``scenario``) or a bench grid (``grid``:
+    rows, cols, boxes, duration), under the cell executor ``executor``."""
+
+    name: str
+    executor: str
+    scenario: str | None = None
+    grid: tuple[int, int, int, float] | None = None
+
+    @property
+    def key(self) -> str:
+        return f"{self.name}[{self.executor}]"
+
+
+GRIDS = {"grid10x10": (10, 10, 1, 3.0), "grid32x32": (32, 32, 2, 1.0)}
+
+
+def cases() -> list[Case]:
+    shipped = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
+    out = [Case(n, ex, scenario=n) for n in shipped for ex in EXECUTORS]
+    out += [Case(n, ex, grid=g) for n, g in GRIDS.items() for ex in EXECUTORS]
+    return out
+
+
+def scenario_of(case: Case):
+    if case.scenario is not None:
+        from supervisor.scenario import SCENARIO_DIR, load_scenario
+
+        return load_scenario(SCENARIO_DIR / f"{case.scenario}.toml")
+    sys.path.insert(0, str(ROOT / "bench"))
+    from grids import grid_scenario
+
+    return grid_scenario(*case.grid)
+
+
+def run_case(case: Case) -> dict:
+    """Run ``case``; its trace digest and the outcome figures the table keeps beside it."""
+    from supervisor import orchestrator
+    from supervisor.outputs import trace_bytes
+    from supervisor.runspec import RunSpec
+
+    spec = RunSpec.from_scenario(scenario_of(case)).replace(cell_executor=case.executor)
+    res = orchestrator.run(spec, progress=False)
+    return {
+        "trace_sha256": hashlib.sha256(trace_bytes(res)).hexdigest(),
+        "stop_reason": res.stop_reason,
+        "sim_time_s": round(float(res.sim_time_s), 6),
+    }
+
+
+def load_table() -> dict[str, dict]:
+    return json.loads(TABLE.read_text())["cases"]

@@ -1,0 +1,26 @@
+"""The behaviour lock: every golden case (tests/golden/cases.py) reproduces its committed
+trace digest byte for byte (DESIGN.md, Determinism). A change that moves a digest updates
+tests/golden/digests.json in the same commit and says why."""
+
+from __future__ import annotations
+
+import pytest
+from golden.cases import cases, load_table, run_case
+
+TABLE = load_table()
+
+
+def test_the_table_covers_every_case():
+    assert sorted(TABLE) == sorted(c.key for c in cases())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", cases(), ids=lambda c: c.key)
+def test_golden_digest(case):
+    got = run_case(case)
+    want = TABLE[case.key]
+    assert (got["stop_reason"], got["sim_time_s"]) == (want["stop_reason"], want["sim_time_s"])
+    assert got["trace_sha256"] == want["trace_sha256"], (
+        f"{case.key}: trace digest moved; if intended, regenerate tests/golden/digests.json "
+        "(python tests/golden/update.py) and say why in the commit message"
+    )
