@@ -40,9 +40,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._checks import positive
+from ._checks import cell_positions, vec2
+from ._checks import weight as as_weight
 
-__all__ = ["TipOffError", "normal_forces"]
+__all__ = ["LIFTOFF_TOL", "TipOffError", "normal_forces", "solve_normal_forces", "support_matrix"]
 
 _COLINEAR_RTOL = 1e-9  # smallest/largest principal extent below which supports are colinear
 _HULL_ATOL = 1e-12  # m; CM must be at least this far inside the hull (angular test)
@@ -59,32 +60,6 @@ class TipOffError(ValueError):
         super().__init__(reason)
         self.reason = reason
         self.kind = kind
-
-
-def _as_cells(cells, name: str = "cells") -> np.ndarray:
-    try:
-        P = np.asarray(cells, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be an (n, 2) array of cell positions") from None
-    if P.ndim != 2 or P.shape[1] != 2:
-        raise ValueError(f"{name}: must have shape (n, 2), got {P.shape}")
-    if not np.all(np.isfinite(P)):
-        raise ValueError(f"{name}: must be finite")
-    return P
-
-
-def _as_vec2(v, name: str) -> np.ndarray:
-    try:
-        a = np.asarray(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be a 2-vector, got {v!r}") from None
-    if a.shape != (2,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name}: must be two finite numbers, got {v!r}")
-    return a
-
-
-def _as_weight(weight) -> float:
-    return positive(weight, "weight")
 
 
 def _check_carriable(Pc: np.ndarray) -> None:
@@ -232,10 +207,11 @@ def _active_set(Pc: np.ndarray, W: float) -> np.ndarray:
     )
 
 
-def _support_matrix(Pc: np.ndarray) -> np.ndarray:
+def support_matrix(Pc: np.ndarray) -> np.ndarray:
     """M = B^T (B B^T)^-1 for positions relative to a reference point (n x 3).
 
-    ``N = W M [1; X_cm - X_ref]`` is eq. 13 in those coordinates.
+    ``N = W M [1; X_cm - X_ref]`` is eq. 13 in those coordinates (no lift-off: every
+    row is taken as carrying). Raises ``LinAlgError`` for colinear positions.
     """
     n = len(Pc)
     Bt = np.empty((n, 3))
@@ -245,15 +221,17 @@ def _support_matrix(Pc: np.ndarray) -> np.ndarray:
     return np.linalg.solve(H, Bt.T).T
 
 
-def _solve_normal_forces(P: np.ndarray, cm: np.ndarray, W: float) -> tuple[np.ndarray, np.ndarray]:
-    """(N, active mask) without argument validation; raises TipOffError."""
+def solve_normal_forces(P: np.ndarray, cm: np.ndarray, W: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`normal_forces` without argument validation (the integrator's entry point):
+    ``(N, carrying)`` with ``carrying`` the boolean mask of the cells that carry load
+    (the rest are lifted off). Raises :class:`TipOffError`."""
     Pc = P - cm
     _check_carriable(Pc)
     mask = _active_set(Pc, W)
     PA = Pc[mask]
     if mask.sum() < 3:  # pragma: no cover - excluded by the hull test
         raise TipOffError("fewer than 3 supports carry the object", "too_few")
-    M = _support_matrix(PA)
+    M = support_matrix(PA)
     N = np.zeros(len(P))
     N[mask] = W * M[:, 0]
     np.maximum(N, 0.0, out=N)
@@ -282,7 +260,7 @@ def normal_forces(cells, cm, weight) -> np.ndarray:
     ValueError
         bad arguments.
     """
-    P = _as_cells(cells)
-    c = _as_vec2(cm, "cm")
-    W = _as_weight(weight)
-    return _solve_normal_forces(P, c, W)[0]
+    P = cell_positions(cells)
+    c = vec2(cm, "cm")
+    W = as_weight(weight)
+    return solve_normal_forces(P, c, W)[0]

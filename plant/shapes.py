@@ -19,15 +19,17 @@ the centroid) and the rotational inertia ``J`` about the CM (default: uniform de
 over the shape, ``J = m/A * (polar_moment + A |cm - c|^2)``). A pose
 ``(x, y, theta)`` always gives the world position of the CM and the rotation of the
 object frame (radians, counter-clockwise); a vertex ``v`` is at
-``R(theta) (v - cm) + (x, y)`` in the world. The bottom of the object is the flat
-plane of the paper's model (§2, "The bottom of the object is flat").
+``R(theta) (v - cm) + (x, y)`` in the world (:mod:`plant.frames`). The bottom of the
+object is the flat plane of the paper's model (§2, "The bottom of the object is flat").
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._checks import positive
+from . import _checks as checks
+from .frames import to_world
+from .outline import Outline
 
 __all__ = ["GRAVITY", "RigidObject", "Shape"]
 
@@ -153,8 +155,8 @@ class Shape:
     @classmethod
     def rectangle(cls, width: float, height: float) -> Shape:
         """Rectangle centred at the origin, ``width`` along the object x axis."""
-        w = positive(width, "width") / 2.0
-        h = positive(height, "height") / 2.0
+        w = checks.positive(width, "width") / 2.0
+        h = checks.positive(height, "height") / 2.0
         return cls([[-w, -h], [w, -h], [w, h], [-w, h]], kind="rectangle")
 
     @classmethod
@@ -168,24 +170,12 @@ class Shape:
         ``pose = (x, y, theta)`` places the point ``cm`` of the object frame (default:
         the centroid) at ``(x, y)``.
         """
-        x, y, th = _pose(pose)
+        x, y, th = checks.pose(pose)
         c = self.centroid if cm is None else np.asarray(cm, dtype=float)
-        ct, st = np.cos(th), np.sin(th)
         d = self.vertices - c
         out = np.empty_like(d)
-        out[:, 0] = ct * d[:, 0] - st * d[:, 1] + x
-        out[:, 1] = st * d[:, 0] + ct * d[:, 1] + y
+        out[:, 0], out[:, 1] = to_world(d, x, y, np.cos(th), np.sin(th))
         return out
-
-
-def _pose(pose) -> tuple[float, float, float]:
-    try:
-        p = np.asarray(pose, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"pose: must be (x, y, theta), got {pose!r}") from None
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise ValueError(f"pose: must be three finite numbers (x, y, theta), got {pose!r}")
-    return float(p[0]), float(p[1]), float(p[2])
 
 
 class RigidObject:
@@ -199,36 +189,37 @@ class RigidObject:
     cm : (2,) object-frame centre of mass, default the centroid of the shape
     J : float, rotational inertia about the CM, kg m^2; default uniform density over
         the shape (parallel-axis theorem if ``cm`` is not the centroid)
+
+    ``outline`` is the shape prepared for the support test (:class:`plant.outline.Outline`,
+    edge data relative to ``cm``), built once here and shared by every user of the object.
     """
 
-    __slots__ = ("J", "cm", "mass", "name", "shape")
+    __slots__ = ("J", "cm", "mass", "name", "outline", "shape")
 
     def __init__(self, name: str, shape: Shape, mass: float, cm=None, J: float | None = None):
         if not isinstance(name, str):
             raise ValueError(f"name: must be a string, got {name!r}")
         if not isinstance(shape, Shape):
             raise ValueError(f"shape: must be a plant.Shape, got {type(shape).__name__}")
-        m = positive(mass, "mass")
+        m = checks.positive(mass, "mass")
         if cm is None:
             c = np.array(shape.centroid, dtype=float)
         else:
-            try:
-                c = np.array(cm, dtype=float).reshape(-1)
-            except (TypeError, ValueError):
-                raise ValueError(f"cm: must be (x, y) in the object frame, got {cm!r}") from None
-            if c.shape != (2,) or not np.all(np.isfinite(c)):
-                raise ValueError(f"cm: must be two finite numbers, got {cm!r}")
+            c = checks.finite_vector(
+                cm, 2, "cm", "(x, y) in the object frame", "two finite numbers"
+            )
         c.setflags(write=False)
         if J is None:
             d2 = float(((c - shape.centroid) ** 2).sum())
             inertia = m / shape.area * (shape.polar_moment + shape.area * d2)
         else:
-            inertia = positive(J, "J")
+            inertia = checks.positive(J, "J")
         object.__setattr__(self, "name", name)
         object.__setattr__(self, "shape", shape)
         object.__setattr__(self, "mass", m)
         object.__setattr__(self, "cm", c)
         object.__setattr__(self, "J", float(inertia))
+        object.__setattr__(self, "outline", Outline(shape.vertices, c, shape.convex))
 
     def __setattr__(self, name, value):
         raise AttributeError("RigidObject is immutable")

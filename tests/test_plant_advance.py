@@ -52,7 +52,7 @@ def test_elliptic_run_with_switches_and_sliding_mode():
     (cell on the edge of the box, §3.5-style stepping)."""
     V = (MDMS.positions - [0.3, 0.12]) @ np.diag([-0.5, -1.0]).T
     a, b, states, nsup, rec = _both(MDMS, [BOX], [(0.22, 0.10, 0.3)], V, 8000)
-    assert a.n_support_changes[0] >= 5 and a._bodies[0].n_chatter_steps > 0
+    assert a.n_support_changes[0] >= 5 and a.bodies[0].n_chatter_steps > 0
     _check(a, b, states, nsup, rec, w_tol=1e-10)
     # cell forces of the last step: the same (sum = m dv/dt)
     assert np.abs(a.cell_forces - b.cell_forces).max() < 1e-9

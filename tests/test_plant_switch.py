@@ -13,9 +13,9 @@ rotation-dominated and non-convex cases.
 import numpy as np
 import pytest
 
-from plant import ArrayLayout, Plant, RigidObject, Shape, supports
-from plant.motion import _linear_recurrence
-from plant.supports import SUPPORT_TOL, _outline
+import plant.switching
+from plant import SUPPORT_TOL, ArrayLayout, Plant, RigidObject, Shape, supports
+from plant.bulk import linear_recurrence
 
 MU = 5.0
 DT = 1e-3
@@ -52,17 +52,18 @@ def _changed(layout, obj, under, active, s):
     return bool((vals[carrying] < -1e-12 * W).any() or (vals[~carrying] > 1e-12 * W).any())
 
 
-def _located_switches(layout, obj, pose, V, n_steps, max_switches=6):
-    """Step a plant; for each step with a switch return (s0, located t, brute-force root)."""
+def _located_switches(monkeypatch, layout, obj, pose, V, n_steps, max_switches=6):
+    """Step a plant; for each step with a switch return (located t, brute-force root,
+    geometric?, RK4 evaluations of the switch location)."""
     p = Plant(layout, [obj], [pose], MU, dt=DT)
     evals = [0]
-    integrate = p._integrate
+    rk4 = plant.switching.rk4
 
-    def counting(b, s, h):
+    def counting(s, h, acc):
         evals[0] += 1
-        return integrate(b, s, h)
+        return rk4(s, h, acc)
 
-    p._integrate = counting
+    monkeypatch.setattr(plant.switching, "rk4", counting)
     out = []
     for _ in range(n_steps):
         if p.status[0] != "moving" or len(out) >= max_switches:
@@ -71,12 +72,12 @@ def _located_switches(layout, obj, pose, V, n_steps, max_switches=6):
         under, active = p.under[0], p.supports[0]
         s0 = p.state[0]
         n0 = p.n_support_changes[0]
-        chatter = p._n_steps < p._bodies[0].chatter_until
+        chatter = round(p.t / DT) < p.bodies[0].chatter_until
         evals[0] = 0
         p.step(V)
         if p.n_support_changes[0] == n0 or consts is None or chatter:
             continue
-        t_loc = p._bodies[0].substeps[0][4]
+        t_loc = p.bodies[0].substeps[0].h
         lo, hi = 0.0, DT
         assert _changed(layout, obj, under, active, _rk4(consts, obj, s0, DT))
         for _ in range(60):
@@ -94,7 +95,7 @@ def _located_switches(layout, obj, pose, V, n_steps, max_switches=6):
     "case",
     ["elliptic", "liftoff_offset_cm", "spin"],
 )
-def test_switch_time_matches_brute_force_bisection(case):
+def test_switch_time_matches_brute_force_bisection(case, monkeypatch):
     P = MDMS.positions
     c = np.array([0.3, 0.12])
     if case == "elliptic":
@@ -107,13 +108,13 @@ def test_switch_time_matches_brute_force_bisection(case):
     else:  # a box turned about its centre by a rotational field
         obj, pose = BOX, (0.3, 0.12, 0.05)
         V = 0.6 * np.stack([-(P[:, 1] - c[1]), P[:, 0] - c[0]], 1)
-    found = _located_switches(MDMS, obj, pose, V, 3000)
+    found = _located_switches(monkeypatch, MDMS, obj, pose, V, 3000)
     assert len(found) >= 2, found
     for t_loc, t_ref, _, _ in found:
         # the brute-force root is within [t - dt 2^-30, t] (+ rounding of the two RK4s)
         assert t_ref - 1e-15 <= t_loc <= t_ref + TOL + 1e-15, (t_loc, t_ref)
-    # far fewer evaluations than the 30 of the old bisection (incl. the step itself)
-    assert np.mean([e for *_, e in found]) < 20
+    # far fewer evaluations than the 30 of the full-rule bisection
+    assert 0 < np.mean([e for *_, e in found]) < 20
     if case == "liftoff_offset_cm":
         assert any(not g for _, _, g, _ in found)  # at least one pure lift-off switch
     else:
@@ -170,7 +171,7 @@ def test_crossing_function_is_the_rule_and_a_distance():
         Shape.polygon([[0, 0], [0.3, 0], [0, 0.2]]),
         Shape.polygon([[0, 0], [0.4, 0], [0.4, 0.14], [0.16, 0.14], [0.16, 0.36], [0, 0.36]]),
     ):
-        ol = _outline(RigidObject("o", shape, 1.0))
+        ol = RigidObject("o", shape, 1.0).outline
         qq = q + ol.cm
         under, v = ol.crossing(qq)
         assert np.array_equal(under, ol.inside(qq))
@@ -196,5 +197,5 @@ def test_linear_recurrence(m, damping):
     w[0] = 0.7
     for k in range(m):
         w[k + 1] = alpha[k] * w[k] + beta[k]
-    got = _linear_recurrence(alpha, beta, 0.7)
+    got = linear_recurrence(alpha, beta, 0.7)
     assert np.allclose(got, w, rtol=1e-12, atol=1e-12)

@@ -28,6 +28,17 @@ def _config(seed, offset=20.0):
     return P[A], N[A], V[A], cm, vel, w, W
 
 
+def _wrench_eq18_eq23(C, X, v, w):
+    """The wrench from the array-frame attributes, literally eq. 18 and 23 (with the
+    no-slip lever of eq. 28 and the sign of eq. 19/22)."""
+    F = C.k_s @ X + C.f_o
+    L = C.lever[0] - C.lever[1] * X
+    f = F - C.b_trans * v + w * np.array([L[1], -L[0]])
+    e0, e, e2 = C.rot_damping
+    tau = C.tau_o + C.k_stau @ X - cross2(X, F) - cross2(L, v) - w * (e0 + e @ X + e2 * X @ X)
+    return f, float(tau)
+
+
 def _slip_signs(P, V, cm, vel, w):
     r = P - cm
     u = np.stack([vel[0] - w * r[:, 1], vel[1] + w * r[:, 0]], 1)
@@ -43,7 +54,7 @@ def test_lifted_constants_agree_with_per_cell_sum(seed, friction):
     f_ref, t_ref = wrench(P, N, V, cm, vel, w, mu, friction, motor)
     C = ConstantsOfMotion(P, V, W, mu, friction, motor, signs=signs)
     scale = np.abs(f_ref).max() + abs(t_ref) + 1e-300
-    for f, t in (C.wrench(cm, vel, w), C.wrench_paper(cm, vel, w)):
+    for f, t in (C.wrench(cm, vel, w), _wrench_eq18_eq23(C, cm, vel, w)):
         assert np.abs(f - f_ref).max() <= 1e-9 * scale
         assert abs(t - t_ref) <= 1e-9 * scale
 
@@ -139,3 +150,25 @@ def test_validation():
         wrench(P, N, np.zeros((3, 2)), (0.3, 0.3), (0, 0), 0, 1.0, "no-slip")
     with pytest.raises(ValueError, match="N"):
         wrench(P, -N, np.zeros((3, 2)), (0.3, 0.3), (0, 0), 0, 1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_viscous_fast_packing_agrees_with_constants_of_motion(seed):
+    """The integrator's viscous coefficient map (one product per new V) against the
+    public ConstantsOfMotion, and its dynamics against the per-cell sum."""
+    from plant.constants_of_motion import SupportGeometry, ViscousMap
+    from plant.dynamics import lifted_dynamics
+
+    P, N, V, cm, vel, w, W = _config(seed)
+    mu = 5.0
+    C = ConstantsOfMotion(P, V, W, mu)
+    fast = ViscousMap(SupportGeometry(P), mu * W).constants(V)
+    scale = max(abs(x) for x in C.lifted) + 1e-300
+    assert fast._fields == C.lifted._fields
+    for name, a, b in zip(fast._fields, fast, C.lifted, strict=True):
+        assert abs(a - b) <= 1e-12 * scale, name
+    fx, fy, tau = lifted_dynamics(fast)(*cm, *vel, w)
+    f_ref, t_ref = wrench(P, N, V, cm, vel, w, mu)
+    s = np.abs(f_ref).max() + abs(t_ref) + 1e-300
+    assert abs(fx - f_ref[0]) + abs(fy - f_ref[1]) + abs(tau - t_ref) <= 1e-9 * s

@@ -1,0 +1,156 @@
+"""Equations of motion on a fixed set of supports, and the integrator's RK4 step.
+
+Rules
+-----
+- Everything the integrator evaluates as a right-hand side lives here, once: the
+  lifted dynamics of eq. 18 / 23 (and their no-slip form, eq. 28) as a function of the
+  named constants :class:`LiftedConstants`, the Coulomb dynamics of eq. 24 on a fixed
+  support set, and the one classical RK4 step that every path of :class:`plant.Plant`
+  takes (a whole step, a part of a step up to a support switch, the trial steps of the
+  switch location, the stage values behind the cell forces).
+- Pure float arithmetic, no validation: these are the hot paths. A right-hand side is
+  built once per set of constants (a closure over their unpacked values) and then
+  called four times per RK4 step.
+- The per-cell sum of :mod:`plant.traction` is the independent reference these are
+  tested against (tests/test_plant_traction.py, tests/test_plant_motion.py).
+
+Theory of operation
+-------------------
+The state of an object is ``s = (x, y, theta, vx, vy, omega)`` of its CM;
+``m Xddot = f`` and ``J omegadot = tau``. While the set of carrying supports is fixed,
+the normal forces are linear in X (eq. 13), so (eq. 18, 23, 28, with X relative to an
+origin ``o`` near the supports and ``F(X) = k_s X + f_o``):
+
+    f   = F(X) - b_trans Xdot + omega (L_y, -L_x)
+    tau = tau_o + k_stau . X - X x F(X) - (L x Xdot) - omega c(X)
+
+with the rotational damping ``c(X) = rot_0 + rot_x X + rot_y Y + rot_2 |X|^2`` (eq. 23,
+``calX N^T`` lifted) and the no-slip lever ``L(X) = (lever_x, lever_y) - lever_1 X``
+(eq. 28; zero for the sliding models). Neither depends on theta, so theta only
+integrates omega. The constants are the paper's constants of motion: they are
+recomputed only when the supports (or the wheel speeds) change (§3.5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Dynamics", "LiftedConstants", "coulomb_dynamics", "lifted_dynamics", "rk4"]
+
+Dynamics = Callable[[float, float, float, float, float], tuple[float, float, float]]
+"""A right-hand side ``acc(x, y, vx, vy, omega) -> (ax, ay, alpha)``."""
+
+
+class LiftedConstants(NamedTuple):
+    """The constants of motion of one support set and one set of wheel speeds, in the
+    coordinates ``X - o`` relative to the support set's origin ``o = (o_x, o_y)`` (eq. 18,
+    23; 25/26; 28). Built by :mod:`plant.constants_of_motion`; read by
+    :func:`lifted_dynamics` and the bulk path (:mod:`plant.bulk`)."""
+
+    ks_xx: float  # k_s (2 x 2), eq. 18
+    ks_xy: float
+    ks_yx: float
+    ks_yy: float
+    fo_x: float  # f_o at X = o, eq. 18
+    fo_y: float
+    kst_x: float  # k_stau, eq. 23
+    kst_y: float
+    tau_o: float  # tau_o at X = o, eq. 23
+    b_trans: float  # translational damping (mu W viscous, n b^N no-slip, 0 Coulomb)
+    rot_0: float  # rotational damping c(X), eq. 23
+    rot_x: float
+    rot_y: float
+    rot_2: float
+    lever_x: float  # no-slip lever L(X), eq. 28
+    lever_y: float
+    lever_1: float
+    o_x: float  # the origin o (array frame)
+    o_y: float
+
+
+def lifted_dynamics(c: LiftedConstants, inv_m: float = 1.0, inv_J: float = 1.0) -> Dynamics:
+    """The right-hand side of the lifted dynamics (module docstring) for constants ``c``:
+    ``acc(x, y, vx, vy, omega) = (f_x / m, f_y / m, tau / J)`` with ``inv_m = 1 / m``,
+    ``inv_J = 1 / J``. With the defaults (1.0: exact) it returns the wrench ``(f_x, f_y,
+    tau)`` itself.
+
+    The constants are bound as default values of ``acc``'s trailing parameters (read as
+    fast locals, and bound without building closure cells: a closed-loop field builds a
+    new right-hand side at every step); call it with the five state values only."""
+    (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, ox, oy) = c
+
+    def acc(
+        x, y, vx, vy, w,
+        k00=k00, k01=k01, k10=k10, k11=k11, f0=f0, f1=f1, q0=q0, q1=q1, t0=t0, bt=bt,
+        e0=e0, ex=ex, ey=ey, e2=e2, l0=l0, l1=l1, l2=l2, ox=ox, oy=oy, im=inv_m, iJ=inv_J,
+    ):  # fmt: skip
+        X = x - ox
+        Y = y - oy
+        Fx = k00 * X + k01 * Y + f0
+        Fy = k10 * X + k11 * Y + f1
+        Lx = l0 - l2 * X
+        Ly = l1 - l2 * Y
+        ax = (Fx - bt * vx + w * Ly) * im
+        ay = (Fy - bt * vy - w * Lx) * im
+        al = (
+            t0
+            + q0 * X
+            + q1 * Y
+            - (X * Fy - Y * Fx)
+            - (Lx * vy - Ly * vx)
+            - w * (e0 + ex * X + ey * Y + e2 * (X * X + Y * Y))
+        ) * iJ
+        return ax, ay, al
+
+    return acc
+
+
+def coulomb_dynamics(geom, V_A: np.ndarray, cW: float, inv_m: float, inv_J: float) -> Dynamics:
+    """The right-hand side of Coulomb friction (eq. 24) on the fixed support set ``geom``
+    (:class:`plant.constants_of_motion.SupportGeometry`): normal forces from its cached
+    eq. 13 matrix, the slip signs of every wheel evaluated at every call (they are not
+    constant over a step, so the lifted constants of eq. 25/26 are not used to step).
+    ``cW = mu W``; ``V_A`` the wheel speeds of the carrying cells."""
+    P, M, o = geom.P, geom.M, geom.origin
+    im, iJ = inv_m, inv_J
+
+    def acc(x, y, vx, vy, w):
+        N = M @ np.array([1.0, x - o[0], y - o[1]])
+        rx = P[:, 0] - x
+        ry = P[:, 1] - y
+        fx = cW * np.sign(V_A[:, 0] - (vx - w * ry)) * N
+        fy = cW * np.sign(V_A[:, 1] - (vy + w * rx)) * N
+        return (float(fx.sum()) * im, float(fy.sum()) * im, float(rx @ fy - ry @ fx) * iJ)
+
+    return acc
+
+
+def rk4(s: tuple, h: float, acc: Dynamics) -> tuple[tuple, tuple]:
+    """One classical RK4 step of length ``h`` from the state ``s`` (pure floats).
+
+    Returns ``(new state, stages)``: ``stages`` holds the four stage values
+    ``(x, y, vx, vy, omega)`` of the step, flattened (20 floats), for the cell forces
+    (:mod:`plant.cell_forces`)."""
+    x, y, th, vx, vy, w = s
+    h2 = 0.5 * h
+    a1, b1, c1 = acc(x, y, vx, vy, w)
+    x2, y2, vx2, vy2, w2 = x + h2 * vx, y + h2 * vy, vx + h2 * a1, vy + h2 * b1, w + h2 * c1
+    a2, b2, c2 = acc(x2, y2, vx2, vy2, w2)
+    x3, y3, vx3, vy3, w3 = x + h2 * vx2, y + h2 * vy2, vx + h2 * a2, vy + h2 * b2, w + h2 * c2
+    a3, b3, c3 = acc(x3, y3, vx3, vy3, w3)
+    x4, y4, vx4, vy4, w4 = x + h * vx3, y + h * vy3, vx + h * a3, vy + h * b3, w + h * c3
+    a4, b4, c4 = acc(x4, y4, vx4, vy4, w4)
+    h6 = h / 6.0
+    new = (
+        x + h6 * (vx + 2 * vx2 + 2 * vx3 + vx4),
+        y + h6 * (vy + 2 * vy2 + 2 * vy3 + vy4),
+        th + h6 * (w + 2 * w2 + 2 * w3 + w4),
+        vx + h6 * (a1 + 2 * a2 + 2 * a3 + a4),
+        vy + h6 * (b1 + 2 * b2 + 2 * b3 + b4),
+        w + h6 * (c1 + 2 * c2 + 2 * c3 + c4),
+    )
+    stages = (x, y, vx, vy, w, x2, y2, vx2, vy2, w2, x3, y3, vx3, vy3, w3, x4, y4, vx4, vy4, w4)
+    return new, stages

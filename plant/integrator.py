@@ -1,0 +1,181 @@
+"""One step of one object (paper §3.5 simulator): integrate, check the supports, switch.
+
+Rules
+-----
+- Everything that happens inside one time step of one object lives here: the wheel
+  speeds are packed into constants of motion only when they (or the supports) change,
+  the step is one RK4 step on those constants (:func:`plant.dynamics.rk4`), the supports
+  are checked at its end (:func:`plant.certificates.changed`), and a change inside the
+  step is located (:func:`plant.switching.locate_switch`), the object advanced to it,
+  the new support set found (:class:`plant.support_sets.SupportSets`) and the rest of
+  the step integrated; several switches per step are handled in turn (at most
+  ``MAX_SWITCHES_PER_STEP``).
+- An object in a sliding mode along a support boundary (:func:`plant.switching.note_switch`)
+  is stepped the paper's way: a whole step, then the support check.
+- An object whose supports cannot carry it stops (:mod:`plant.support_sets`' stop rule)
+  and its state stays frozen at the switching instant; ``stop_time`` is that instant.
+
+Theory of operation
+-------------------
+As in the paper's simulator (§3.5 pseudocode, "Check for Change of Supports and
+Recalculation", Fig. 14) the constants are recomputed only when the supports change;
+each step does only the integration and the support check. Everything that depends only
+on the support set (``B``, ``(B B^T)^-1``, ``calX M``, the viscous coefficient map) is
+cached per set, so a closed-loop field that changes V at every step costs one small
+matrix product per step. Between switches the scheme is classical RK4 (global error
+O(dt^4)); switches are located to ``dt 2^-30``, which keeps that accuracy across them
+(tests/test_plant_motion.py compares with ``scipy.integrate.solve_ivp`` on the per-cell
+right-hand side and with the closed forms of the uniform and elliptic fields).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .body import Body, Substep
+from .certificates import changed
+from .constants_of_motion import ConstantsOfMotion, ViscousMap
+from .dynamics import coulomb_dynamics, lifted_dynamics, rk4
+from .layout import ArrayLayout
+from .shapes import RigidObject
+from .support_sets import ArrayHull, ObjectStopped, SupportSets
+from .switching import locate_switch, note_switch
+
+__all__ = ["MAX_SWITCHES_PER_STEP", "Integrator"]
+
+MAX_SWITCHES_PER_STEP = 16
+
+_tuple_new = tuple.__new__
+
+
+class Integrator:
+    """Steps objects on one array: ``Integrator(layout, dt, friction, mu, law)`` with
+    ``friction`` a name of ``FRICTION_MODELS``, ``law`` the no-slip motor law
+    (:func:`plant.traction.motor_law`) or None. Holds no per-object state: that is in
+    each :class:`plant.body.Body`."""
+
+    __slots__ = ("coulomb", "dt", "friction", "hull", "law", "layout", "margin", "mu", "viscous")
+
+    def __init__(self, layout: ArrayLayout, dt: float, friction: str, mu: float, law) -> None:
+        self.layout = layout
+        self.dt = dt
+        self.friction = friction
+        self.viscous = friction == "viscous"
+        self.coulomb = friction == "coulomb"
+        self.mu = mu
+        self.law = law
+        self.margin = 0.5 * layout.spacing  # the certificates' box margin
+        self.hull = ArrayHull(layout)  # built on first use
+
+    def new_body(self, obj: RigidObject, state) -> Body:
+        """The integrator state of ``obj`` at ``state`` (6,), on its support set (or
+        stopped at t = 0 if its supports cannot carry it)."""
+        # candidate cells lie within (rho + margin) * sqrt(2) of the CM
+        reach = 1.5 * (obj.outline.radius + self.margin)
+        b = Body(obj, state, reach, SupportSets(self.layout, obj.outline, obj.weight, self.hull))
+        if not self.resolve(b):
+            b.stop_time = 0.0
+        return b
+
+    def resolve(self, b: Body) -> bool:
+        """Find the support set at the body's state; False if the object stopped."""
+        try:
+            sset = b.sets.at(b.s[0], b.s[1], b.s[2])
+        except ObjectStopped as e:
+            b.status = e.status
+            b.stop_reason = e.reason
+            b.sset = None
+            return False
+        if sset is not b.sset:
+            b.n_changes += b.sset is not None
+            b.sset = sset
+            b.consts = None
+            b.coeffs = None
+            b.V_A = None
+        return True
+
+    def set_velocities(self, b: Body, V: np.ndarray) -> None:
+        """Pack the constants and the dynamics for the wheel speeds ``V`` (n_cells, 2) on
+        the body's support set, unless they are those of the last call."""
+        ss = b.sset
+        V_A = V[ss.active]
+        key = V_A.tobytes()
+        if b.coeffs is not None and key == b.V_key:
+            return
+        if self.viscous:
+            vm = ss.vmap
+            if vm is None:
+                vm = ss.vmap = ViscousMap(ss.geom, self.mu * b.W)
+            b.coeffs = coeffs = vm.constants(V_A)  # eq. 18 / 23 from the cached map
+            b.consts = None  # built on demand by constants()
+        else:
+            if not np.all(np.isfinite(V_A)):
+                raise ValueError("V: wheel velocities must be finite")
+            b.consts = ConstantsOfMotion.from_geometry(
+                ss.geom, V_A, b.W, self.mu, self.friction, self.law
+            )
+            coeffs = b.coeffs = b.consts.lifted
+        b.V_A = V_A
+        b.V_key = key
+        if self.coulomb:
+            b.acc = coulomb_dynamics(ss.geom, V_A, self.mu * b.W, b.inv_m, b.inv_J)
+        else:
+            b.acc = lifted_dynamics(coeffs, b.inv_m, b.inv_J)
+
+    def constants(self, b: Body) -> ConstantsOfMotion | None:
+        """The public constants of motion of the body's last step (None if stopped)."""
+        if b.consts is None and b.sset is not None and b.V_A is not None:
+            b.consts = ConstantsOfMotion.from_geometry(
+                b.sset.geom, b.V_A, b.W, self.mu, self.friction, self.law
+            )
+        return b.consts
+
+    def step(self, b: Body, V: np.ndarray, k: int) -> None:
+        """Advance the moving body ``b`` by dt from step index ``k`` (time ``k dt``) with
+        wheel speeds V, appending its substeps to ``b.substeps``."""
+        h_left = self.dt
+        s0 = b.s
+        if k < b.chatter_until:
+            # Sliding along a support boundary: locating every switch would be Zeno.
+            # Fall back to the paper's scheme (§3.5): integrate the whole step, then
+            # check the supports and recompute the constants if they changed.
+            self.set_velocities(b, V)
+            s1, st = rk4(s0, h_left, b.acc)
+            b.substeps.append(Substep(b.sset, b.coeffs, b.acc, b.V_A, s0, h_left, st))
+            b.s = s1
+            if changed(b, s1, self.layout, self.margin):
+                old = b.sset
+                if not self.resolve(b):
+                    b.stop_time = k * self.dt + h_left
+                    return
+                note_switch(b, old, k)
+            return
+        elapsed = 0.0
+        for _ in range(MAX_SWITCHES_PER_STEP):
+            self.set_velocities(b, V)
+            s1, st = rk4(s0, h_left, b.acc)
+            if not changed(b, s1, self.layout, self.margin):  # the common case: no switch
+                # Substep(...) without the NamedTuple's Python-level __new__ (every step)
+                b.substeps.append(
+                    _tuple_new(Substep, (b.sset, b.coeffs, b.acc, b.V_A, s0, h_left, st))
+                )
+                b.s = s1
+                return
+            hi, s_hi = locate_switch(b, s0, s1, h_left, self.dt, self.layout)
+            b.substeps.append(Substep(b.sset, b.coeffs, b.acc, b.V_A, s0, hi, None))
+            s0 = s_hi
+            elapsed += hi
+            h_left -= hi
+            old = b.sset
+            b.s = s0
+            if not self.resolve(b):
+                b.stop_time = k * self.dt + elapsed
+                return
+            if b.sset is old or h_left <= 0.0 or note_switch(b, old, k):
+                break
+        # finish the step on the current supports without further switching
+        if h_left > 0.0 and b.status == "moving":
+            self.set_velocities(b, V)
+            s1, st = rk4(s0, h_left, b.acc)
+            b.substeps.append(Substep(b.sset, b.coeffs, b.acc, b.V_A, s0, h_left, st))
+            b.s = s1
