@@ -1,6 +1,6 @@
 """Plant benchmark: lifted constants of motion vs per-cell reference; step cost vs array size.
 
-Run: .venv/bin/python bench/plant_bench.py [a] [b] [c] [d]   (default: all)
+Run: .venv/bin/python bench/plant_bench.py [a] [b] [c] [d] [e]   (default: all)
 
 (a) The same 5 s elliptic-field run (mdms18 array, paper §3.5) integrated by
     plant.simulate (lifted constants, recomputed only when the supports change, switch
@@ -21,6 +21,13 @@ Run: .venv/bin/python bench/plant_bench.py [a] [b] [c] [d]   (default: all)
     orchestrator builds it): emulated seconds per wall second of plant.simulate (one
     Plant.advance, recording every 10th step = the 100 Hz trace) and of Plant.advance
     called in 5 s blocks as supervisor/orchestrator.py does (issue 6 target: >= 1000).
+(e) Accuracy figures (the bounds are asserted by the tests; the figures are printed
+    here): the integrator against scipy's solve_ivp (DOP853, rtol 1e-13) on the per-cell
+    right-hand side over 1.5 s with support changes and lift-off
+    (tests/test_plant_motion.py); Plant.advance against Plant.step over an 8 s elliptic
+    run with switches and a sliding mode (tests/test_plant_advance.py); Plant.cell_forces
+    against the per-cell traction (plant.cell_forces, plant.normal_forces) evaluated at
+    the RK4 stages of the same steps (tests/test_run_hardware.py).
 """
 
 from __future__ import annotations
@@ -172,7 +179,7 @@ def bench_c():
         t0 = time.perf_counter()
         for i in range(n):
             p.step(V)
-            ref[i] = p._bodies[0].s
+            ref[i] = p.state_rows[0]
         t_step = time.perf_counter() - t0
         best = np.inf
         for _ in range(3):
@@ -243,6 +250,80 @@ def bench_d():
         )
 
 
+def bench_e():
+    from scipy.integrate import solve_ivp
+
+    print("(e) accuracy: largest deviations (bounds asserted by the tests)")
+    layout = ArrayLayout.mdms18()
+    P = layout.positions
+    c = np.array([0.3, 0.12])
+    obj = RigidObject("off", Shape.rectangle(0.4, 0.25), 1.0, cm=(0.08, 0.0))
+    V = np.stack([0.04 - 0.3 * (P[:, 1] - c[1]), 0.01 + 0.3 * (P[:, 0] - c[0])], 1)
+    s0 = [0.3, 0.1, 0.2, 0.0, 0.0, 0.0]
+    p = Plant(layout, [obj], [s0[:3]], MU, dt=DT)
+    states = [p.state[0]]
+    for _ in range(1500):
+        p.step(V)
+        states.append(p.state[0])
+
+    def rhs(t, s):
+        u = supports(layout, obj, s[:3])
+        N = normal_forces(P[u], s[:2], obj.weight)
+        f, tau = wrench(P[u], N, V[u], s[:2], s[3:5], s[5], MU)
+        return [s[3], s[4], s[5], f[0] / obj.mass, f[1] / obj.mass, tau / obj.J]
+
+    t = np.arange(len(states)) * DT
+    sol = solve_ivp(rhs, (0, t[-1]), s0, method="DOP853", rtol=1e-13, atol=1e-15, t_eval=t[::50])
+    err = np.abs(np.array(states)[::50] - sol.y.T).max(axis=0)
+    print(
+        f"    step vs solve_ivp (1.5 s, {int(p.n_support_changes[0])} support changes): "
+        f"pos {err[:2].max():.1e} m, theta {err[2]:.1e} rad, vel {err[3:5].max():.1e} m/s, "
+        f"omega {err[5]:.1e} rad/s"
+    )
+    box = RigidObject("box", Shape.rectangle(0.37, 0.25), 1.0)
+    V = (P - c) @ np.diag([-0.5, -1.0]).T
+    a = Plant(layout, [box], [(0.22, 0.10, 0.3)], MU, dt=DT)
+    ref = np.empty((8000, 6))
+    for i in range(8000):
+        a.step(V)
+        ref[i] = a.state_rows[0]
+    b = Plant(layout, [box], [(0.22, 0.10, 0.3)], MU, dt=DT)
+    rec, _ = b.advance(V, 8000, record_every=1)
+    dev = np.abs(rec[:, 0] - ref).max(axis=0)
+    print(
+        f"    advance vs step (8 s, {int(a.n_support_changes[0])} support changes): "
+        f"pos {dev[:2].max():.1e} m, theta {dev[2]:.1e} rad, omega {dev[5]:.1e} rad/s"
+    )
+    lay = ArrayLayout.grid(8, 8, 0.12)
+    box = RigidObject("box", Shape.rectangle(0.372, 0.252), 1.0)
+    q = Plant(lay, [box], [(0.43, 0.41, 0.3)], MU, dt=DT, velocities=[(0.02, -0.01, 0.1)])
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for _ in range(200):
+        Vr = rng.normal(0.0, 0.1, (lay.n_cells, 2))
+        sup = q.supports[0]
+        s = q.state[0]
+        q.step(Vr)
+        if not np.array_equal(q.supports[0], sup):
+            continue
+        cells = lay.positions[sup]
+
+        def stage(st, cells=cells, Vs=Vr[sup]):
+            N = normal_forces(cells, st[:2], box.weight)
+            f = plant.cell_forces(cells, N, Vs, st[:2], st[3:5], st[5], MU)
+            r = cells - st[:2]
+            acc = [st[3], st[4], st[5], f[:, 0].sum() / box.mass, f[:, 1].sum() / box.mass]
+            return np.array([*acc, float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum()) / box.J]), f
+
+        k1, f1 = stage(s)
+        k2, f2 = stage(s + 0.5 * DT * k1)
+        k3, f3 = stage(s + 0.5 * DT * k2)
+        _, f4 = stage(s + DT * k3)
+        fbar = (f1 + 2 * f2 + 2 * f3 + f4) / 6.0
+        worst = max(worst, float(np.abs(q.cell_forces[sup] - fbar).max()))
+    print(f"    cell forces vs per-cell traction at the RK4 stages: {worst:.1e} N")
+
+
 def main():
     print(f"plant benchmark (numpy {np.__version__}, plant from {plant.__file__})")
     only = sys.argv[1:]
@@ -254,6 +335,8 @@ def main():
         bench_c()
     if not only or "d" in only:
         bench_d()
+    if not only or "e" in only:
+        bench_e()
 
 
 if __name__ == "__main__":

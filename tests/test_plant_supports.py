@@ -58,3 +58,28 @@ def test_validation():
         supports(None, BOX, (0, 0, 0))
     with pytest.raises(ValueError, match="obj"):
         supports(GRID, "box", (0, 0, 0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(-np.pi, np.pi))
+def test_object_and_world_frames_are_inverse_maps(x, y, th):
+    """plant.frames: to_object undoes to_world; the scalar form is the vectorised one."""
+    from plant.frames import point_to_object, to_object, to_world
+
+    ol = ELL.outline
+    ct, st_ = np.cos(th), np.sin(th)
+    wx, wy = to_world(ol.rel, x, y, ct, st_)
+    assert np.allclose(np.stack([wx, wy], 1), ELL.world_vertices((x, y, th)), rtol=0, atol=1e-15)
+    q = to_object(np.stack([wx, wy], 1), x, y, ct, st_, ol.cm)
+    assert np.allclose(q, ol.vertices, rtol=0, atol=1e-12)
+    for (px, py), qq in zip(np.stack([wx, wy], 1).tolist(), q.tolist(), strict=True):
+        assert point_to_object(px, py, x, y, float(ct), float(st_), *ol.cm.tolist()) == tuple(qq)
+
+
+def test_outline_is_built_once_per_object():
+    """The support test's edge data lives on the object (no module-level cache)."""
+    import plant.supports
+
+    assert BOX.outline is BOX.outline and BOX.outline.convex and not ELL.outline.convex
+    assert not any(isinstance(v, dict) for k, v in vars(plant.supports).items() if k.isupper())
+    assert not BOX.outline.normals.flags.writeable
