@@ -34,7 +34,6 @@ class Substep(NamedTuple):
 
     sset: SupportSet  # the support set
     coeffs: LiftedConstants  # its constants for the step's wheel speeds
-    acc: Dynamics  # the right-hand side that was integrated
     V_A: np.ndarray  # wheel speeds of the carrying cells
     start: tuple  # state at the start of the stretch
     h: float  # its length, s
@@ -125,3 +124,14 @@ class Body:
         self.n_chatter_steps = 0
         self.substeps: list[Substep] = []
         self.bulk_ops = None  # bulk.BulkOperators
+
+    def __getstate__(self):
+        state = {k: getattr(self, k) for k in self.__slots__}
+        # the right-hand side is a function built from the constants: both are packed
+        # again (to the same values) at the next step
+        state["acc"] = state["coeffs"] = None
+        return state
+
+    def __setstate__(self, state) -> None:
+        for k, v in state.items():
+            setattr(self, k, v)

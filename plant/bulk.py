@@ -300,7 +300,7 @@ def advance_body(
             if j > 0:
                 _commit(b, Z, done, j, r, rec, nsup)
                 b.substeps = [
-                    Substep(b.sset, b.coeffs, b.acc, b.V_A, tuple(Z[:, j - 1].tolist()), dt, None)
+                    Substep(b.sset, b.coeffs, b.V_A, tuple(Z[:, j - 1].tolist()), dt, None)
                 ]
                 done += j
             size = min(2 * size, CHUNK_MAX) if j == m else CHUNK_MIN

@@ -38,7 +38,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from .body import Body
-from .dynamics import rk4
+from .dynamics import right_hand_side, rk4
 from .traction import traction
 
 __all__ = ["CellForces", "stage_moments"]
@@ -88,6 +88,15 @@ class CellForces:
         self.dt = dt
         self.law = law
 
+    def __getstate__(self):
+        return {k: getattr(self, k) for k in self.__slots__ if k != "view"}
+
+    def __setstate__(self, state) -> None:
+        for k, v in state.items():
+            setattr(self, k, v)
+        self.view = self._buf.view()
+        self.view.setflags(write=False)
+
     def update(self, bodies: Iterable[Body]) -> None:
         """Step-averaged traction of every carrying cell over the bodies' last substeps."""
         cf = self._buf
@@ -95,11 +104,13 @@ class CellForces:
         written = []
         viscous = self.friction == "viscous"
         for b in bodies:
-            for sset, coeffs, acc, V_A, start, h, stages in b.substeps:  # Substep fields
+            for sset, coeffs, V_A, start, h, stages in b.substeps:  # Substep fields
                 if h <= 0.0:
                     continue
                 geom = sset.geom
-                if stages is None:
+                if stages is None:  # the substep's RK4 stages again
+                    cW = self.mu * b.W
+                    acc = right_hand_side(self.friction, coeffs, geom, V_A, cW, b.inv_m, b.inv_J)
                     stages = rk4(start, h, acc)[1]
                 if viscous:
                     scale = self.mu * b.W / self.dt

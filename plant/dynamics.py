@@ -38,7 +38,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Dynamics", "LiftedConstants", "coulomb_dynamics", "lifted_dynamics", "rk4"]
+__all__ = [
+    "Dynamics",
+    "LiftedConstants",
+    "coulomb_dynamics",
+    "lifted_dynamics",
+    "right_hand_side",
+    "rk4",
+]
 
 Dynamics = Callable[[float, float, float, float, float], tuple[float, float, float]]
 """A right-hand side ``acc(x, y, vx, vy, omega) -> (ax, ay, alpha)``."""
@@ -126,6 +133,17 @@ def coulomb_dynamics(geom, V_A: np.ndarray, cW: float, inv_m: float, inv_J: floa
         return (float(fx.sum()) * im, float(fy.sum()) * im, float(rx @ fy - ry @ fx) * iJ)
 
     return acc
+
+
+def right_hand_side(
+    friction: str, c: LiftedConstants, geom, V_A: np.ndarray, cW: float, inv_m: float, inv_J: float
+) -> Dynamics:
+    """The right-hand side the integrator steps with for the friction model ``friction``
+    (a name of ``FRICTION_MODELS``): :func:`coulomb_dynamics` for Coulomb friction, else
+    :func:`lifted_dynamics` of the constants ``c`` (viscous eq. 18/23, no-slip eq. 28)."""
+    if friction == "coulomb":
+        return coulomb_dynamics(geom, V_A, cW, inv_m, inv_J)
+    return lifted_dynamics(c, inv_m, inv_J)
 
 
 def rk4(s: tuple, h: float, acc: Dynamics) -> tuple[tuple, tuple]:

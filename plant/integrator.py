@@ -35,7 +35,7 @@ import numpy as np
 from .body import Body, Substep
 from .certificates import changed
 from .constants_of_motion import ConstantsOfMotion, ViscousMap
-from .dynamics import coulomb_dynamics, lifted_dynamics, rk4
+from .dynamics import right_hand_side, rk4
 from .layout import ArrayLayout
 from .shapes import RigidObject
 from .support_sets import ArrayHull, ObjectStopped, SupportSets
@@ -54,14 +54,13 @@ class Integrator:
     (:func:`plant.traction.motor_law`) or None. Holds no per-object state: that is in
     each :class:`plant.body.Body`."""
 
-    __slots__ = ("coulomb", "dt", "friction", "hull", "law", "layout", "margin", "mu", "viscous")
+    __slots__ = ("dt", "friction", "hull", "law", "layout", "margin", "mu", "viscous")
 
     def __init__(self, layout: ArrayLayout, dt: float, friction: str, mu: float, law) -> None:
         self.layout = layout
         self.dt = dt
         self.friction = friction
         self.viscous = friction == "viscous"
-        self.coulomb = friction == "coulomb"
         self.mu = mu
         self.law = law
         self.margin = 0.5 * layout.spacing  # the certificates' box margin
@@ -117,10 +116,9 @@ class Integrator:
             coeffs = b.coeffs = b.consts.lifted
         b.V_A = V_A
         b.V_key = key
-        if self.coulomb:
-            b.acc = coulomb_dynamics(ss.geom, V_A, self.mu * b.W, b.inv_m, b.inv_J)
-        else:
-            b.acc = lifted_dynamics(coeffs, b.inv_m, b.inv_J)
+        b.acc = right_hand_side(
+            self.friction, coeffs, ss.geom, V_A, self.mu * b.W, b.inv_m, b.inv_J
+        )
 
     def constants(self, b: Body) -> ConstantsOfMotion | None:
         """The public constants of motion of the body's last step (None if stopped)."""
@@ -141,7 +139,7 @@ class Integrator:
             # check the supports and recompute the constants if they changed.
             self.set_velocities(b, V)
             s1, st = rk4(s0, h_left, b.acc)
-            b.substeps.append(Substep(b.sset, b.coeffs, b.acc, b.V_A, s0, h_left, st))
+            b.substeps.append(Substep(b.sset, b.coeffs, b.V_A, s0, h_left, st))
             b.s = s1
             if changed(b, s1, self.layout, self.margin):
                 old = b.sset
@@ -156,13 +154,11 @@ class Integrator:
             s1, st = rk4(s0, h_left, b.acc)
             if not changed(b, s1, self.layout, self.margin):  # the common case: no switch
                 # Substep(...) without the NamedTuple's Python-level __new__ (every step)
-                b.substeps.append(
-                    _tuple_new(Substep, (b.sset, b.coeffs, b.acc, b.V_A, s0, h_left, st))
-                )
+                b.substeps.append(_tuple_new(Substep, (b.sset, b.coeffs, b.V_A, s0, h_left, st)))
                 b.s = s1
                 return
             hi, s_hi = locate_switch(b, s0, s1, h_left, self.dt, self.layout)
-            b.substeps.append(Substep(b.sset, b.coeffs, b.acc, b.V_A, s0, hi, None))
+            b.substeps.append(Substep(b.sset, b.coeffs, b.V_A, s0, hi, None))
             s0 = s_hi
             elapsed += hi
             h_left -= hi
@@ -177,5 +173,5 @@ class Integrator:
         if h_left > 0.0 and b.status == "moving":
             self.set_velocities(b, V)
             s1, st = rk4(s0, h_left, b.acc)
-            b.substeps.append(Substep(b.sset, b.coeffs, b.acc, b.V_A, s0, h_left, st))
+            b.substeps.append(Substep(b.sset, b.coeffs, b.V_A, s0, h_left, st))
             b.s = s1

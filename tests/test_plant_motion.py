@@ -205,3 +205,28 @@ def test_validation():
         p.step(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="wheel_velocities"):
         simulate(MDMS, [BOX], [(0.3, 0.12, 0)], np.zeros((3, 2)), 1.0, MU)
+
+
+@pytest.mark.parametrize("friction", ["viscous", "coulomb", "no-slip"])
+def test_a_pickled_plant_continues_identically(friction):
+    """A plant can be pickled mid-run (checkpoints, worker processes): the copy steps to
+    the same bytes as the original (the right-hand side is rebuilt from the constants)."""
+    import pickle
+
+    V = (MDMS.positions - [0.3, 0.12]) @ np.diag([-0.5, -1.0]).T
+    mu = {"viscous": MU, "coulomb": 0.3, "no-slip": 0.0}[friction]
+    p = Plant(MDMS, [BOX], [(0.22, 0.10, 0.3)], mu, friction, dt=1e-3)
+    for _ in range(300):
+        p.step(0.3 * V)
+    q = pickle.loads(pickle.dumps(p))
+    assert np.array_equal(q.cell_forces, p.cell_forces)
+    for _ in range(300):
+        p.step(0.3 * V)
+        q.step(0.3 * V)
+        assert np.array_equal(p.state, q.state)
+        assert np.array_equal(p.cell_forces, q.cell_forces)
+    if friction == "viscous":
+        a, b = p.advance(V, 2000, record_every=7), q.advance(V, 2000, record_every=7)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(p.cell_forces, q.cell_forces)
+        assert p.n_support_changes[0] > 0
+    assert p.n_support_changes[0] == q.n_support_changes[0]
