@@ -43,8 +43,8 @@ class Substep(NamedTuple):
 class Body:
     """Integrator state of one object (see the module docstring).
 
-    Fixed: ``obj``, ``outline`` (``obj.outline``), ``m``, ``J``, ``W`` (mass, inertia,
-    weight), ``inv_m``, ``inv_J``, ``reach`` (a bound on the distance from the CM of every
+    Fixed: ``obj``, ``outline`` (``obj.outline``), ``W`` (its weight), ``inv_m``,
+    ``inv_J`` (1 / mass, 1 / inertia), ``reach`` (a bound on the distance from the CM of every
     cell the certificates look at), ``sets`` (the support sets met,
     :class:`plant.support_sets.SupportSets`).
 
@@ -67,7 +67,6 @@ class Body:
     """
 
     __slots__ = (
-        "J",
         "V_A",
         "V_key",
         "W",
@@ -80,7 +79,6 @@ class Body:
         "inv_J",
         "inv_m",
         "lift",
-        "m",
         "n_changes",
         "n_chatter_steps",
         "obj",
@@ -99,8 +97,6 @@ class Body:
     def __init__(self, obj: RigidObject, state, reach: float, sets: SupportSets) -> None:
         self.obj = obj
         self.outline = obj.outline
-        self.m = obj.mass
-        self.J = obj.J
         self.W = obj.weight
         self.inv_m = 1.0 / obj.mass
         self.inv_J = 1.0 / obj.J
