@@ -123,6 +123,7 @@ def chunk_operators(c: LiftedConstants, h: float, m: int, inv_m: float, inv_J: f
     ``c m + k`` is row c of ``Phi^(k+1)``, and the
     coefficients (8, 15) of a_1..a_4, c_1..c_4 on the monomials ``z_i z_j`` (i <= j).
     """
+    # the names of plant.dynamics.lifted_dynamics
     (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, _ox, _oy) = c
     im, iJ = inv_m, inv_J
     if l0 or l1 or l2:  # pragma: no cover - only the viscous model is advanced in bulk

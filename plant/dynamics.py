@@ -87,6 +87,7 @@ def lifted_dynamics(c: LiftedConstants, inv_m: float = 1.0, inv_J: float = 1.0) 
     The constants are bound as default values of ``acc``'s trailing parameters (read as
     fast locals, and bound without building closure cells: a closed-loop field builds a
     new right-hand side at every step); call it with the five state values only."""
+    # k: k_s, f: f_o, q: k_stau, t0: tau_o, bt: b_trans, e: rot_*, l: lever_*, o: origin
     (k00, k01, k10, k11, f0, f1, q0, q1, t0, bt, e0, ex, ey, e2, l0, l1, l2, ox, oy) = c
 
     def acc(
