@@ -48,6 +48,13 @@ firmware sees) and maps at the plant boundary: :attr:`surface_velocity` is in wo
 (:attr:`plant.Plant.cell_forces`). :func:`world_to_local` / :func:`local_to_world` are the
 maps.
 
+One kernel. :class:`WheelZOH` is the exact update above, written once. :meth:`WheelBank.step`
+steps every wheel with it (validating its arguments); :meth:`WheelBank.subset` hands out a
+:class:`WheelSubset`, some of the bank's wheels stepped on their own with their duty held
+(the emulation steps only the wheels under an object every plant step and brings the rest
+up to date once per RTI period: the ZOH over a sum of steps is the composition of the ZOH
+over each). Both call the same :meth:`WheelZOH.step`, so they give the same numbers.
+
 Presence sensor. :func:`presence` is True for a cell whose sensing point (the cell centre) is
 under an object, using :func:`plant.supports` (the same boundary rule as the supports), or,
 if a sensor offset is given, a vectorised even-odd point-in-polygon test on the object's
@@ -61,10 +68,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .supports import supports
+
 __all__ = [
     "ENCODER_MODULUS",
     "MotorParams",
     "WheelBank",
+    "WheelSubset",
+    "WheelZOH",
     "local_to_world",
     "presence",
     "rotation_matrices",
@@ -192,6 +203,37 @@ def world_to_local(v_world: np.ndarray, rotations: np.ndarray | None) -> np.ndar
     return np.einsum("nji,nj->ni", rotation_matrices(rotations), v_world)
 
 
+class WheelZOH:
+    """The exact zero-order hold of (1) over one step, for wheels of one :class:`MotorParams`.
+
+    With the net drive force ``force = force_per_duty · d − F`` held over ``dt``:
+    ``v_∞ = force / damping``, ``v ← v_∞ + (v − v_∞) e^{−a dt}`` and
+    ``x ← x + v_∞ dt + (v − v_∞)(1 − e^{−a dt})/a`` (the module docstring). ``e^{−a dt}`` and
+    ``(1 − e^{−a dt})/a`` are kept for the last ``dt``. No argument checks: callers pass
+    finite (n, 2) arrays."""
+
+    __slots__ = ("_dt", "_e", "_g", "damping", "pole")
+
+    def __init__(self, params: MotorParams) -> None:
+        self.damping = params.damping
+        self.pole = params.pole
+        self._dt: float | None = None
+        self._e = self._g = 0.0
+
+    def step(self, v: np.ndarray, travel: np.ndarray, force: np.ndarray, dt: float) -> np.ndarray:
+        """The surface speeds after ``dt`` (a new array); adds the surface travel over the
+        step to ``travel`` in place. ``v``, ``travel``, ``force``: (n, 2), cell frame."""
+        if dt != self._dt:
+            e = math.exp(-self.pole * dt)
+            self._e = e
+            self._g = (1.0 - e) / self.pole
+            self._dt = dt
+        v_inf = force / self.damping
+        dv = v - v_inf
+        travel += v_inf * dt + dv * self._g
+        return v_inf + dv * self._e
+
+
 class WheelBank:
     """All wheels of an array: ``n`` cells × (x-wheel, y-wheel), exact ZOH integration of (1).
 
@@ -202,7 +244,8 @@ class WheelBank:
     rotations : (n,) int, optional — mounting rotation k of each cell (k·90° CCW)
 
     State (cell's own frame): :attr:`velocity_local` (n, 2) surface speeds [m/s] and
-    :attr:`travel` (n, 2) surface travel [m]. Call :meth:`step` once per plant step.
+    :attr:`travel` (n, 2) surface travel [m]. Call :meth:`step` once per plant step, or
+    step some wheels on their own with :meth:`subset`.
     """
 
     def __init__(self, n_cells: int, params: MotorParams | None = None, rotations=None) -> None:
@@ -224,6 +267,8 @@ class WheelBank:
         self.velocity_local = np.zeros((self.n_cells, 2))
         self.travel = np.zeros((self.n_cells, 2))
         self.t = 0.0
+        #: the motor update every step of these wheels uses (:meth:`step`, :class:`WheelSubset`)
+        self.zoh = WheelZOH(self.params)
 
     def _check(self, name: str, arr, dtype=float) -> np.ndarray:
         a = np.asarray(arr, dtype=dtype)
@@ -254,13 +299,14 @@ class WheelBank:
             if load_frame == "world":
                 f = world_to_local(f, self.rotations)
             c = c - f
-        a = p.pole
-        v_inf = c / p.damping
-        e = math.exp(-a * dt)
-        dv = self.velocity_local - v_inf
-        self.travel += v_inf * dt + dv * ((1.0 - e) / a)
-        self.velocity_local = v_inf + dv * e
+        self.velocity_local = self.zoh.step(self.velocity_local, self.travel, c, dt)
         self.t += dt
+
+    def subset(self, duty: np.ndarray, cells: np.ndarray | None = None) -> WheelSubset:
+        """The wheels of ``cells`` (None: every cell) with ``duty`` (n_cells, 2) held, to be
+        stepped on their own (:class:`WheelSubset`); their state goes back into the bank
+        with :meth:`WheelSubset.write_back`."""
+        return WheelSubset(self, duty, cells)
 
     @property
     def surface_velocity(self) -> np.ndarray:
@@ -281,6 +327,53 @@ class WheelBank:
             self.velocity_local[:] = 0.0
         else:
             self.velocity_local[np.asarray(cells)] = 0.0
+
+
+class WheelSubset:
+    """Some wheels of a :class:`WheelBank`, stepped on their own with their duty held.
+
+    ``cells``: the wheels' cell indices (None: every cell). The subset copies their speeds
+    and travel out of the bank when it is made and puts them back with :meth:`write_back`;
+    in between, :meth:`step` advances them under a load in world axes with the bank's
+    :class:`WheelZOH`, so the numbers are those of :meth:`WheelBank.step` on the same
+    wheels. It skips that method's argument checks (the duty is clipped to [-1, 1] once,
+    here; the load must be finite), which is what makes it cheap enough to call every plant
+    step.
+    """
+
+    __slots__ = ("R", "_sel", "bank", "c", "cells", "everything", "travel", "v", "zoh")
+
+    def __init__(self, bank: WheelBank, duty: np.ndarray, cells: np.ndarray | None = None) -> None:
+        p = bank.params
+        self.bank = bank
+        self.everything = cells is None  # every cell of the bank
+        self.cells = None if cells is None else np.asarray(cells)
+        # every cell: a basic slice (views, no gather/scatter copies per step)
+        sel = slice(None) if cells is None else self.cells
+        self._sel = sel
+        self.v = bank.velocity_local[sel].copy()
+        self.travel = bank.travel[sel].copy()
+        rot = bank.rotations
+        self.R = None if rot is None or not rot[sel].any() else rotation_matrices(rot[sel])
+        self.c = p.force_per_duty * np.clip(np.asarray(duty, dtype=float)[sel], -1.0, 1.0)
+        self.zoh = bank.zoh
+
+    def step(self, load_world: np.ndarray, dt: float, out_world: np.ndarray) -> None:
+        """One step of ``dt`` under ``load_world`` (n_cells, 2), the traction the cells apply
+        to the objects in world axes (its reaction loads the wheels); writes the new surface
+        velocities (world axes) into the subset's rows of ``out_world`` (n_cells, 2)."""
+        sel = self._sel
+        f = load_world[sel]
+        R = self.R
+        if R is not None:
+            f = np.einsum("nji,nj->ni", R, f)
+        self.v = self.zoh.step(self.v, self.travel, self.c - f, dt)
+        out_world[sel] = self.v if R is None else np.einsum("nij,nj->ni", R, self.v)
+
+    def write_back(self) -> None:
+        """Put the subset's speeds and travel back into the bank."""
+        self.bank.velocity_local[self._sel] = self.v
+        self.bank.travel[self._sel] = self.travel
 
 
 def _points_in_polygon(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -315,15 +408,9 @@ def presence(layout, objects, poses, sensor_offset=None) -> np.ndarray:
     if offset is not None and offset.shape != (2,):
         raise ValueError("sensor_offset must have shape (2,)")
     use_supports = offset is None or not offset.any()
-    supports = None
-    if use_supports:
-        try:
-            from plant.supports import supports
-        except ImportError:  # plant.supports not there yet: fall back to geometry
-            supports = None
     for obj, pose in zip(objects, poses, strict=True):
         pose3 = tuple(float(v) for v in pose[:3])
-        if supports is not None:
+        if use_supports:
             idx = np.asarray(supports(layout, obj, pose3), dtype=np.int64)
             out[idx] = True
             continue
