@@ -127,7 +127,7 @@ class _Scene:
 
 class _BlitPillowWriter(PillowWriter):
     """PillowWriter fed with blitted frames (a full savefig per frame redraws every tick
-    label, ~10x slower); frames share one palette so the GIF encoder does not re-quantise."""
+    label, far slower); frames share one palette so the GIF encoder does not re-quantise."""
 
     def grab_rendered(self, rgba: memoryview, size: tuple[int, int]) -> None:
         im = Image.frombuffer("RGBA", size, rgba, "raw", "RGBA", 0, 1).convert("RGB")

@@ -29,7 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Camera", "Frame", "IdealSensor", "make_sensor"]
+from cellnet import rng
+
+__all__ = ["Camera", "Frame", "IdealSensor", "sensor_for"]
 
 
 @dataclass(frozen=True)
@@ -37,17 +39,6 @@ class Frame:
     t: float  # exposure time, s
     poses: np.ndarray  # (k, 3) measured x, y, theta
     delivered: float  # time the supervisor receives it, s
-
-
-def _rng(seed: int, name: str) -> np.random.Generator:
-    try:
-        from cellnet.streams import rng
-    except ImportError:  # cellnet not there yet: same idea, local derivation
-        import hashlib
-
-        digest = hashlib.sha256(f"{int(seed)}:{name}".encode()).digest()
-        return np.random.default_rng(int.from_bytes(digest[:8], "little"))
-    return rng(int(seed), name)
 
 
 class Camera:
@@ -76,7 +67,7 @@ class Camera:
         self.latency = float(latency)
         self.sigma = sigma
         self.names = list(names)
-        self._rngs = [_rng(seed, f"camera:{n}") for n in self.names]
+        self._rngs = [rng(int(seed), f"camera:{n}") for n in self.names]
         self._k = 0  # next frame index
         self._pending: deque[Frame] = deque()
         self._latest: Frame | None = None
@@ -128,10 +119,15 @@ class IdealSensor:
         return self._latest
 
 
-def make_sensor(source: str, *, rate=30.0, latency=0.0, noise=(0.0, 0.0, 0.0), seed=0, names=()):
-    """``"camera"`` -> :class:`Camera`, ``"ideal"`` -> :class:`IdealSensor`."""
-    if source == "ideal":
+def sensor_for(spec):
+    """The pose sensor of a run (a :class:`supervisor.runspec.RunSpec`): an
+    :class:`IdealSensor` for ``sensing = "ideal"``, else its :class:`Camera`."""
+    if spec.sensing == "ideal":
         return IdealSensor()
-    if source == "camera":
-        return Camera(rate=rate, latency=latency, noise=noise, seed=seed, names=names or ("obj",))
-    raise ValueError(f"source must be 'camera' or 'ideal', got {source!r}")
+    return Camera(
+        rate=spec.camera_rate,
+        latency=spec.camera_latency,
+        noise=spec.camera_noise,
+        seed=spec.seed,
+        names=[o.name for o in spec.objects],
+    )

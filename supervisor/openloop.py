@@ -24,6 +24,10 @@ Fields (``field=``):
 
 ``equilibrium``, ``axis_y`` and ``centre`` default to the centre of the
 array's bounding box.
+
+:func:`open_loop_field` is the one place an open-loop field becomes wheel
+velocities; :func:`open_loop_field_for` calls it with a run's parameters (the
+ideal-actuator worlds of :mod:`supervisor.worlds`).
 """
 
 from __future__ import annotations
@@ -35,8 +39,9 @@ import numpy as np
 import plant
 from firmware import fields
 
-__all__ = ["OPEN_LOOP_FIELDS", "open_loop_field", "simulate_open_loop"]
+__all__ = ["OPEN_LOOP_FIELDS", "open_loop_field", "open_loop_field_for", "simulate_open_loop"]
 
+#: the named open-loop fields (``[control] field`` of an open-loop scenario)
 OPEN_LOOP_FIELDS = ("elliptic", "squeeze", "uniform", "radial")
 
 
@@ -96,6 +101,21 @@ def open_loop_field(
             f"got shape {V.shape}"
         )
     return V
+
+
+def open_loop_field_for(spec) -> np.ndarray:
+    """The wheel velocities ``(n_cells, 2)`` of an open-loop run (a
+    :class:`supervisor.runspec.RunSpec`): :func:`open_loop_field` with its field, ``mu`` and
+    ``open_params`` (``k``, ``speed``, ``velocity``; ``centre`` is the equilibrium, the
+    squeeze axis and the radial centre alike; a missing or None key takes the default). The
+    elliptic field is designed for the first object's weight (eq. 35: the scenario's
+    description says which object the field is for)."""
+    p = {key: v for key, v in spec.open_params.items() if v is not None}
+    centre = p.pop("centre", None)
+    if centre is not None:
+        centre = tuple(centre)
+        p.update(equilibrium=centre, axis_y=centre[1], centre=centre)
+    return open_loop_field(spec.layout, spec.objects[0], spec.field, mu=spec.mu, **p)
 
 
 def simulate_open_loop(

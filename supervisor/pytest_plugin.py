@@ -23,8 +23,9 @@ CPU allows (without it the array runs on the wall clock, as ``mdms run --realtim
         assert all(s["localised"] for s in arr.cell_states())
 
 Faults are the records of ``cellnet.Fault`` (or ``[[faults]]``-style dicts, or a scenario's
-faults) with their own time windows, so "drop 30 % during [1 s, 3 s)" or "crash cell
-(2, 3) from 1 s to 2 s" are scripted up front. A scenario (path or ``Scenario``) can be
+faults; :func:`supervisor.runspec.fault_records` normalises them) with their own time
+windows, so "drop 30 % during [1 s, 3 s)" or "crash cell (2, 3) from 1 s to 2 s" are
+scripted up front. A scenario (path or ``Scenario``) can be
 given instead of a layout; then its objects, plant and closed-loop control run too.
 
 Registered as the ``pytest11`` entry point ``mdms = "supervisor.pytest_plugin"``; without the
@@ -34,7 +35,6 @@ installed entry point, put ``pytest_plugins = ["supervisor.pytest_plugin"]`` in 
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -241,37 +241,28 @@ async def start_array(
     Keyword arguments: layout, rows, cols, spacing, holes, rotations, seed, gateway, baud,
     gateway_baud, rti_period, dt, firmware ("module:Class", a class, or None = built-in).
     """
-    from supervisor.emulated import EmulatedArray, emulated_world
-    from supervisor.orchestrator import StopFlag, _RunState
-    from supervisor.progress import Progress
+    from supervisor.emulated import EmulatedArray
+    from supervisor.runloop import RunState, run_world
+    from supervisor.worlds.emulated import emulated_world
 
     spec = _spec_from(scenario, **kw)
     if faults is not None:
-        from cellnet import Fault
-
-        faults = [
-            f
-            if isinstance(f, Fault)
-            else Fault.from_dict(f.record_dict() if hasattr(f, "record_dict") else dict(f))
-            for f in faults
-        ]
+        spec = spec.replace(faults=faults)  # normalised to cellnet.Fault records there
     if not isinstance(trio.lowlevel.current_clock(), trio.testing.MockClock):
         warnings.warn(
             "mdms_array runs on the wall clock; request pytest-trio's autojump_clock fixture "
             "to run the emulation in virtual time",
             stacklevel=2,
         )
-    state = _RunState(spec)
-    stop = StopFlag()
-    array = EmulatedArray(spec, faults=faults, control=spec.closed_loop, supervise=supervise)
-    progress = Progress(math.inf, enabled=False)
+    state = RunState(spec)
+    array = EmulatedArray(spec, control=spec.closed_loop, supervise=supervise)
 
-    async def world():
-        await emulated_world(state, stop, progress, False, None, nursery, array=array)
+    async def world(rs, nursery):
+        await emulated_world(rs, nursery, array)
 
-    nursery.start_soon(world)
+    nursery.start_soon(run_world, world, state, nursery)
     await array.next_tick()  # the first tick (t = 0) has run: the array is live
-    return ArrayHandle(array, state, stop)
+    return ArrayHandle(array, state, state.stop)
 
 
 @pytest.fixture

@@ -6,6 +6,11 @@ plugin) consume, so neither depends on the details of the pydantic scenario mode
 ``Scenario``; it reads attributes defensively (``getattr`` with the DESIGN.md defaults), so a
 schema that grows new keys keeps working. Per-object targets: an object's own ``waypoints``,
 else its own ``target``, else ``[control] target`` (the paper's single target, eq. 67).
+
+Rules: ``RunSpec.faults`` always holds ``cellnet.Fault`` records — :func:`fault_records` is
+the one place fault descriptions (records, ``[[faults]]``-style dicts, a scenario's fault
+tables) are normalised, once, when the spec is built; :func:`plant_for` is the one place a
+run's plant is built.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RunSpec"]
+__all__ = ["RunSpec", "fault_records", "plant_for"]
 
 
 def _get(obj: Any, name: str, default: Any = None) -> Any:
@@ -72,6 +77,9 @@ class RunSpec:
     # cell's tick itself, in cell order (same results, no per-cell scheduling cost)
     cell_executor: str = "tasks"
     scenario: Any = None  # the source Scenario, if any
+
+    def __post_init__(self) -> None:
+        self.faults = fault_records(self.faults)
 
     def replace(self, **changes) -> RunSpec:
         return replace(self, **changes)
@@ -145,6 +153,37 @@ class RunSpec:
                 raise ValueError(f"duration must be a positive number of seconds, got {duration}")
             spec.duration = float(duration)
         return spec
+
+
+def fault_records(faults) -> list:
+    """``faults`` as ``cellnet.Fault`` records, in order: each one a ``Fault`` already, a
+    ``[[faults]]``-style dict (keys = ``Fault`` field names), or a scenario fault table
+    (anything with ``record_dict()``)."""
+    faults = list(faults or ())
+    if not faults:
+        return faults
+    from cellnet import Fault
+
+    return [
+        f
+        if isinstance(f, Fault)
+        else Fault.from_dict(f.record_dict() if hasattr(f, "record_dict") else dict(f))
+        for f in faults
+    ]
+
+
+def plant_for(spec: RunSpec):
+    """The ``plant.Plant`` of a run: its layout, objects at their initial poses, friction."""
+    import plant
+
+    return plant.Plant(
+        spec.layout,
+        list(spec.objects),
+        np.asarray(spec.poses, dtype=float),
+        mu=spec.mu,
+        friction=spec.friction,
+        dt=spec.dt,
+    )
 
 
 def _pose3(p) -> tuple[float, float, float]:

@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 
 import plant
-from supervisor import emulated, orchestrator
-from supervisor.orchestrator import Recorder
+from supervisor import orchestrator
+from supervisor.hardware import EmulatedHardware
+from supervisor.runloop import Recorder
 from supervisor.runspec import RunSpec
 from supervisor.scenario import load_scenario, parse_scenario
 
@@ -129,13 +130,13 @@ def _grid_spec(rows, cols, duration, seed=1):
 def test_fast_wheel_paths_give_the_same_run(monkeypatch):
     spec = _grid_spec(8, 8, 1.6)
     used = []
-    orig = emulated.EmulatedArray.begin_period
+    orig = EmulatedHardware.begin_period
 
     def spy(self):
         orig(self)
-        used.append(None if self._sub is None else self._sub.everything)
+        used.append(None if self.loaded is None else self.loaded.everything)
 
-    monkeypatch.setattr(emulated.EmulatedArray, "begin_period", spy)
+    monkeypatch.setattr(EmulatedHardware, "begin_period", spy)
     runs = {}
     for name, ref, min_cells, expect in (
         ("reference", True, 0, None),  # WheelBank.step on every wheel, every plant step
@@ -143,8 +144,8 @@ def test_fast_wheel_paths_give_the_same_run(monkeypatch):
         ("segmented", False, 0, False),  # loaded subset per step, the rest once per period
     ):
         used.clear()
-        monkeypatch.setattr(emulated.EmulatedArray, "reference_hardware", ref)
-        monkeypatch.setattr(emulated.EmulatedArray, "segment_min_cells", min_cells)
+        monkeypatch.setattr(EmulatedHardware, "reference_hardware", ref)
+        monkeypatch.setattr(EmulatedHardware, "segment_min_cells", min_cells)
         runs[name] = orchestrator.run(spec, progress=False)
         assert used.count(expect) > 0.9 * len(used)  # that path really ran
     ref = runs["reference"]
@@ -160,7 +161,9 @@ def test_fast_wheel_paths_give_the_same_run(monkeypatch):
         assert res.network == ref.network
 
 
-def test_loaded_wheels_step_is_wheelbank_step():
+@pytest.mark.parametrize("cells", [None, np.array([1, 4, 5, 9])])
+def test_wheel_subset_step_is_wheelbank_step(cells):
+    # the hardware's per-plant-step path (a WheelSubset) against WheelBank.step, to the bit
     rng = np.random.default_rng(4)
     n = 12
     rot = rng.integers(0, 4, n)
@@ -170,18 +173,20 @@ def test_loaded_wheels_step_is_wheelbank_step():
     bank.velocity_local[:] = v0
     ref.velocity_local[:] = v0
     duty = rng.uniform(-1.2, 1.2, (n, 2))  # outside [-1, 1] is clipped by both
-    idx = np.arange(n)
-    sub = emulated._LoadedWheels(bank, idx, duty, everything=True)
+    sub = bank.subset(duty, cells)
+    rows = np.arange(n) if cells is None else cells
     out = np.zeros((n, 2))
     for _ in range(7):
         load = rng.normal(0, 2.0, (n, 2))
         sub.step(load, DT, out)
         ref.step(duty, load, DT)
-        assert np.array_equal(out, ref.surface_velocity)
-    sub.write_back(bank)
-    assert np.array_equal(bank.velocity_local, ref.velocity_local)
-    assert np.array_equal(bank.travel, ref.travel)
-    assert np.array_equal(bank.encoder_counts, ref.encoder_counts)
+        assert np.array_equal(out[rows], ref.surface_velocity[rows])
+    sub.write_back()
+    assert np.array_equal(bank.velocity_local[rows], ref.velocity_local[rows])
+    assert np.array_equal(bank.travel[rows], ref.travel[rows])
+    assert np.array_equal(bank.encoder_counts[rows], ref.encoder_counts[rows])
+    others = np.setdiff1d(np.arange(n), rows)
+    assert np.array_equal(bank.velocity_local[others], v0[others])  # untouched
 
 
 def test_wheel_zoh_composes_exactly():
@@ -202,7 +207,7 @@ def test_wheel_zoh_composes_exactly():
 
 def test_presence_from_the_plant_matches_plant_presence(monkeypatch):
     checked = []
-    orig = emulated.EmulatedArray.presence
+    orig = EmulatedHardware.presence
 
     def spy(self):
         got = orig(self)
@@ -211,7 +216,7 @@ def test_presence_from_the_plant_matches_plant_presence(monkeypatch):
         checked.append(int(got.sum()))
         return got
 
-    monkeypatch.setattr(emulated.EmulatedArray, "presence", spy)
+    monkeypatch.setattr(EmulatedHardware, "presence", spy)
     res = orchestrator.run(load_scenario(None), progress=False, duration=2.5)
     assert len(checked) >= 250 and min(checked) >= 4
     assert abs(res.states[-1, 0, 0] - res.states[0, 0, 0]) > 0.01
@@ -250,6 +255,8 @@ def test_gc_thresholds_are_raised_during_the_run_and_restored_after():
     while it runs (full collections would traverse every object the run creates) and puts
     the caller's thresholds back afterwards."""
     import gc
+
+    from supervisor.worlds import emulated
 
     before = gc.get_threshold()
     seen = []

@@ -1,0 +1,143 @@
+"""The supervisor PC of an emulated run: localisation, pose sensing, control, commands.
+
+Theory of operation
+-------------------
+The paper's supervisor is "a PC connected to a vision system" (§4) that talks to the array
+through one gateway cell. :class:`SupervisorPC` is that side of an emulated run, sans-io
+except for its cellnet endpoint, driven by the world task at every control instant
+(``1/control.rate``) with :meth:`SupervisorPC.supervise`:
+
+1. the :class:`firmware.builtin.LocalisationDriver` takes the reports that arrived before
+   ``t`` (localisation results — acknowledged — and conflicts go into the
+   :class:`firmware.localisation.LocalisationTracker`; anything else is kept in
+   :attr:`reports`), (re)sends the seed "you are at (row, col) with heading h" to the
+   gateway and polls for missing cells;
+2. once the array is known (every cell's result in, or :data:`LOCALISATION_TIMEOUT`: a
+   permanently crashed cell must not stall the whole run), the
+   :class:`~supervisor.controller.Controller` runs on the latest camera frame and one
+   ``Command`` per object is broadcast through the gateway — no faster than the gateway
+   link can carry them (a new set only once the previous set has left the link; queued
+   commands would only grow stale).
+
+The camera (:func:`supervisor.camera.sensor_for`) is fed by the world task at plant-step
+boundaries; everything here runs inside the world task, so it is deterministic.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from supervisor.camera import sensor_for
+from supervisor.controller import Controller
+from supervisor.runspec import RunSpec
+
+__all__ = ["LOCALISATION_TIMEOUT", "SupervisorPC"]
+
+#: If the supervisor has not heard from every cell after this long (s), control starts
+#: anyway with what it knows.
+LOCALISATION_TIMEOUT = 5.0
+
+
+class SupervisorPC:
+    """The supervisor's side of one emulated run (the module docstring).
+
+    ``endpoint``: the network's supervisor endpoint; ``gateway_coord``, ``gateway_heading``:
+    the gateway cell's true (row, col) and mounting rotation (the seed it is sent);
+    ``control``: run the closed-loop controller (when the run has objects and is closed
+    loop).
+    """
+
+    def __init__(
+        self,
+        spec: RunSpec,
+        endpoint,
+        gateway_cell: int,
+        gateway_coord: tuple[int, int],
+        gateway_heading: int,
+        *,
+        control: bool = True,
+    ) -> None:
+        from firmware.builtin import LocalisationDriver
+        from firmware.localisation import LocalisationTracker
+
+        self.endpoint = endpoint
+        self.tracker = LocalisationTracker(range(spec.layout.n_cells), gateway=gateway_cell)
+        self.driver = LocalisationDriver(endpoint, self.tracker, gateway_coord, gateway_heading)
+        self.reports: list[Any] = []
+        self.control_started_at: float | None = None
+        self.controller: Controller | None = None
+        self.sensor = None
+        if control and spec.objects and spec.closed_loop:
+            self.controller = Controller.from_spec(spec)
+            self.sensor = sensor_for(spec)
+        self.commands_sent = 0
+        self.commands_refused = 0
+        self._cmd_seq = 0
+        self._next_free = 0.0
+        self._airtime = _command_airtime(spec.gateway_baud or spec.baud)
+
+    def supervise(self, t: float) -> None:
+        """The supervisor's control instant at ``t`` (reports, localisation, commands)."""
+        # localisation (firmware.builtin.LocalisationDriver): the first call floods an empty
+        # poll (it builds the convergecast tree), then the seed goes to the gateway with
+        # backoff; every result is fed to the tracker and acknowledged; missing cells are
+        # polled. Other reports (presence, user) come back to us.
+        for info in self.driver.step(t):
+            self.reports.append(info)
+        if self.controller is None:
+            return
+        if self.control_started_at is None:
+            if self.tracker.complete or t >= LOCALISATION_TIMEOUT:
+                self.control_started_at = t
+            else:
+                return
+        frame = self.sensor.latest(t)
+        if frame is None:
+            return
+        commands = self.controller.step(t, frame.poses)
+        if t + 1e-12 < self._next_free:
+            return  # the gateway link is still busy with the previous commands
+        from cellnet.messages import Command
+
+        for cmd in commands:
+            msg = Command(
+                seq=self._cmd_seq & 0xFFFFFFFF,
+                object_id=cmd.object_id,
+                pose=cmd.pose,
+                velocity=cmd.velocity,
+                rot_mode=cmd.rot_mode,
+                rot_command=cmd.rot_command,
+                t=frame.t,
+            )
+            self._cmd_seq += 1
+            if self.endpoint.broadcast(msg):
+                self.commands_sent += 1
+            else:
+                self.commands_refused += 1
+        self._next_free = t + len(commands) * self._airtime
+
+    def messages(self) -> list:
+        """Messages the supervisor received that are not localisation traffic (raw)."""
+        out = []
+        for info in self.reports:
+            msg = info.get("message") if isinstance(info, dict) else info
+            out.append(msg if msg is not None else info)
+        return out
+
+
+def _command_airtime(baud: float) -> float:
+    """Seconds one flooded Command occupies a link at ``baud`` (8N1: 10 bits per byte)."""
+    from cellnet import Command, Flood, encode, frame
+    from cellnet.messages import SUPERVISOR
+
+    msg = Command(
+        seq=0xFFFFFF,
+        object_id=0,
+        pose=(1.0, 1.0, 1.0),
+        velocity=(0.1, 0.1),
+        rot_mode=2,
+        rot_command=0.1,
+        t=1.0,
+    )
+    wire = frame(encode(Flood(SUPERVISOR, 0xFFFFFF, 0, msg)))
+    return 10.0 * len(wire) / float(baud)

@@ -1,0 +1,174 @@
+"""The emulated world: the world task of a full emulation, one plant step at a time.
+
+Theory of operation
+-------------------
+The world task drives an :class:`supervisor.emulated.EmulatedArray` (cells, network,
+hardware, supervisor PC). Simulated time ``t = i * dt`` is an integer step count kept here;
+the network is stamped with it (``array.now``), whatever trio's clock says. Trio time is
+``t0 + t``: the world sleeps until the next boundary where anything can touch the network
+(an RTI tick or a supervisor control instant), so other tasks (the network's own task, test
+code awaiting conditions) see consistent time. At each plant-step boundary ``t_i = i dt``:
+
+1. ``array.now = t_i``; the boundary is published for an interrupt (``rs.last``);
+2. RTI boundary (every ``rti_period``): :meth:`EmulatedArray.fire_tick` — the network is
+   advanced to ``t_i`` (arrivals strictly before ``t_i``), the hardware latched (encoder
+   counts and presence bits in, the previous tick's duty applied), the shared tick fired,
+   and the world waits until every cell has run it;
+3. camera: expose / deliver frames (sans-io, :mod:`supervisor.camera`);
+4. supervisor control instant (every ``1/control.rate``): :meth:`SupervisorPC.supervise`;
+5. record the trace sample / wheel snapshot if due; check the stop conditions
+   (:func:`supervisor.runloop.stop_reason`);
+6. motors and plant over one step (:meth:`EmulatedHardware.step`);
+7. ``await trio.sleep_until(t0 + t_{i+1})`` if ``t_{i+1}`` is a tick or control boundary
+   (under a virtual clock with nothing else runnable and no earlier deadline the clock is
+   jumped there and the world only yields: what autojump would do, without its detour
+   through trio's idle detection).
+
+Once the array is built it is kept out of the cyclic garbage collector's reach
+(``gc.freeze``) and the collector's thresholds are raised while the world runs (restored
+when it ends): full collections would otherwise traverse every object of the array.
+"""
+
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+import trio
+import trio.testing
+
+from supervisor.emulated import EmulatedArray
+from supervisor.runloop import Periodic, RunState, TargetWatch, stop_reason
+
+__all__ = ["emulated_world"]
+
+#: cyclic-GC thresholds while the world runs (see emulated_world)
+_GC_THRESHOLDS = (50000, 20, 20)
+
+
+async def _sleep_until(deadline: float, mock) -> None:
+    """``trio.sleep_until(deadline)``; under a virtual clock (``mock``: a stopped
+    ``MockClock``), when no other task is runnable and no other deadline comes before
+    ``deadline``, the clock is jumped there and we only yield (``checkpoint``) — exactly
+    what autojumping would do next, without its detour through the run loop's idle
+    detection. Otherwise (a test task woken by a tick, a timer due first) the ordinary
+    sleep, so every other task still sees the world stopped at this boundary."""
+    if mock is not None and mock.rate == 0:
+        delta = deadline - mock.current_time()
+        stats = trio.lowlevel.current_statistics()
+        if delta > 0 and stats.tasks_runnable == 0 and stats.seconds_to_next_deadline >= delta:
+            mock.jump(delta)
+            await trio.lowlevel.checkpoint()
+            return
+    await trio.sleep_until(deadline)
+
+
+async def emulated_world(
+    rs: RunState, nursery: trio.Nursery, array: EmulatedArray | None = None
+) -> None:
+    """The world task of a full emulation (the module docstring): builds the
+    :class:`EmulatedArray` of ``rs.spec`` (or drives ``array``), starts its cell tasks in
+    ``nursery`` and runs it to its end."""
+    spec = rs.spec
+    arr = array if array is not None else EmulatedArray(spec)
+    hw = arr.hardware
+    pc = arr.pc
+    plant = hw.plant
+    rs.plant = plant
+    rs.controller = pc.controller
+    dt = spec.dt
+    t0 = trio.current_time()
+    arr.start(nursery, network_task=(not rs.realtime and t0 == 0.0))
+    tick_steps = arr.rti_period / dt
+    if abs(tick_steps - round(tick_steps)) > 1e-6:
+        raise ValueError(f"cell.rti_period {arr.rti_period} must be a multiple of plant.dt {dt}")
+    tick_steps = round(tick_steps)
+    trace = Periodic(spec.trace_rate, dt)
+    wheels = Periodic(min(spec.trace_rate, 10.0), dt)
+    control = Periodic(spec.control_rate, dt)
+    n_steps = max(1, round(spec.duration / dt))
+    watch = TargetWatch(spec, pc.controller) if spec.closed_loop else None
+    if watch is not None and not watch.enabled:
+        watch = None
+    k = len(hw.objects)
+    empty = np.zeros((0, 6))
+    sensor = pc.sensor
+    # a camera only needs the poses at its frame times (it delivers in latest())
+    frame_time = getattr(sensor, "next_frame_time", None)
+    supervise = pc.supervise if arr.supervise_enabled else None
+    clock = trio.lowlevel.current_clock()
+    mock = clock if isinstance(clock, trio.testing.MockClock) and not rs.realtime else None
+    step_hardware = hw.step
+    sync_hardware = hw.sync
+    bank = hw.wheels
+    recorder = rs.recorder
+    stop = rs.stop
+    hook = rs.hook
+    progress = rs.progress
+    i = 0
+    next_tick = 0
+    next_control = control.next_step
+    # The array (tens of GC-tracked objects per cell) is built: keep it out of the cyclic
+    # collector's reach, or every full collection triggered by trio's per-wake-up
+    # allocations traverses all of it. A full collection first also resets the collector's
+    # long-lived count, without which full collections come far more often; on small arrays
+    # it costs more than it saves, so it is skipped there.
+    if arr.n_cells >= 100:
+        gc.collect()
+    gc.freeze()
+    # What the run allocates from now on is young; raised thresholds keep trio's per-wake-up
+    # allocations from triggering a full collection every fraction of an emulated second.
+    thresholds = gc.get_threshold()
+    gc.set_threshold(*(max(a, b) for a, b in zip(thresholds, _GC_THRESHOLDS, strict=True)))
+    try:
+        while True:
+            t = i * dt
+            arr.now = t
+            # the true state at this boundary: float tuples; an array only where one is needed
+            rows = plant.state_rows if plant is not None else None
+            rs.last = (t, rows, None)
+            if i == next_tick:
+                await arr.fire_tick(t)
+                next_tick += tick_steps
+            if sensor is not None and (frame_time is None or t + 1e-12 >= frame_time()):
+                sensor.observe(t, np.array(rows) if k else empty)
+            if i >= next_control:
+                control.due(i)
+                next_control = control.next_step
+                if supervise is not None:
+                    supervise(t)
+            if k and i >= trace.next_step:
+                trace.due(i)
+                recorder.sample(t, np.array(rows), plant.n_supports)
+            if i >= wheels.next_step:
+                wheels.due(i)
+                sync_hardware()
+                recorder.wheel(t, bank.surface_velocity)
+            live = plant if plant is not None and not plant.moving else None
+            reason = stop_reason(live, watch, t, rows, i, n_steps, stop)
+            if reason is not None:
+                sync_hardware()
+                rs.finish(reason, t, rows, None, bank.surface_velocity)
+                break
+            step_hardware(dt)
+            i += 1
+            if hook is not None:
+                hook(i * dt)
+            if i == next_tick or i >= next_control:
+                progress.update(i * dt)
+                sync_hardware()  # other tasks may look at the hardware while we sleep
+                await _sleep_until(t0 + i * dt, mock)
+    finally:
+        gc.unfreeze()
+        gc.set_threshold(*thresholds)
+        sync_hardware()
+        rs.network = {key: int(v) for key, v in arr.network.counters.items()}
+        rs.localisation = arr.localisation_summary()
+        rs.extra.update(
+            {
+                "commands_sent": pc.commands_sent,
+                "commands_refused": pc.commands_refused,
+                "rti_period": arr.rti_period,
+                "reports_received": len(pc.reports),
+            }
+        )
