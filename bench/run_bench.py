@@ -46,6 +46,28 @@ sends); ``peak MiB`` = ``ru_maxrss`` of the row's subprocess. The notes also giv
 ratio per second of the process's CPU time (``time.process_time``: without the time the
 process waited for a CPU or the hypervisor gave the CPU to someone else), to tell a slow
 run from a busy machine.
+
+Every run is made as ``mdms run`` makes it: inside the CLI's collector tuning
+(:class:`supervisor.gc_tuning.GcTuning`), so the rows measure what a user of the CLI gets.
+The cells' share of each tick and the array's build time come from the array's timing hook
+(``EmulatedArray.timer``, :class:`CellTimer`).
+
+Figures measured when the fast paths were introduced (issue 6; the rows above regenerate
+the current ones):
+
+* one 1 ms plant step of the 18-cell demo, ~60 us (~17x real time): the hardware ~30 us of
+  Python/numpy (plant RK4 + support check ~14 us, cell forces ~10 us, wheel ZOH ~6 us),
+  the cells' firmware ~12 us (+ ~7 us of trio wake-ups with one task per cell), the network
+  ~3 us, the world loop ~8 us; the bare trio floor for 18 cell tasks is ~5 us;
+* the ``direct`` cell executor: at 1,024 cells trio's per-task wake-up and scheduling was
+  about half of the whole run (the ``*_direct`` rows);
+* the world's own virtual-clock jump instead of autojump: ~50 us per wake-up;
+* the collector tuning: freezing the built array (tens of GC-tracked objects per cell) out
+  of the collector's reach saved ~20 % of the tick loop at 10,000 cells; the full collection
+  before the freeze took grid32x32 from 0.59x to 0.67x real time (it costs 10-20 ms, so it
+  is skipped below 100 cells); the thresholds (50000, 20, 20) instead of (700, 10, 10) cut
+  the full collections of grid32x32 from 15 to 2 and took it from 0.84x to 1.03x real time
+  (demo and 100 cells +3-5 %).
 """
 
 from __future__ import annotations
@@ -135,8 +157,34 @@ def floor_rate(n: int, ticks: int) -> float:
 # --------------------------------------------------------------------------- rows
 
 
+class CellTimer:
+    """The array's timing hook (``EmulatedArray.timer``): build time, and the wall time of
+    every RTI tick from firing it until every cell has finished it."""
+
+    def __init__(self) -> None:
+        self.build = 0.0
+        self.cells = 0.0
+        self.ticks = 0
+
+    def built(self, seconds: float) -> None:
+        self.build += seconds
+
+    def ticked(self, seconds: float) -> None:
+        self.cells += seconds
+        self.ticks += 1
+
+
+def cli_run(spec, **kw):
+    """``orchestrator.run`` as ``mdms run`` calls it: inside the CLI's collector tuning."""
+    from supervisor import orchestrator
+    from supervisor.gc_tuning import GcTuning
+
+    with GcTuning() as tuning:
+        return orchestrator.run(spec, progress=False, gc_tuning=tuning, **kw)
+
+
 def run_full(row: str) -> dict:
-    from supervisor import emulated, orchestrator
+    from supervisor.emulated import EmulatedArray
     from supervisor.runspec import RunSpec
 
     sc = scenario_for(row)
@@ -149,40 +197,26 @@ def run_full(row: str) -> dict:
     floor = floor_rate(n, ticks_floor)
     gc.collect()
 
-    # measure the time the cells take per tick: wrap fire_tick (fire -> barrier done)
-    acc = {"cells": 0.0, "ticks": 0}
-    orig = emulated.EmulatedArray.fire_tick
-
-    async def timed_fire_tick(self, t):
-        w0 = time.perf_counter()
-        await orig(self, t)
-        acc["cells"] += time.perf_counter() - w0
-        acc["ticks"] += 1
-
-    orig_init = emulated.EmulatedArray.__init__
-
-    def timed_init(self, *a, **kw):
-        w0 = time.perf_counter()
-        orig_init(self, *a, **kw)
-        acc["build"] = acc.get("build", 0.0) + time.perf_counter() - w0
-
-    emulated.EmulatedArray.fire_tick = timed_fire_tick
-    emulated.EmulatedArray.__init__ = timed_init
     best = None
     try:
         # the machine is shared: short rows are repeated and the fastest run kept
         for _ in range(REPEATS.get(row.removesuffix("_direct"), 1)):
-            acc.update(cells=0.0, ticks=0, build=0.0)
+            timer = CellTimer()
+            EmulatedArray.timer = timer
             c0 = time.process_time()
             t0 = time.perf_counter()
-            res = orchestrator.run(spec, progress=False)
+            res = cli_run(spec)
             wall = time.perf_counter() - t0
-            acc["cpu"] = time.process_time() - c0
+            acc = {
+                "cells": timer.cells,
+                "ticks": timer.ticks,
+                "build": timer.build,
+                "cpu": time.process_time() - c0,
+            }
             if best is None or wall < best[0]:
-                best = (wall, res, dict(acc))
+                best = (wall, res, acc)
     finally:
-        emulated.EmulatedArray.fire_tick = orig
-        emulated.EmulatedArray.__init__ = orig_init
+        EmulatedArray.timer = None
     wall, res, acc = best
     sim = res.sim_time_s
     ticks = acc["ticks"]
@@ -209,16 +243,14 @@ def run_full(row: str) -> dict:
 
 
 def run_ideal(row: str) -> dict:
-    from supervisor import orchestrator
-
     sc = scenario_for(row)
-    orchestrator.run(sc, progress=False, duration=0.5)  # warm-up (imports, caches)
+    cli_run(sc, duration=0.5)  # warm-up (imports, caches)
     best = None
     cpu = None
     for _ in range(5):
         c0 = time.process_time()
         t0 = time.perf_counter()
-        res = orchestrator.run(sc, progress=False)
+        res = cli_run(sc)
         wall = time.perf_counter() - t0
         c = time.process_time() - c0
         best = wall if best is None else min(best, wall)

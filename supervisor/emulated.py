@@ -33,7 +33,8 @@ task. Nothing depends on the order trio runs ready tasks in.
 
 from __future__ import annotations
 
-from typing import Any
+import time
+from typing import Any, Protocol
 
 import numpy as np
 import trio
@@ -42,12 +43,22 @@ from supervisor.hardware import EmulatedHardware
 from supervisor.pc import SupervisorPC
 from supervisor.runspec import RunSpec
 
-__all__ = ["CELL_EXECUTORS", "EmulatedArray"]
+__all__ = ["CELL_EXECUTORS", "ArrayTimer", "EmulatedArray"]
 
 #: ``"tasks"``: one trio task per cell, all woken by one :class:`firmware.task.SharedTick`
 #: (DESIGN.md, Time; trio's scheduler picks their order, the results do not depend on it);
 #: ``"direct"``: the world task calls every cell's ``CellRuntime.step`` itself, in cell order.
 CELL_EXECUTORS = ("tasks", "direct")
+
+
+class ArrayTimer(Protocol):
+    """What :attr:`EmulatedArray.timer` is told (bench/run_bench.py measures with it)."""
+
+    def built(self, seconds: float) -> None:
+        """An array was built in ``seconds`` of wall time."""
+
+    def ticked(self, seconds: float) -> None:
+        """An RTI tick (:meth:`EmulatedArray.fire_tick`) took ``seconds`` of wall time."""
 
 
 class EmulatedArray:
@@ -61,6 +72,10 @@ class EmulatedArray:
     ``cell_config``: a :class:`firmware.api.CellConfig` template (default from the spec);
     ``cell_executor``: one of :data:`CELL_EXECUTORS` (default the spec's).
     """
+
+    #: timing hook: an :class:`ArrayTimer` told the build time and every tick's wall time,
+    #: or None (nothing is measured)
+    timer: ArrayTimer | None = None
 
     def __init__(
         self,
@@ -78,6 +93,7 @@ class EmulatedArray:
         from firmware.api import CellConfig
         from firmware.task import SharedTick, crash_schedule, make_runtimes
 
+        w0 = time.perf_counter()
         executor = cell_executor if cell_executor is not None else spec.cell_executor
         if executor not in CELL_EXECUTORS:
             raise ValueError(
@@ -146,6 +162,8 @@ class EmulatedArray:
         self.controller = self.pc.controller
         self.sensor = self.pc.sensor
         self._ticked = trio.Event()
+        if self.timer is not None:
+            self.timer.built(time.perf_counter() - w0)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -211,6 +229,8 @@ class EmulatedArray:
     async def fire_tick(self, t: float) -> None:
         """RTI boundary at ``t``: deliver the network up to ``t``, latch the hardware, fire
         the tick and wait until every cell has run it."""
+        timer = self.timer
+        w0 = time.perf_counter() if timer is not None else 0.0
         self.network.advance(t)  # every arrival strictly before t, in the network's order
         self.hardware.latch()
         tick = self.tick
@@ -224,6 +244,8 @@ class EmulatedArray:
             await tick.join(self.n_cells)  # every cell task has run this tick
         ticked, self._ticked = self._ticked, trio.Event()
         ticked.set()
+        if timer is not None:
+            timer.ticked(time.perf_counter() - w0)
 
     async def next_tick(self) -> None:
         """Wait until the world has completed its next RTI tick (every cell has run it)."""

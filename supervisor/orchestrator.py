@@ -18,6 +18,9 @@ the main thread) and turned into a clean stop at the next step boundary; a
 is caught around ``trio.run``. Either way the recorder — which lives outside the trio run
 and appends whole samples only — still holds a complete trace up to that moment, and the
 result says ``stop_reason = "interrupted"``.
+
+**The collector.** A run leaves Python's garbage collector as it found it unless the caller
+hands it a :class:`~supervisor.gc_tuning.GcTuning` (``gc_tuning=``; the CLI does).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import trio
 import trio.testing
@@ -38,6 +41,9 @@ from supervisor.runspec import RunSpec
 from supervisor.worlds.emulated import emulated_world
 from supervisor.worlds.ideal import ideal_world
 from supervisor.worlds.open_loop import open_loop_world, trace_steps
+
+if TYPE_CHECKING:
+    from supervisor.gc_tuning import GcTuning
 
 __all__ = ["StopFlag", "preflight", "run", "run_emulation", "world_for"]
 
@@ -59,18 +65,22 @@ async def run_emulation(
     progress: Progress | None = None,
     stop: StopFlag | None = None,
     hook: Callable[[float], None] | None = None,
+    gc_tuning: GcTuning | None = None,
 ) -> RunResult:
     """Run one emulation inside the *current* trio run and return its result.
 
     ``spec``: a :class:`RunSpec` or a ``supervisor.scenario.Scenario``. ``hook(t)`` (tests)
     is called after every plant step (every block of steps on the open-loop world) with
     the new simulated time; it may raise (e.g. ``KeyboardInterrupt``) or set ``stop``.
-    For deterministic virtual time call it under ``trio.testing.MockClock``; :func:`run`
-    does all of that in its own ``trio.run``.
+    ``gc_tuning``: a :class:`~supervisor.gc_tuning.GcTuning` the run may use (default: the
+    collector is left alone). For deterministic virtual time call it under
+    ``trio.testing.MockClock``; :func:`run` does all of that in its own ``trio.run``.
     """
     if not isinstance(spec, RunSpec):
         spec = RunSpec.from_scenario(spec)
-    rs = RunState(spec, stop=stop, progress=progress, realtime=realtime, hook=hook)
+    rs = RunState(
+        spec, stop=stop, progress=progress, realtime=realtime, hook=hook, gc_tuning=gc_tuning
+    )
     return await _run(rs)
 
 
@@ -134,12 +144,15 @@ def run(
     realtime: bool = False,
     progress: bool = True,
     hook: Callable[[float], None] | None = None,
+    gc_tuning: GcTuning | None = None,
 ) -> RunResult:
     """Run a scenario (a ``Scenario`` or a :class:`RunSpec`) in its own ``trio.run``.
 
     Virtual time unless ``realtime``. ``progress`` shows a tqdm bar on a terminal.
     Ctrl-C stops the run cleanly; the result is then marked ``interrupted``. ``hook``:
-    as for :func:`run_emulation`.
+    as for :func:`run_emulation`; ``gc_tuning``: a
+    :class:`~supervisor.gc_tuning.GcTuning` the run may use (default: the collector is
+    left alone).
     """
     if isinstance(scenario, RunSpec):
         spec = scenario
@@ -151,7 +164,7 @@ def run(
         spec = RunSpec.from_scenario(scenario, seed=seed, duration=duration)
     preflight(spec)
     bar = Progress(spec.duration, enabled=progress)
-    rs = RunState(spec, progress=bar, realtime=realtime, hook=hook)
+    rs = RunState(spec, progress=bar, realtime=realtime, hook=hook, gc_tuning=gc_tuning)
     clock = None if realtime else trio.testing.MockClock(autojump_threshold=0)
     try:
         trio.run(_run, rs, clock=clock)

@@ -6,9 +6,11 @@ Theory of operation: load and validate the scenario (no scenario: the shipped de
 :class:`~supervisor.scenario.ScenarioError` (a ``UserError``), which ``supervisor.cli`` prints
 as one line per problem with exit code 2 and no traceback. Then
 :func:`supervisor.orchestrator.run` does the emulation (virtual time unless ``--realtime``;
-a progress bar on a terminal unless ``--quiet``), :func:`supervisor.outputs.write_outputs`
-writes ``trace.csv``, ``summary.json`` and, on request, the plots and the animation, all
-atomically, and a one-line summary is printed (unless ``--quiet``). A run stopped by Ctrl-C
+a progress bar on a terminal unless ``--quiet``; this process does nothing else meanwhile,
+so the run may tune the garbage collector, :mod:`supervisor.gc_tuning`),
+:func:`supervisor.outputs.write_outputs` writes ``trace.csv``, ``summary.json`` and, on
+request, the plots and the animation, all atomically, and a one-line summary is printed
+(unless ``--quiet``). A run stopped by Ctrl-C
 still writes its outputs (the summary marked interrupted) and exits 130.
 """
 
@@ -48,6 +50,7 @@ def summary_line(result) -> str:
 
 def main(args) -> int:
     from supervisor import orchestrator
+    from supervisor.gc_tuning import GcTuning
     from supervisor.scenario import load_scenario
 
     duration = getattr(args, "duration", None)
@@ -60,9 +63,13 @@ def main(args) -> int:
     if seed is not None or duration is not None:
         scenario = scenario.with_overrides(seed=seed, duration=duration)
     quiet = bool(getattr(args, "quiet", False))
-    result = orchestrator.run(
-        scenario, realtime=bool(getattr(args, "realtime", False)), progress=not quiet
-    )
+    with GcTuning() as gc_tuning:  # this process does nothing but the run: tune the collector
+        result = orchestrator.run(
+            scenario,
+            realtime=bool(getattr(args, "realtime", False)),
+            progress=not quiet,
+            gc_tuning=gc_tuning,
+        )
     out = Path(getattr(args, "out", None) or "mdms-out")
     from supervisor.outputs import write_outputs
 

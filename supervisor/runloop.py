@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Awaitable, Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -44,6 +44,9 @@ from supervisor.controller import Controller, wrap_angle
 from supervisor.progress import Progress
 from supervisor.result import RunResult
 from supervisor.runspec import RunSpec
+
+if TYPE_CHECKING:
+    from supervisor.gc_tuning import GcTuning
 
 __all__ = [
     "Periodic",
@@ -250,7 +253,9 @@ class RunState:
 
     Driven by: ``stop`` (a :class:`StopFlag`), ``progress`` (a
     :class:`~supervisor.progress.Progress`), ``realtime`` (pace against the wall clock),
-    ``hook`` (``hook(t)`` after every plant step or block of steps; tests). Kept outside trio, so a Ctrl-C cannot lose what the world has recorded.
+    ``hook`` (``hook(t)`` after every plant step or block of steps; tests), ``gc_tuning``
+    (a :class:`~supervisor.gc_tuning.GcTuning` the run may use, or None: the collector is
+    left alone). Kept outside trio, so a Ctrl-C cannot lose what the world has recorded.
     """
 
     def __init__(
@@ -261,12 +266,14 @@ class RunState:
         progress: Progress | None = None,
         realtime: bool = False,
         hook: Callable[[float], None] | None = None,
+        gc_tuning: GcTuning | None = None,
     ) -> None:
         self.spec = spec
         self.stop = stop if stop is not None else StopFlag()
         self.progress = progress if progress is not None else Progress(spec.duration, enabled=False)
         self.realtime = realtime
         self.hook = hook
+        self.gc_tuning = gc_tuning
         self.recorder = Recorder(len(spec.objects))
         self.stop_reason: str | None = None
         #: the last step boundary, ``(t, state, n_supports)``: ``state`` (k, 6) or per-object

@@ -90,3 +90,13 @@ async def test_a_scenario_runs_with_its_objects(mdms_array, autojump_clock):
     await arr.run_for(1.0)
     assert arr.plant.state[0, 0] > x0 + 0.01  # the supervisor's commands move the box
     assert any(s["present"] for s in arr.cell_states())
+
+
+async def test_the_fixture_leaves_the_collector_alone(mdms_array, autojump_clock):
+    # a user's test process keeps its garbage collector as it was (only `mdms run` tunes it)
+    import gc
+
+    before = (gc.get_threshold(), gc.get_freeze_count())
+    arr = await mdms_array(SCENARIO_DIR / "mdms18_closed_loop.toml")
+    await arr.run_for(0.2)
+    assert (gc.get_threshold(), gc.get_freeze_count()) == before

@@ -19,6 +19,7 @@ import pytest
 
 import plant
 from supervisor import orchestrator
+from supervisor.gc_tuning import THRESHOLDS, GcTuning
 from supervisor.hardware import EmulatedHardware
 from supervisor.runloop import Recorder
 from supervisor.runspec import RunSpec
@@ -250,24 +251,78 @@ def test_recorder_blocks_equal_samples():
     assert math.isclose(blk.arrays(3)[0][-1], 0.2)
 
 
-def test_gc_thresholds_are_raised_during_the_run_and_restored_after():
-    """The world task raises the cyclic collector's thresholds to at least _GC_THRESHOLDS
-    while it runs (full collections would traverse every object the run creates) and puts
-    the caller's thresholds back afterwards."""
+def test_a_library_run_leaves_the_collector_alone():
+    """orchestrator.run without a GcTuning (a user's test process, a notebook) neither
+    changes the thresholds nor freezes anything, during the run or after it."""
     import gc
-
-    from supervisor.worlds import emulated
 
     before = gc.get_threshold()
     seen = []
     spec = RunSpec.from_scenario(load_scenario(None))
     try:
         gc.set_threshold(900, 11, 12)
+        frozen = gc.get_freeze_count()
         orchestrator.run(
-            spec, duration=0.05, progress=False, hook=lambda t: seen.append(gc.get_threshold())
+            spec,
+            duration=0.05,
+            progress=False,
+            hook=lambda t: seen.append((gc.get_threshold(), gc.get_freeze_count())),
         )
         after = gc.get_threshold()
     finally:
         gc.set_threshold(*before)
-    assert seen and all(th == emulated._GC_THRESHOLDS for th in seen)
+    assert seen and all(s == ((900, 11, 12), frozen) for s in seen)
     assert after == (900, 11, 12)
+
+
+def test_gc_tuning_raises_the_thresholds_during_the_run_and_restores_them():
+    """Inside a GcTuning (what ``mdms run`` enters) the run freezes its array and raises the
+    thresholds to at least THRESHOLDS while it goes on; leaving it puts them back."""
+    import gc
+
+    before = gc.get_threshold()
+    seen = []
+    spec = RunSpec.from_scenario(load_scenario(None))
+    try:
+        gc.set_threshold(900, 11, 12)
+        with GcTuning() as tuning:
+            orchestrator.run(
+                spec,
+                duration=0.05,
+                progress=False,
+                gc_tuning=tuning,
+                hook=lambda t: seen.append((gc.get_threshold(), gc.get_freeze_count())),
+            )
+        after = gc.get_threshold()
+        frozen_after = gc.get_freeze_count()
+    finally:
+        gc.set_threshold(*before)
+    assert seen and all(th == THRESHOLDS and n > 0 for th, n in seen)
+    assert after == (900, 11, 12) and frozen_after == 0
+
+
+def test_mdms_run_enters_the_gc_tuning(tmp_path, monkeypatch):
+    import argparse
+
+    from supervisor import run_cmd
+
+    real_run = orchestrator.run
+    got = []
+
+    def run_and_look(*args, **kw):
+        got.append(kw.get("gc_tuning"))
+        return real_run(*args, **kw)
+
+    monkeypatch.setattr(orchestrator, "run", run_and_look)
+    args = argparse.Namespace(
+        scenario=None,
+        out=str(tmp_path / "o"),
+        seed=None,
+        duration=0.05,
+        realtime=False,
+        plot=False,
+        animate=False,
+        quiet=True,
+    )
+    assert run_cmd.main(args) == 0
+    assert len(got) == 1 and isinstance(got[0], GcTuning)

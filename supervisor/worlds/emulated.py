@@ -24,14 +24,12 @@ code awaiting conditions) see consistent time. At each plant-step boundary ``t_i
    jumped there and the world only yields: what autojump would do, without its detour
    through trio's idle detection).
 
-Once the array is built it is kept out of the cyclic garbage collector's reach
-(``gc.freeze``) and the collector's thresholds are raised while the world runs (restored
-when it ends): full collections would otherwise traverse every object of the array.
+Once the array is built, the run may tune the cyclic garbage collector
+(:meth:`supervisor.gc_tuning.GcTuning.settle`) — only if the caller handed it a
+:class:`~supervisor.gc_tuning.GcTuning` (the CLI does; a library call does not).
 """
 
 from __future__ import annotations
-
-import gc
 
 import numpy as np
 import trio
@@ -41,9 +39,6 @@ from supervisor.emulated import EmulatedArray
 from supervisor.runloop import Periodic, RunState, TargetWatch, stop_reason
 
 __all__ = ["emulated_world"]
-
-#: cyclic-GC thresholds while the world runs (see emulated_world)
-_GC_THRESHOLDS = (50000, 20, 20)
 
 
 async def _sleep_until(deadline: float, mock) -> None:
@@ -108,18 +103,8 @@ async def emulated_world(
     i = 0
     next_tick = 0
     next_control = control.next_step
-    # The array (tens of GC-tracked objects per cell) is built: keep it out of the cyclic
-    # collector's reach, or every full collection triggered by trio's per-wake-up
-    # allocations traverses all of it. A full collection first also resets the collector's
-    # long-lived count, without which full collections come far more often; on small arrays
-    # it costs more than it saves, so it is skipped there.
-    if arr.n_cells >= 100:
-        gc.collect()
-    gc.freeze()
-    # What the run allocates from now on is young; raised thresholds keep trio's per-wake-up
-    # allocations from triggering a full collection every fraction of an emulated second.
-    thresholds = gc.get_threshold()
-    gc.set_threshold(*(max(a, b) for a, b in zip(thresholds, _GC_THRESHOLDS, strict=True)))
+    if rs.gc_tuning is not None:
+        rs.gc_tuning.settle(arr.n_cells)
     try:
         while True:
             t = i * dt
@@ -159,8 +144,6 @@ async def emulated_world(
                 sync_hardware()  # other tasks may look at the hardware while we sleep
                 await _sleep_until(t0 + i * dt, mock)
     finally:
-        gc.unfreeze()
-        gc.set_threshold(*thresholds)
         sync_hardware()
         rs.network = {key: int(v) for key, v in arr.network.counters.items()}
         rs.localisation = arr.localisation_summary()
