@@ -29,8 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cellnet import rng
-
 __all__ = ["Camera", "Frame", "IdealSensor", "sensor_for"]
 
 
@@ -67,6 +65,8 @@ class Camera:
         self.latency = float(latency)
         self.sigma = sigma
         self.names = list(names)
+        from cellnet import rng
+
         self._rngs = [rng(int(seed), f"camera:{n}") for n in self.names]
         self._k = 0  # next frame index
         self._pending: deque[Frame] = deque()

@@ -27,17 +27,20 @@ array's bounding box.
 
 :func:`open_loop_field` is the one place an open-loop field becomes wheel
 velocities; :func:`open_loop_field_for` calls it with a run's parameters (the
-ideal-actuator worlds of :mod:`supervisor.worlds`).
+ideal-actuator worlds of :mod:`supervisor.worlds`). Importing this module is cheap
+(the plant and the field laws are imported when first used), so the scenario schema can
+take :data:`OPEN_LOOP_FIELDS` from here.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-import plant
-from firmware import fields
+if TYPE_CHECKING:
+    import plant
 
 __all__ = ["OPEN_LOOP_FIELDS", "open_loop_field", "open_loop_field_for", "simulate_open_loop"]
 
@@ -68,6 +71,9 @@ def open_loop_field(
     See the module docstring for the fields and their parameters.  ``mu``
     (s/m) and the object's weight only enter the elliptic field (eq. 35).
     """
+    import plant
+    from firmware import fields
+
     if not isinstance(layout, plant.ArrayLayout):
         raise ValueError(f"layout: must be a plant.ArrayLayout, got {type(layout).__name__}")
     if not isinstance(obj, plant.RigidObject):
@@ -157,6 +163,8 @@ def simulate_open_loop(
         raise ValueError(f"pose: must be (x, y, theta), got {pose!r}") from exc
     if len(p) != 3:
         raise ValueError(f"pose: must be (x, y, theta), got {pose!r}")
+    import plant
+
     return plant.simulate(
         layout,
         [obj],

@@ -35,6 +35,7 @@ installed entry point, put ``pytest_plugins = ["supervisor.pytest_plugin"]`` in 
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -256,10 +257,7 @@ async def start_array(
         )
     state = RunState(spec)
     array = EmulatedArray(spec, control=spec.closed_loop, supervise=supervise)
-
-    async def world(rs, nursery):
-        await emulated_world(rs, nursery, array)
-
+    world = functools.partial(emulated_world, array=array)
     nursery.start_soon(run_world, world, state, nursery)
     await array.next_tick()  # the first tick (t = 0) has run: the array is live
     return ArrayHandle(array, state, state.stop)
