@@ -24,19 +24,27 @@ Fields (``field=``):
 
 ``equilibrium``, ``axis_y`` and ``centre`` default to the centre of the
 array's bounding box.
+
+:func:`open_loop_field` is the one place an open-loop field becomes wheel
+velocities; :func:`open_loop_field_for` calls it with a run's parameters (the
+ideal-actuator worlds of :mod:`supervisor.worlds`). Importing this module is cheap
+(the plant and the field laws are imported when first used), so the scenario schema can
+take :data:`OPEN_LOOP_FIELDS` from here.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-import plant
-from firmware import fields
+if TYPE_CHECKING:
+    import plant
 
-__all__ = ["OPEN_LOOP_FIELDS", "open_loop_field", "simulate_open_loop"]
+__all__ = ["OPEN_LOOP_FIELDS", "open_loop_field", "open_loop_field_for", "simulate_open_loop"]
 
+#: the named open-loop fields (``[control] field`` of an open-loop scenario)
 OPEN_LOOP_FIELDS = ("elliptic", "squeeze", "uniform", "radial")
 
 
@@ -63,6 +71,9 @@ def open_loop_field(
     See the module docstring for the fields and their parameters.  ``mu``
     (s/m) and the object's weight only enter the elliptic field (eq. 35).
     """
+    import plant
+    from firmware import fields
+
     if not isinstance(layout, plant.ArrayLayout):
         raise ValueError(f"layout: must be a plant.ArrayLayout, got {type(layout).__name__}")
     if not isinstance(obj, plant.RigidObject):
@@ -96,6 +107,21 @@ def open_loop_field(
             f"got shape {V.shape}"
         )
     return V
+
+
+def open_loop_field_for(spec) -> np.ndarray:
+    """The wheel velocities ``(n_cells, 2)`` of an open-loop run (a
+    :class:`supervisor.runspec.RunSpec`): :func:`open_loop_field` with its field, ``mu`` and
+    ``open_params`` (``k``, ``speed``, ``velocity``; ``centre`` is the equilibrium, the
+    squeeze axis and the radial centre alike; a missing or None key takes the default). The
+    elliptic field is designed for the first object's weight (eq. 35: the scenario's
+    description says which object the field is for)."""
+    p = {key: v for key, v in spec.open_params.items() if v is not None}
+    centre = p.pop("centre", None)
+    if centre is not None:
+        centre = tuple(centre)
+        p.update(equilibrium=centre, axis_y=centre[1], centre=centre)
+    return open_loop_field(spec.layout, spec.objects[0], spec.field, mu=spec.mu, **p)
 
 
 def simulate_open_loop(
@@ -137,6 +163,8 @@ def simulate_open_loop(
         raise ValueError(f"pose: must be (x, y, theta), got {pose!r}") from exc
     if len(p) != 3:
         raise ValueError(f"pose: must be (x, y, theta), got {pose!r}")
+    import plant
+
     return plant.simulate(
         layout,
         [obj],

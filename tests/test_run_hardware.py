@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 
 import plant
-from supervisor import emulated, orchestrator
-from supervisor.orchestrator import Recorder
+from supervisor import orchestrator
+from supervisor.gc_tuning import THRESHOLDS, GcTuning
+from supervisor.hardware import EmulatedHardware
+from supervisor.runloop import Recorder
 from supervisor.runspec import RunSpec
 from supervisor.scenario import load_scenario, parse_scenario
 
@@ -129,13 +131,13 @@ def _grid_spec(rows, cols, duration, seed=1):
 def test_fast_wheel_paths_give_the_same_run(monkeypatch):
     spec = _grid_spec(8, 8, 1.6)
     used = []
-    orig = emulated.EmulatedArray.begin_period
+    orig = EmulatedHardware.begin_period
 
     def spy(self):
         orig(self)
-        used.append(None if self._sub is None else self._sub.everything)
+        used.append(None if self.loaded is None else self.loaded.everything)
 
-    monkeypatch.setattr(emulated.EmulatedArray, "begin_period", spy)
+    monkeypatch.setattr(EmulatedHardware, "begin_period", spy)
     runs = {}
     for name, ref, min_cells, expect in (
         ("reference", True, 0, None),  # WheelBank.step on every wheel, every plant step
@@ -143,8 +145,8 @@ def test_fast_wheel_paths_give_the_same_run(monkeypatch):
         ("segmented", False, 0, False),  # loaded subset per step, the rest once per period
     ):
         used.clear()
-        monkeypatch.setattr(emulated.EmulatedArray, "reference_hardware", ref)
-        monkeypatch.setattr(emulated.EmulatedArray, "segment_min_cells", min_cells)
+        monkeypatch.setattr(EmulatedHardware, "reference_hardware", ref)
+        monkeypatch.setattr(EmulatedHardware, "segment_min_cells", min_cells)
         runs[name] = orchestrator.run(spec, progress=False)
         assert used.count(expect) > 0.9 * len(used)  # that path really ran
     ref = runs["reference"]
@@ -160,7 +162,9 @@ def test_fast_wheel_paths_give_the_same_run(monkeypatch):
         assert res.network == ref.network
 
 
-def test_loaded_wheels_step_is_wheelbank_step():
+@pytest.mark.parametrize("cells", [None, np.array([1, 4, 5, 9])])
+def test_wheel_subset_step_is_wheelbank_step(cells):
+    # the hardware's per-plant-step path (a WheelSubset) against WheelBank.step, to the bit
     rng = np.random.default_rng(4)
     n = 12
     rot = rng.integers(0, 4, n)
@@ -170,18 +174,20 @@ def test_loaded_wheels_step_is_wheelbank_step():
     bank.velocity_local[:] = v0
     ref.velocity_local[:] = v0
     duty = rng.uniform(-1.2, 1.2, (n, 2))  # outside [-1, 1] is clipped by both
-    idx = np.arange(n)
-    sub = emulated._LoadedWheels(bank, idx, duty, everything=True)
+    sub = bank.subset(duty, cells)
+    rows = np.arange(n) if cells is None else cells
     out = np.zeros((n, 2))
     for _ in range(7):
         load = rng.normal(0, 2.0, (n, 2))
         sub.step(load, DT, out)
         ref.step(duty, load, DT)
-        assert np.array_equal(out, ref.surface_velocity)
-    sub.write_back(bank)
-    assert np.array_equal(bank.velocity_local, ref.velocity_local)
-    assert np.array_equal(bank.travel, ref.travel)
-    assert np.array_equal(bank.encoder_counts, ref.encoder_counts)
+        assert np.array_equal(out[rows], ref.surface_velocity[rows])
+    sub.write_back()
+    assert np.array_equal(bank.velocity_local[rows], ref.velocity_local[rows])
+    assert np.array_equal(bank.travel[rows], ref.travel[rows])
+    assert np.array_equal(bank.encoder_counts[rows], ref.encoder_counts[rows])
+    others = np.setdiff1d(np.arange(n), rows)
+    assert np.array_equal(bank.velocity_local[others], v0[others])  # untouched
 
 
 def test_wheel_zoh_composes_exactly():
@@ -202,7 +208,7 @@ def test_wheel_zoh_composes_exactly():
 
 def test_presence_from_the_plant_matches_plant_presence(monkeypatch):
     checked = []
-    orig = emulated.EmulatedArray.presence
+    orig = EmulatedHardware.presence
 
     def spy(self):
         got = orig(self)
@@ -211,7 +217,7 @@ def test_presence_from_the_plant_matches_plant_presence(monkeypatch):
         checked.append(int(got.sum()))
         return got
 
-    monkeypatch.setattr(emulated.EmulatedArray, "presence", spy)
+    monkeypatch.setattr(EmulatedHardware, "presence", spy)
     res = orchestrator.run(load_scenario(None), progress=False, duration=2.5)
     assert len(checked) >= 250 and min(checked) >= 4
     assert abs(res.states[-1, 0, 0] - res.states[0, 0, 0]) > 0.01
@@ -245,10 +251,9 @@ def test_recorder_blocks_equal_samples():
     assert math.isclose(blk.arrays(3)[0][-1], 0.2)
 
 
-def test_gc_thresholds_are_raised_during_the_run_and_restored_after():
-    """The world task raises the cyclic collector's thresholds to at least _GC_THRESHOLDS
-    while it runs (full collections would traverse every object the run creates) and puts
-    the caller's thresholds back afterwards."""
+def test_a_library_run_leaves_the_collector_alone():
+    """orchestrator.run without a GcTuning (a user's test process, a notebook) neither
+    changes the thresholds nor freezes anything, during the run or after it."""
     import gc
 
     before = gc.get_threshold()
@@ -256,11 +261,68 @@ def test_gc_thresholds_are_raised_during_the_run_and_restored_after():
     spec = RunSpec.from_scenario(load_scenario(None))
     try:
         gc.set_threshold(900, 11, 12)
+        frozen = gc.get_freeze_count()
         orchestrator.run(
-            spec, duration=0.05, progress=False, hook=lambda t: seen.append(gc.get_threshold())
+            spec,
+            duration=0.05,
+            progress=False,
+            hook=lambda t: seen.append((gc.get_threshold(), gc.get_freeze_count())),
         )
         after = gc.get_threshold()
     finally:
         gc.set_threshold(*before)
-    assert seen and all(th == emulated._GC_THRESHOLDS for th in seen)
+    assert seen and all(s == ((900, 11, 12), frozen) for s in seen)
     assert after == (900, 11, 12)
+
+
+def test_gc_tuning_raises_the_thresholds_during_the_run_and_restores_them():
+    """Inside a GcTuning (what ``mdms run`` enters) the run freezes its array and raises the
+    thresholds to at least THRESHOLDS while it goes on; leaving it puts them back."""
+    import gc
+
+    before = gc.get_threshold()
+    seen = []
+    spec = RunSpec.from_scenario(load_scenario(None))
+    try:
+        gc.set_threshold(900, 11, 12)
+        with GcTuning() as tuning:
+            orchestrator.run(
+                spec,
+                duration=0.05,
+                progress=False,
+                gc_tuning=tuning,
+                hook=lambda t: seen.append((gc.get_threshold(), gc.get_freeze_count())),
+            )
+        after = gc.get_threshold()
+        frozen_after = gc.get_freeze_count()
+    finally:
+        gc.set_threshold(*before)
+    assert seen and all(th == THRESHOLDS and n > 0 for th, n in seen)
+    assert after == (900, 11, 12) and frozen_after == 0
+
+
+def test_mdms_run_enters_the_gc_tuning(tmp_path, monkeypatch):
+    import argparse
+
+    from supervisor import run_cmd
+
+    real_run = orchestrator.run
+    got = []
+
+    def run_and_look(*args, **kw):
+        got.append(kw.get("gc_tuning"))
+        return real_run(*args, **kw)
+
+    monkeypatch.setattr(orchestrator, "run", run_and_look)
+    args = argparse.Namespace(
+        scenario=None,
+        out=str(tmp_path / "o"),
+        seed=None,
+        duration=0.05,
+        realtime=False,
+        plot=False,
+        animate=False,
+        quiet=True,
+    )
+    assert run_cmd.main(args) == 0
+    assert len(got) == 1 and isinstance(got[0], GcTuning)
