@@ -1,0 +1,73 @@
+"""From validated sections to the objects of the lower layers.
+
+Rules of this module: everything that turns a scenario section into an object of
+``plant``, ``cellnet`` or ``firmware`` lives here, and each lower layer is imported inside
+the function that needs it, so validating a file costs only pydantic, numpy and (for the
+support check) ``plant``. The :class:`~supervisor.scenario.Scenario` methods
+(``layout()``, ``rigid_objects()``, ``faults_records()``) and
+``CellSection.firmware_class()`` are the public face of these functions.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from supervisor.scenario._errors import ScenarioError
+
+__all__ = ["fault_records", "firmware_class", "layout_of", "rigid_object"]
+
+
+def layout_of(array) -> Any:
+    """``plant.ArrayLayout`` of an ``[array]`` section (cells in ``array.cell_indices()`` order)."""
+    import plant
+
+    if array.positions is None:
+        holes = [tuple(h) for h in array.holes]
+        return plant.ArrayLayout.grid(array.rows, array.cols, array.spacing, holes=holes)
+    spacing = array.spacing if "spacing" in array.model_fields_set else None
+    return plant.ArrayLayout.from_positions(
+        np.asarray(array.positions, dtype=float),
+        indices=None if array.indices is None else np.asarray(array.indices, dtype=int),
+        spacing=spacing,
+    )
+
+
+def rigid_object(obj) -> Any:
+    """``plant.RigidObject`` of an ``[[object]]`` table."""
+    import plant
+
+    if obj.shape == "rectangle":
+        shape = plant.Shape.rectangle(*obj.size)
+    else:
+        shape = plant.Shape.polygon(np.asarray(obj.vertices, dtype=float))
+    kwargs: dict[str, Any] = {"name": obj.name, "shape": shape, "mass": obj.mass}
+    if obj.cm is not None:
+        kwargs["cm"] = np.asarray(obj.cm, dtype=float)
+    if obj.inertia is not None:
+        kwargs["J"] = obj.inertia
+    return plant.RigidObject(**kwargs)
+
+
+def fault_records(faults: Iterable[Any]) -> list:
+    """``[[faults]]`` tables as ``cellnet.Fault`` records, one to one, in order."""
+    from cellnet.faults import Fault
+
+    return [Fault.from_dict(f.record_dict()) for f in faults]
+
+
+def firmware_class(spec: str) -> type:
+    """Import and return the firmware class; ScenarioError naming ``cell.firmware`` if not."""
+    module, _, cls = spec.partition(":")
+    try:
+        obj = getattr(importlib.import_module(module), cls)
+    except ImportError as exc:
+        raise ScenarioError([f"cell.firmware: cannot import module {module!r}: {exc}"]) from exc
+    except AttributeError as exc:
+        raise ScenarioError([f"cell.firmware: module {module!r} has no {cls!r}"]) from exc
+    if not isinstance(obj, type):
+        raise ScenarioError([f"cell.firmware: {spec!r} is not a class"])
+    return obj

@@ -1,0 +1,203 @@
+"""The rules of sections that fit together, one small named function each, run in order.
+
+Rules of this module: everything that decides whether the sections of a scenario fit
+together lives here — the gateway is a cell, objects, targets and waypoints lie over the
+array (inside the bounding box of the cell positions, DESIGN.md geometry), each object is
+carried at its initial pose (eq. 8-13), a closed-loop run has a goal for every object, and
+no rate is faster than the plant step. The rules have the form of ``_rules.py``; their
+parameters name the sections (``objects`` and ``faults`` are lists of ``(index, section)``
+pairs) and their problems carry absolute key paths. :class:`~supervisor.scenario.Scenario`
+runs :data:`CROSS_RULES` once every section validated; loading runs them on the sections
+that validated when others did not, so one ``mdms validate`` shows everything that is wrong.
+``plant`` is imported only inside the support check.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from supervisor.scenario import _convert
+from supervisor.scenario._errors import Problem
+from supervisor.scenario._rules import Table
+
+__all__ = ["CROSS_RULES"]
+
+
+@dataclass(frozen=True)
+class _Box:
+    """The bounding box of the cell positions, with the wording of "off the array"."""
+
+    xmin: float
+    ymin: float
+    xmax: float
+    ymax: float
+
+    @classmethod
+    def of(cls, array) -> _Box:
+        return cls(*array.bounds())
+
+    def off(self, p: Sequence[float]) -> bool:
+        eps = 1e-9
+        inside_x = self.xmin - eps <= p[0] <= self.xmax + eps
+        return not (inside_x and self.ymin - eps <= p[1] <= self.ymax + eps)
+
+    def off_message(self, p: Sequence[float]) -> str:
+        span = f"the cells span x {self.xmin:g}..{self.xmax:g} m, y {self.ymin:g}..{self.ymax:g} m"
+        return f"({p[0]:g}, {p[1]:g}) is off the array; {span}"
+
+
+def objects_over_array(array, objects) -> Iterator[Problem]:
+    """Every object's initial pose, target and waypoints lie over the array."""
+    box = _Box.of(array)
+    for i, o in objects:
+        if box.off(o.pose):
+            yield ("object", i, "pose"), box.off_message(o.pose)
+        if o.target is not None and box.off(o.target):
+            yield ("object", i, "target"), box.off_message(o.target)
+        for j, w in enumerate(o.waypoints or []):
+            if box.off(w):
+                yield ("object", i, "waypoints", j), box.off_message(w)
+
+
+def control_target_over_array(array, control) -> Iterator[Problem]:
+    """control.target lies over the array."""
+    box = _Box.of(array)
+    if control.target is not None and box.off(control.target):
+        yield ("control", "target"), box.off_message(control.target)
+
+
+def gateway_is_a_cell(array, network) -> Iterator[Problem]:
+    """The supervisor is wired to a cell of the array."""
+    if tuple(network.gateway) not in _cell_set(array):
+        r, c = network.gateway
+        yield (
+            ("network", "gateway"),
+            f"[{r}, {c}] is not a cell of the array (a hole or off the grid)",
+        )
+
+
+def fault_places_are_cells(array, faults) -> Iterator[Problem]:
+    """A fault's cells and link ends are cells of the array."""
+    cells = _cell_set(array)
+    for i, f in faults:
+        for j, rc in enumerate(f.cells):
+            if tuple(rc) not in cells:
+                yield ("faults", i, "cells", j), f"{list(rc)} is not a cell of the array"
+        for j, pair in enumerate(f.pairs()):
+            bad = next((rc for rc in pair if tuple(rc) not in cells), None)
+            if bad is not None:
+                yield ("faults", i, "links", j), f"{list(bad)} is not a cell of the array"
+
+
+def objects_carried(array, objects) -> Iterator[Problem]:
+    """An object over the array is carried at its initial pose: >= 3 non-colinear supports
+    with the CM inside their convex hull (eq. 8-13, ``plant.supports``/``normal_forces``)."""
+    import plant
+
+    box = _Box.of(array)
+    on_array = [(i, o) for i, o in objects if not box.off(o.pose)]
+    try:
+        layout = _convert.layout_of(array)
+    except ValueError as exc:
+        yield ("array",), str(exc)
+        return
+    for i, o in on_array:
+        try:
+            obj = _convert.rigid_object(o)
+            cells = plant.supports(layout, obj, o.pose)
+            cm_xy = np.array(o.pose[:2], dtype=float)
+            plant.normal_forces(layout.positions[cells], cm_xy, obj.weight)
+        except plant.TipOffError as exc:
+            yield (
+                ("object", i, "pose"),
+                f"the object is not carried by the array there ({exc.reason}); "
+                "it needs >= 3 non-colinear supports around its CM",
+            )
+        except ValueError as exc:
+            yield ("object", i), str(exc)
+
+
+def object_names_unique(objects) -> Iterator[Problem]:
+    """No two objects share a name."""
+    names: dict[str, int] = {}
+    for i, o in objects:
+        if o.name in names:
+            yield (
+                ("object", i, "name"),
+                f"{o.name!r} is already the name of object[{names[o.name]}]",
+            )
+        else:
+            names[o.name] = i
+
+
+def closed_loop_goals(control, objects) -> Iterator[Problem]:
+    """Closed-loop control has a goal for every object (its own, or control.target)."""
+    if control.mode == "closed-loop" and control.target is None:
+        for i, o in objects:
+            if not o.goals():
+                yield (
+                    ("object", i, "target"),
+                    "missing: closed-loop control needs object target/waypoints or control.target",
+                )
+
+
+def step_shorter_than_run(plant, run) -> Iterator[Problem]:
+    """One plant step is shorter than the run."""
+    if plant.dt >= run.duration:
+        yield ("plant", "dt"), f"{plant.dt:g} s is not shorter than run.duration"
+
+
+def trace_not_faster_than_step(plant, run) -> Iterator[Problem]:
+    """The trace is sampled at most once per plant step."""
+    yield from _rate_problem(("run", "trace_rate"), run.trace_rate, plant.dt)
+
+
+def control_not_faster_than_step(plant, control) -> Iterator[Problem]:
+    """The supervisor broadcasts at most once per plant step."""
+    yield from _rate_problem(("control", "rate"), control.rate, plant.dt)
+
+
+def camera_not_faster_than_step(plant, sensing) -> Iterator[Problem]:
+    """The camera takes at most one frame per plant step."""
+    if sensing.source == "camera":
+        yield from _rate_problem(("sensing", "rate"), sensing.rate, plant.dt)
+
+
+def tick_not_shorter_than_step(plant, cell) -> Iterator[Problem]:
+    """Emulated cells tick at most once per plant step."""
+    if plant.actuators == "emulated" and cell.rti_period < plant.dt * (1 - 1e-9):
+        yield (
+            ("cell", "rti_period"),
+            f"{cell.rti_period:g} s is shorter than plant.dt = {plant.dt:g} s",
+        )
+
+
+CROSS_RULES: Table = (
+    (
+        objects_over_array,
+        control_target_over_array,
+        gateway_is_a_cell,
+        fault_places_are_cells,
+        objects_carried,
+        object_names_unique,
+        closed_loop_goals,
+        step_shorter_than_run,
+        trace_not_faster_than_step,
+        control_not_faster_than_step,
+        camera_not_faster_than_step,
+        tick_not_shorter_than_step,
+    ),
+)
+
+
+def _cell_set(array) -> set[tuple[int, int]]:
+    return {tuple(map(int, rc)) for rc in array.cell_indices()}
+
+
+def _rate_problem(loc: tuple[str, str], rate: float, dt: float) -> Iterator[Problem]:
+    step_rate = 1.0 / dt
+    if rate > step_rate * (1 + 1e-9):
+        yield loc, f"{rate:g} Hz is faster than 1/plant.dt = {step_rate:g} Hz"

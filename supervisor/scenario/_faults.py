@@ -1,0 +1,145 @@
+"""``[[faults]]``: one fault-injection rule, mapped one to one onto ``cellnet.Fault``.
+
+Rules of this module: the keys of a fault table and the forms ``links`` may take (parsed
+here into ``"all"``, ``"gateway"``, a tuple of neighbour pairs or ``{"cut": (p0, p1)}``)
+live here. Which keys a kind needs and whether a window ends after it starts are rules in
+``_rules.py``; the ``cellnet`` record is built by ``_convert.py``
+(:meth:`~supervisor.scenario.Scenario.faults_records`).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, Strict, ValidationInfo, field_validator, model_validator
+
+from supervisor.scenario._errors import raise_problems, refuse, short, suggest
+from supervisor.scenario._rules import FAULT_RULES, check, end_problem
+from supervisor.scenario._types import Index, NonNegFloat, Prob, Section
+
+__all__ = ["FaultSpec"]
+
+
+def _rc_pair(v: Any, what: str, integral: bool = True) -> tuple:
+    num = (int,) if integral else (int, float)
+    if (
+        not isinstance(v, (list, tuple))
+        or len(v) != 2
+        or not all(isinstance(x, num) and not isinstance(x, bool) for x in v)
+    ):
+        kind = "integers" if integral else "numbers"
+        raise ValueError(f"{what} must be a [row, col] pair of {kind}, got {short(v)}")
+    return tuple(v)
+
+
+class FaultSpec(Section):
+    """``[[faults]]``: one fault-injection rule, active during [start, end) (``cellnet.faults.Fault``)."""
+
+    kind: Literal["drop", "delay", "duplicate", "reorder", "corrupt", "link_down", "crash"] = Field(
+        ...,
+        description="drop | delay | duplicate | reorder | corrupt (bits flipped; the CRC-16 "
+        "rejects the frame) | link_down (links dead; a set of them, or a cut, is a partition) "
+        "| crash (cells off, firmware reboots at end)",
+    )
+    links: Any = Field(
+        "all",
+        description='links affected, both directions: "all" (every link and the gateway link) '
+        '| "gateway" | a list of [[row, col], [row, col]] neighbour pairs | '
+        "{ cut = [[r0, c0], [r1, c1]] } (the links crossing the line through two points in "
+        "(row, col) grid coordinates)",
+    )
+    start: NonNegFloat = Field(0.0, description="start of the fault window, s")
+    end: NonNegFloat | None = Field(
+        None, description="end of the fault window, s (> start); default: end of the run"
+    )
+    p: Prob | None = Field(
+        None,
+        description="probability per frame, 0..1 (required for drop (bernoulli), duplicate, "
+        "reorder, corrupt)",
+    )
+    model: Literal["bernoulli", "gilbert_elliott"] = Field(
+        "bernoulli", description="drop model: bernoulli (p) or gilbert_elliott (two-state chain)"
+    )
+    p_gb: Prob = Field(0.0, description="gilbert_elliott: good -> bad probability per frame")
+    p_bg: Prob = Field(1.0, description="gilbert_elliott: bad -> good probability per frame")
+    loss_good: Prob = Field(0.0, description="gilbert_elliott: loss probability in good state")
+    loss_bad: Prob = Field(1.0, description="gilbert_elliott: loss probability in bad state")
+    delay: NonNegFloat = Field(
+        0.0,
+        description="delay: extra delay per frame, s; reorder: hold-back time, s "
+        "(default three frame times)",
+    )
+    jitter: NonNegFloat = Field(0.0, description="delay: jitter scale, s")
+    distribution: Literal["uniform", "exponential", "normal"] = Field(
+        "uniform", description="delay: jitter distribution"
+    )
+    bits: Annotated[int, Strict(), Field(ge=1, le=16)] = Field(
+        1, description="corrupt: bits flipped within one 16-bit window (1..16)"
+    )
+    cells: list[Index] = Field(
+        default_factory=list, description="crash: the cells [row, col] that crash (required)"
+    )
+
+    @field_validator("links", mode="before")
+    @classmethod
+    def _links(cls, v: Any) -> Any:
+        if isinstance(v, str):
+            if v not in ("all", "gateway"):
+                hint = suggest(v, ["all", "gateway"])
+                raise ValueError(
+                    f'must be "all", "gateway", a list of [[row, col], [row, col]] pairs or '
+                    f"{{ cut = [[r0, c0], [r1, c1]] }}, got {v!r}{hint}"
+                )
+            return v
+        if isinstance(v, dict):
+            if set(v) != {"cut"}:
+                extra = sorted(set(v) - {"cut"})
+                raise ValueError(
+                    f"a links table takes only the key 'cut', got {extra or sorted(v)}"
+                    + (suggest(extra[0], ["cut"]) if extra else "")
+                )
+            pts = v["cut"]
+            if not isinstance(pts, (list, tuple)) or len(pts) != 2:
+                raise ValueError("links.cut must be two [row, col] points")
+            p0 = _rc_pair(pts[0], "cut[0]", integral=False)
+            p1 = _rc_pair(pts[1], "cut[1]", integral=False)
+            if p0 == p1:
+                raise ValueError("the two cut points must differ")
+            return {"cut": (p0, p1)}
+        if isinstance(v, (list, tuple)):
+            out = []
+            for i, pair in enumerate(v):
+                if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+                    raise ValueError(f"[{i}] must be a pair [[row, col], [row, col]]")
+                a = _rc_pair(pair[0], f"[{i}][0]")
+                b = _rc_pair(pair[1], f"[{i}][1]")
+                if abs(a[0] - b[0]) + abs(a[1] - b[1]) != 1:
+                    raise ValueError(f"[{i}]: {list(a)} and {list(b)} are not grid neighbours")
+                out.append((a, b))
+            return tuple(out)
+        raise ValueError(
+            f'must be "all", "gateway", a list of [[row, col], [row, col]] pairs or '
+            f"{{ cut = [[r0, c0], [r1, c1]] }}, got {short(v)}"
+        )
+
+    @field_validator("end")
+    @classmethod
+    def _end_after_start(cls, v: float | None, info: ValidationInfo) -> float | None:
+        refuse(end_problem(v, info.data.get("start")))
+        return v
+
+    @model_validator(mode="after")
+    def _check(self) -> FaultSpec:
+        raise_problems(check(FAULT_RULES, fault=self))
+        return self
+
+    def pairs(self) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+        """The explicit link pairs (empty for "all", "gateway" or a cut)."""
+        return list(self.links) if isinstance(self.links, tuple) else []
+
+    def record_dict(self) -> dict[str, Any]:
+        """The table as keyword arguments of ``cellnet.faults.Fault`` (same names)."""
+        d = self.model_dump()
+        d["p"] = 0.0 if self.p is None else self.p
+        d["cells"] = tuple(tuple(c) for c in self.cells)
+        return d

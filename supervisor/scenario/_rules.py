@@ -1,0 +1,335 @@
+"""The rules of a valid section, one small named function each, run from tables in order.
+
+Rules of this module: everything that decides whether one section of a scenario is valid,
+beyond the type and range of each key (``_types.py`` and the ``Field`` bounds), lives
+here — the checks inside ``[array]``, ``[[object]]``, ``[control]`` and ``[[faults]]``, and
+the checks of a key against an earlier key of its section; the checks across sections live
+in ``_cross_rules.py``, in the same form. A rule only says what is wrong; ``_errors.py``
+says how a problem reads as a line. No I/O.
+
+Theory of operation
+-------------------
+A rule is a function whose parameters name what it looks at (``array``, ``obj``,
+``control``, ``fault``; across sections ``run``, ``array``, ``plant``, ``objects``, ...)
+and that yields problems ``(key path, message)``, the path relative to its section. Its
+docstring is the rule, in one line. :func:`check` runs a table of rules: a tuple of stages,
+each a tuple of rules run in order; a rule whose sections are not given (None: they did not
+validate) is skipped, and the stages after the first one that found a problem are not run
+(they assume the earlier ones hold: the holes of a grid are checked once rows and cols are
+known). Each section model runs its table in its model validator and raises what it found.
+
+A key checked against an earlier key of its section (the field against the mode, the
+elliptic spring constants against the field, a fault window's end against its start) is
+checked by the model's field validator, so pydantic reports it in key order with the other
+key errors; the decision is a function here returning the message or None.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+
+from supervisor.scenario._errors import Problem
+
+__all__ = [
+    "ARRAY_RULES",
+    "CLOSED_LOOP_FIELDS",
+    "CONTROL_RULES",
+    "FAULT_RULES",
+    "OBJECT_RULES",
+    "OPEN_LOOP_FIELDS",
+    "Table",
+    "check",
+    "elliptic_k_problem",
+    "end_problem",
+    "field_problem",
+]
+
+Rule = Callable[..., Iterable[Problem]]
+Table = tuple[tuple[Rule, ...], ...]
+
+CLOSED_LOOP_FIELDS = ("computed", "kinematic")
+OPEN_LOOP_FIELDS = ("elliptic", "squeeze", "uniform", "radial")
+
+
+def check(table: Table, **given: Any) -> list[Problem]:
+    """Run ``table`` on the sections ``given`` by name; every problem found, in order."""
+    problems: list[Problem] = []
+    for stage in table:
+        for rule in stage:
+            code = rule.__code__
+            args = [given[name] for name in code.co_varnames[: code.co_argcount]]
+            if all(a is not None for a in args):
+                problems.extend(rule(*args))
+        if problems:
+            break
+    return problems
+
+
+# ---------------------------------------------------------------------------------------------
+# A key against an earlier key of its section (called by the models' field validators)
+
+
+def field_problem(field: str, mode: str | None) -> str | None:
+    """The field must belong to the control mode (closed: computed | kinematic; open: §3)."""
+    if mode == "closed-loop":
+        allowed = CLOSED_LOOP_FIELDS
+    elif mode == "open-loop":
+        allowed = OPEN_LOOP_FIELDS
+    else:
+        return None
+    if field in allowed:
+        return None
+    return f"'{field}' is not allowed for mode = '{mode}' (allowed: {' | '.join(allowed)})"
+
+
+def elliptic_k_problem(k: Sequence[float], mode: str | None, field: str | None) -> str | None:
+    """An open-loop elliptic field needs k_sxx < 0 and k_syy < 0 (stable equilibrium, eq. 38)."""
+    if mode != "open-loop" or field != "elliptic":
+        return None
+    bad = [f"{n} = {x:g}" for n, x in zip(("k_sxx", "k_syy"), k, strict=True) if x >= 0]
+    if not bad:
+        return None
+    return f"{', '.join(bad)} N/m: both must be < 0 for a stable equilibrium (eq. 38)"
+
+
+def end_problem(end: float | None, start: float | None) -> str | None:
+    """A fault window ends after it starts."""
+    if end is not None and start is not None and end <= start:
+        return f"{end:g} s is not after start = {start:g} s"
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# [array]
+
+
+def grid_size_given(array) -> Iterator[Problem]:
+    """A grid needs rows and cols (unless the cells are listed as positions)."""
+    if array.positions is None:
+        for key in ("rows", "cols"):
+            if getattr(array, key) is None:
+                yield (key,), "missing required key (or give positions)"
+
+
+def indices_need_positions(array) -> Iterator[Problem]:
+    """indices name the grid place of explicit positions, so they need positions."""
+    if array.positions is None and array.indices is not None:
+        yield ("indices",), "only allowed together with positions"
+
+
+def holes_on_grid_once(array) -> Iterator[Problem]:
+    """Every hole is a place of the grid, listed once."""
+    if array.positions is not None:
+        return
+    rows, cols = array.rows, array.cols
+    seen = set()
+    for i, (r, c) in enumerate(array.holes):
+        if r >= rows or c >= cols:
+            yield (
+                ("holes", i),
+                f"[{r}, {c}] is outside the {rows} x {cols} grid "
+                f"(rows 0..{rows - 1}, cols 0..{cols - 1})",
+            )
+        elif (r, c) in seen:
+            yield ("holes", i), f"[{r}, {c}] is listed twice"
+        seen.add((r, c))
+
+
+def grid_keys_not_with_positions(array) -> Iterator[Problem]:
+    """Explicit positions replace the grid: no rows, cols or holes with them."""
+    if array.positions is not None:
+        for key in ("rows", "cols", "holes"):
+            if key in array.model_fields_set:
+                yield (key,), "not allowed together with positions"
+
+
+def positions_distinct(array) -> Iterator[Problem]:
+    """No two explicit cells at the same position."""
+    if array.positions is not None:
+        pos = np.asarray(array.positions, dtype=float).reshape(-1, 2)
+        if len(np.unique(pos, axis=0)) < len(pos):
+            yield ("positions",), "two cells at the same position"
+
+
+def indices_distinct(array) -> Iterator[Problem]:
+    """Explicit cells have one [row, col] each, given or rounded from position / spacing."""
+    if array.positions is None:
+        return
+    n = len(array.positions)
+    if array.indices is None:
+        if len(np.unique(array.cell_indices(), axis=0)) < n:
+            yield (
+                ("indices",),
+                "missing: rounding position / spacing gives two cells the same "
+                "[row, col]; list the indices explicitly",
+            )
+    elif len(array.indices) != n:
+        yield ("indices",), f"has {len(array.indices)} entries but positions has {n}"
+    elif len(set(array.indices)) < len(array.indices):
+        yield ("indices",), "two cells with the same [row, col]"
+
+
+def cells_not_colinear(array) -> Iterator[Problem]:
+    """The array is two-dimensional: supports on one line cannot carry an object (eq. 8-13)."""
+    pos = array.cell_positions()
+    if len(pos) < 3 or np.linalg.matrix_rank(pos - pos.mean(axis=0), tol=1e-9) < 2:
+        where = "positions" if array.positions is not None else "rows"
+        yield (
+            (where,),
+            f"the {len(pos)} cells lie on one line; an object needs supports that "
+            "are not colinear (eq. 8-13), so the array must be two-dimensional",
+        )
+
+
+def rotation_per_cell(array) -> Iterator[Problem]:
+    """rotations lists one mounting rotation per cell."""
+    n = len(array.cell_positions())
+    if array.rotations is not None and len(array.rotations) != n:
+        yield ("rotations",), f"has {len(array.rotations)} entries but the array has {n} cells"
+
+
+ARRAY_RULES: Table = (
+    (grid_size_given, indices_need_positions),
+    (
+        holes_on_grid_once,
+        grid_keys_not_with_positions,
+        positions_distinct,
+        indices_distinct,
+        cells_not_colinear,
+        rotation_per_cell,
+    ),
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# [[object]]
+
+
+def rectangle_keys(obj) -> Iterator[Problem]:
+    """A rectangle takes size, not vertices."""
+    if obj.shape == "rectangle":
+        if obj.size is None:
+            yield ("size",), "missing required key for shape = 'rectangle'"
+        if obj.vertices is not None:
+            yield ("vertices",), "only allowed with shape = 'polygon'"
+
+
+def polygon_keys(obj) -> Iterator[Problem]:
+    """A polygon takes vertices, not size."""
+    if obj.shape == "polygon":
+        if obj.size is not None:
+            yield ("size",), "only allowed with shape = 'rectangle'"
+        if obj.vertices is None:
+            yield ("vertices",), "missing required key for shape = 'polygon'"
+
+
+def polygon_simple(obj) -> Iterator[Problem]:
+    """A polygon has at least 3 vertices, no crossing edges and a non-zero area."""
+    if obj.shape == "polygon" and obj.vertices is not None:
+        msg = _polygon_problem(np.asarray(obj.vertices, dtype=float).reshape(-1, 2))
+        if msg:
+            yield ("vertices",), msg
+
+
+def target_or_waypoints(obj) -> Iterator[Problem]:
+    """An object has a target or waypoints, not both."""
+    if obj.target is not None and obj.waypoints is not None:
+        yield ("waypoints",), "give either target or waypoints, not both"
+
+
+def waypoints_not_empty(obj) -> Iterator[Problem]:
+    """waypoints lists at least one pose."""
+    if obj.waypoints is not None and len(obj.waypoints) == 0:
+        yield ("waypoints",), "must list at least one pose"
+
+
+def cm_inside_outline(obj) -> Iterator[Problem]:
+    """A given centre of mass lies inside the outline's bounding box."""
+    if obj.cm is not None:
+        v = obj.outline()
+        cm = np.asarray(obj.cm)
+        if np.any(cm < v.min(axis=0)) or np.any(cm > v.max(axis=0)):
+            yield ("cm",), "lies outside the object's outline"
+
+
+OBJECT_RULES: Table = (
+    (rectangle_keys, polygon_keys, polygon_simple, target_or_waypoints, waypoints_not_empty),
+    (cm_inside_outline,),
+)
+
+
+def _polygon_problem(v: np.ndarray) -> str | None:
+    if len(v) < 3:
+        return f"a polygon needs at least 3 vertices, got {len(v)}"
+    m = len(v)
+    for i in range(m):
+        a, b = v[i], v[(i + 1) % m]
+        for j in range(i + 1, m):
+            if j == i or (j + 1) % m == i or j == (i + 1) % m:
+                continue
+            c, d = v[j], v[(j + 1) % m]
+            if _segments_cross(a, b, c, d):
+                return f"the polygon is not simple: edge {i} crosses edge {j}"
+    x, y = v[:, 0], v[:, 1]
+    area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    scale = float(np.ptp(v, axis=0).max()) ** 2
+    if abs(area) <= 1e-12 * max(scale, 1e-30):
+        return "the polygon has zero area"
+    return None
+
+
+def _segments_cross(a, b, c, d) -> bool:
+    def orient(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    d1, d2 = orient(c, d, a), orient(c, d, b)
+    d3, d4 = orient(a, b, c), orient(a, b, d)
+    return (d1 * d2 < 0) and (d3 * d4 < 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# [control] and [[faults]]
+
+
+def uniform_has_velocity(control) -> Iterator[Problem]:
+    """The open-loop uniform field needs its wheel velocity."""
+    if control.mode == "open-loop" and control.field == "uniform" and control.velocity is None:
+        yield ("velocity",), "missing required key for field = 'uniform'"
+
+
+CONTROL_RULES: Table = ((uniform_has_velocity,),)
+
+
+def p_where_needed(fault) -> Iterator[Problem]:
+    """duplicate, reorder, corrupt and a bernoulli drop need their probability p."""
+    needs_p = fault.kind in ("duplicate", "reorder", "corrupt") or (
+        fault.kind == "drop" and fault.model == "bernoulli"
+    )
+    if needs_p and fault.p is None:
+        yield ("p",), f"missing required key for kind = '{fault.kind}'"
+
+
+def cells_for_crash_only(fault) -> Iterator[Problem]:
+    """A crash names its cells; no other kind takes cells."""
+    if fault.kind == "crash" and not fault.cells:
+        yield ("cells",), "missing required key for kind = 'crash'"
+    if fault.kind != "crash" and fault.cells:
+        yield ("cells",), "only used by kind = 'crash'"
+
+
+def delay_delays(fault) -> Iterator[Problem]:
+    """A delay fault delays: delay > 0 or jitter > 0."""
+    if fault.kind == "delay" and fault.delay <= 0 and fault.jitter <= 0:
+        yield ("delay",), "kind = 'delay' needs delay > 0 or jitter > 0"
+
+
+def gilbert_elliott_moves(fault) -> Iterator[Problem]:
+    """The gilbert_elliott chain can change state: p_gb + p_bg > 0."""
+    if fault.model == "gilbert_elliott" and fault.p_gb + fault.p_bg <= 0:
+        yield ("p_bg",), "p_gb + p_bg must be > 0 for the gilbert_elliott model"
+
+
+FAULT_RULES: Table = ((p_where_needed, cells_for_crash_only, delay_delays, gilbert_elliott_moves),)

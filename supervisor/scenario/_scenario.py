@@ -1,0 +1,161 @@
+"""The whole scenario: its sections, the checks across them, and what the run reads from it.
+
+Rules of this module: the top-level keys (``name``, ``description`` and one key per
+section), the defaults of absent sections, and the conveniences the orchestrator and the
+outputs use (poses, goals, the field centre, the gateway's cell, CLI overrides, and the
+mapping onto ``plant`` and ``cellnet`` through ``_convert.py``) live here. The checks
+across sections are :data:`~supervisor.scenario._rules.CROSS_RULES`, run after every
+section validated. :meth:`Scenario.faults_records` is the one conversion of the
+``[[faults]]`` tables into ``cellnet.Fault`` records.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import Field, Strict, ValidationError, model_validator
+
+from supervisor.scenario import _convert
+from supervisor.scenario._array import ArraySection
+from supervisor.scenario._control import ControlSection
+from supervisor.scenario._cross_rules import CROSS_RULES
+from supervisor.scenario._errors import ScenarioError, format_errors, raise_problems
+from supervisor.scenario._faults import FaultSpec
+from supervisor.scenario._objects import ObjectSpec, default_object_names
+from supervisor.scenario._rules import check
+from supervisor.scenario._sections import (
+    CellSection,
+    NetworkSection,
+    PlantSection,
+    RunSection,
+    SensingSection,
+)
+from supervisor.scenario._types import Name, Section
+
+__all__ = ["Scenario"]
+
+
+class Scenario(Section):
+    """A whole scenario file. ``objects`` is the TOML ``[[object]]`` list."""
+
+    name: Name = Field("scenario", description="scenario name; default the file's stem")
+    description: Annotated[str, Strict()] = Field(
+        "", description="one-line description; default the file's first '# ' comment line"
+    )
+    run: RunSection = Field(default_factory=RunSection, description="[run]")
+    array: ArraySection = Field(..., description="[array]")
+    plant: PlantSection = Field(default_factory=PlantSection, description="[plant]")
+    objects: list[ObjectSpec] = Field(
+        ...,
+        validation_alias="object",
+        serialization_alias="object",
+        min_length=1,
+        description="[[object]] tables",
+    )
+    control: ControlSection = Field(default_factory=ControlSection, description="[control]")
+    sensing: SensingSection = Field(default_factory=SensingSection, description="[sensing]")
+    network: NetworkSection = Field(default_factory=NetworkSection, description="[network]")
+    faults: list[FaultSpec] = Field(default_factory=list, description="[[faults]] tables")
+    cell: CellSection = Field(default_factory=CellSection, description="[cell]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_names(cls, data: Any) -> Any:
+        return default_object_names(data)
+
+    @model_validator(mode="after")
+    def _check(self) -> Scenario:
+        raise_problems(
+            check(
+                CROSS_RULES,
+                run=self.run,
+                array=self.array,
+                plant=self.plant,
+                objects=list(enumerate(self.objects)),
+                control=self.control,
+                sensing=self.sensing,
+                network=self.network,
+                faults=list(enumerate(self.faults)),
+                cell=self.cell,
+            )
+        )
+        return self
+
+    # -- conveniences for the orchestrator and the outputs
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.array.cell_positions())
+
+    def initial_poses(self) -> np.ndarray:
+        """(k, 3) initial poses [x, y, theta] of the objects' CMs."""
+        return np.array([o.pose for o in self.objects], dtype=float).reshape(-1, 3)
+
+    def goals(self) -> list[list[tuple[float, float, float]]]:
+        """Per object, the poses to reach in order (waypoints, own target, or control.target).
+
+        Empty for an object with no goal at all (open loop without a target)."""
+        out = []
+        ct = self.control.target
+        for o in self.objects:
+            g = o.goals()
+            if not g and ct is not None:
+                g = [tuple(map(float, ct))]
+            out.append(g)
+        return out
+
+    def targets(self) -> list[tuple[float, float, float] | None]:
+        """Per object, the final target pose (last goal), or None."""
+        return [g[-1] if g else None for g in self.goals()]
+
+    def field_centre(self) -> tuple[float, float]:
+        """Open-loop field centre: control.target's x, y, else the centre of the array's bounds."""
+        if self.control.target is not None:
+            return float(self.control.target[0]), float(self.control.target[1])
+        xmin, ymin, xmax, ymax = self.array.bounds()
+        return 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
+
+    def gateway_cell(self) -> int:
+        """Index (in cell order) of the gateway cell."""
+        idx = self.array.cell_indices()
+        hit = np.flatnonzero((idx == np.asarray(self.network.gateway)).all(axis=1))
+        return int(hit[0])
+
+    def with_overrides(self, *, seed: int | None = None, duration: float | None = None) -> Scenario:
+        """A re-validated copy with ``run.seed`` / ``run.duration`` replaced (CLI overrides)."""
+        run = self.run.model_dump()
+        if seed is not None:
+            run["seed"] = seed
+        if duration is not None:
+            run["duration"] = duration
+        data = self.model_dump(by_alias=True, exclude_unset=False)
+        data["run"] = run
+        try:
+            return Scenario.model_validate(data)
+        except ValidationError as exc:
+            problems = format_errors(exc, Scenario)
+            problems = [
+                p.replace("run.seed", "--seed").replace("run.duration", "--duration")
+                if p.startswith(("run.seed", "run.duration"))
+                else p
+                for p in problems
+            ]
+            raise ScenarioError(problems, self.name) from None
+
+    def layout(self):
+        """The array as a ``plant.ArrayLayout`` (cells in the order of ``array.cell_indices()``)."""
+        return _convert.layout_of(self.array)
+
+    @staticmethod
+    def layout_of(a: ArraySection):
+        """``plant.ArrayLayout`` of an ``[array]`` section."""
+        return _convert.layout_of(a)
+
+    def rigid_objects(self) -> list:
+        """The ``[[object]]`` tables as ``plant.RigidObject`` instances, in order."""
+        return [_convert.rigid_object(o) for o in self.objects]
+
+    def faults_records(self) -> list:
+        """The ``[[faults]]`` tables as ``cellnet.Fault`` records, one to one, in order."""
+        return _convert.fault_records(self.faults)

@@ -1,0 +1,113 @@
+"""``[run]``, ``[plant]``, ``[sensing]``, ``[network]`` and ``[cell]``: the single tables
+whose keys are checked one by one.
+
+Rules of this module: these sections' keys, their types, ranges, defaults and meanings
+(the ``description`` of every ``Field`` is what ``docs/reference.md`` prints) live here.
+Their checks against other sections (rates against the plant step, the gateway against
+the array) are rules in ``_rules.py``.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, Strict, field_validator, model_validator
+
+from supervisor.scenario import _convert
+from supervisor.scenario._types import Index, NonNegFloat, NonNegInt, PosFloat, PosInt, Section
+
+__all__ = ["CellSection", "NetworkSection", "PlantSection", "RunSection", "SensingSection"]
+
+
+class RunSection(Section):
+    """``[run]``: how long, which seed, how often the trace is sampled."""
+
+    duration: PosFloat = Field(20.0, description="simulated run time limit, s")
+    seed: NonNegInt = Field(
+        1, description="seed of every random stream (camera noise, link faults), integer >= 0"
+    )
+    trace_rate: PosFloat = Field(
+        100.0, description="trace.csv sampling rate, Hz (at most 1/plant.dt)"
+    )
+
+
+class PlantSection(Section):
+    """``[plant]``: friction model, integration step, and whether the actuators are emulated."""
+
+    friction: Literal["viscous", "coulomb", "no-slip"] = Field(
+        "viscous", description="traction model: viscous (eq. 14), coulomb or no-slip (eq. 24-28)"
+    )
+    mu: PosFloat = Field(
+        5.0,
+        description="friction coefficient: s/m for viscous (traction = mu N (V - v)), "
+        "dimensionless for coulomb",
+    )
+    dt: PosFloat = Field(0.001, description="plant integration step, s")
+    actuators: Literal["emulated", "ideal"] = Field(
+        "emulated",
+        description="emulated: firmware, PI wheel loops, motors and network; ideal: wheels "
+        "exactly at the field's speeds, no firmware, no network",
+    )
+
+
+class SensingSection(Section):
+    """``[sensing]``: how the supervisor sees the objects."""
+
+    source: Literal["camera", "ideal"] = Field(
+        "camera",
+        description="camera: emulated overhead camera (rate, latency, noise); ideal: the true "
+        "pose at every plant step with no latency",
+    )
+    rate: PosFloat = Field(30.0, description="camera frame rate, Hz (at most 1/plant.dt)")
+    latency: NonNegFloat = Field(0.02, description="camera latency, s")
+    noise: tuple[NonNegFloat, NonNegFloat, NonNegFloat] = Field(
+        (0.001, 0.001, 0.005),
+        description="camera noise standard deviations [x, y, theta]: m, m, rad (Gaussian)",
+    )
+
+
+class NetworkSection(Section):
+    """``[network]``: the serial links between cells and the supervisor's gateway."""
+
+    baud: PosInt = Field(9600, description="baud rate of the links between cells, bit/s")
+    gateway: Index = Field(
+        (0, 0), description="cell [row, col] the supervisor PC is wired to (must be a cell)"
+    )
+    gateway_baud: PosInt = Field(
+        9600, description="baud rate of the supervisor-gateway link, bit/s; default baud"
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_gateway_baud(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "gateway_baud" not in data and "baud" in data:
+            data = {**data, "gateway_baud": data["baud"]}
+        return data
+
+
+class CellSection(Section):
+    """``[cell]``: what runs on every cell's microcontroller."""
+
+    firmware: Annotated[str, Strict()] = Field(
+        "firmware.builtin:BuiltinFirmware",
+        description='firmware class as "module:Class" (a firmware.api.CellFirmware subclass)',
+    )
+    rti_period: PosFloat = Field(0.01, description="real-time interrupt (firmware tick) period, s")
+    executor: Literal["tasks", "direct"] = Field(
+        "tasks",
+        description='how the cells\' ticks run: "tasks" = one trio task per cell woken by the '
+        'shared RTI tick; "direct" = the world task runs every cell\'s tick itself in cell '
+        "order (same results, about twice as fast on large arrays)",
+    )
+
+    @field_validator("firmware")
+    @classmethod
+    def _firmware_format(cls, v: str) -> str:
+        if not re.fullmatch(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*", v):
+            raise ValueError(f'must look like "package.module:ClassName", got {v!r}')
+        return v
+
+    def firmware_class(self) -> type:
+        """Import and return the firmware class; ScenarioError naming ``cell.firmware`` if not."""
+        return _convert.firmware_class(self.firmware)
