@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -11,6 +13,7 @@ import pytest
 
 import plant
 from cellnet.faults import Fault
+from firmware.builtin import BuiltinFirmware
 from supervisor.errors import UserError
 from supervisor.scenario import (
     SCENARIO_DIR,
@@ -222,10 +225,16 @@ def test_scenario_error_is_a_user_error_with_problems():
 def test_missing_file_and_firmware_class():
     with pytest.raises(ScenarioError, match="no such file"):
         load_scenario("/nonexistent/x.toml")
-    cell = CellSection(firmware="supervisor.scenario:Scenario")
-    assert cell.firmware_class() is Scenario
-    with pytest.raises(ScenarioError, match=r"cell\.firmware"):
-        CellSection(firmware="no_such_module_xyz:Foo").firmware_class()
+    assert CellSection().firmware_class() is BuiltinFirmware
+    for spec, what in (
+        ("no_such_module_xyz:Foo", "cannot import module 'no_such_module_xyz'"),
+        ("firmware.builtin:Nope", "has no attribute 'Nope'"),
+        ("supervisor.scenario:Scenario", "is not a subclass of firmware.api.CellFirmware"),
+    ):
+        with pytest.raises(ScenarioError) as e:
+            CellSection(firmware=spec).firmware_class()
+        (line,) = e.value.problems
+        assert line.startswith(f"cell.firmware: firmware spec {spec!r}") and what in line
 
 
 def test_paper_dimensions_in_shipped_open_loop_scenarios():
@@ -263,3 +272,42 @@ def test_reference_lists_every_key():
     assert ref in text, "docs/reference.md is stale: regenerate with scenario_reference()"
     for cmd in ("mdms run", "mdms validate", "trace.csv", "summary.json", "trace_sha256"):
         assert cmd in text
+
+
+def test_fault_kinds_and_open_loop_fields_come_from_their_owners():
+    import cellnet
+    from supervisor.openloop import OPEN_LOOP_FIELDS
+
+    needs = {"crash": "cells = [[0, 0]]", "delay": "delay = 0.1", "link_down": ""}
+    for kind in cellnet.FAULT_KINDS:
+        table = f'[[faults]]\nkind = "{kind}"\n{needs.get(kind, "p = 0.1")}\n'
+        assert loads_scenario(MINIMAL + table).faults[0].kind == kind
+    with pytest.raises(ScenarioError) as e:
+        loads_scenario(MINIMAL + '[[faults]]\nkind = "dorp"\np = 0.1\n')
+    listed = ", ".join(cellnet.FAULT_KINDS)
+    assert e.value.problems == [
+        f"faults[0].kind: 'dorp' is not one of {listed}; did you mean 'drop'?"
+    ]
+    open_loop = MINIMAL.replace("[control]", '[control]\nmode = "open-loop"\nvelocity = [0.0, 0.0]')
+    for field in OPEN_LOOP_FIELDS:
+        assert loads_scenario(open_loop + f'field = "{field}"\n').control.field == field
+    ref = scenario_reference()
+    assert " \\| ".join(f'`"{k}"`' for k in cellnet.FAULT_KINDS) in ref
+    assert " \\| ".join(f'`"{f}"`' for f in ("computed", "kinematic", *OPEN_LOOP_FIELDS)) in ref
+
+
+def test_validating_a_closed_loop_file_imports_neither_trio_nor_the_network():
+    code = (
+        "import sys; from supervisor.scenario import validate_file; "
+        "assert validate_file(sys.argv[1]) == []; "
+        "print(sorted(m for m in ('trio', 'cellnet', 'firmware', 'matplotlib') if m in sys.modules))"
+    )
+    path = SCENARIO_DIR / "mdms18_closed_loop.toml"
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+    ).stdout
+    assert out.strip() == "[]"

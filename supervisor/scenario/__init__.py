@@ -24,9 +24,12 @@ The public names are re-exported here; the modules behind them are private, one 
 - ``_errors.py`` — how a problem reads: pydantic's errors as lines, the nearest key
   name, :class:`ScenarioError`;
 - ``_loading.py`` — reading a file, TOML text or dict, collecting every problem;
-- ``_convert.py`` — the sections as ``plant``, ``cellnet`` and ``firmware`` objects
-  (imported only there, inside functions, so validating a file stays cheap);
+- ``_convert.py`` — the sections as ``plant``, ``cellnet`` and ``firmware`` objects;
 - ``_reference.py`` — the generator of ``docs/reference.md``'s key tables.
+
+The lower layers are imported only inside the functions that need them (the support check
+needs ``plant``; a fault kind or an open-loop field is checked against ``cellnet.faults``
+or ``supervisor.openloop``, which own them), so validating a file stays cheap.
 """
 
 from supervisor._lazy import lazy_exports

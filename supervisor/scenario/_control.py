@@ -9,15 +9,24 @@ sign of the elliptic spring constants and the uniform field's velocity are rules
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from supervisor.scenario._errors import raise_problems, refuse
-from supervisor.scenario._rules import CONTROL_RULES, check, elliptic_k_problem, field_problem
-from supervisor.scenario._types import Float, NonNegFloat, Pose, PosFloat, Section, Vec2
+from supervisor.scenario._rules import (
+    CLOSED_LOOP_FIELDS,
+    CONTROL_RULES,
+    check,
+    elliptic_k_problem,
+    field_problem,
+)
+from supervisor.scenario._types import Choices, Float, NonNegFloat, Pose, PosFloat, Section, Vec2
 
 __all__ = ["ControlSection", "Gains", "Tolerance"]
+
+# closed-loop fields: _rules.CLOSED_LOOP_FIELDS; open-loop fields: supervisor.openloop's
+FieldName = Annotated[str, Choices(CLOSED_LOOP_FIELDS, "supervisor.openloop:OPEN_LOOP_FIELDS")]
 
 
 class Gains(Section):
@@ -41,7 +50,7 @@ class ControlSection(Section):
     mode: Literal["closed-loop", "open-loop"] = Field(
         "closed-loop", description="closed-loop (supervisor feedback, §4) or open-loop (§3)"
     )
-    field: Literal["computed", "kinematic", "elliptic", "squeeze", "uniform", "radial"] = Field(
+    field: FieldName = Field(
         "kinematic",
         description="closed-loop rotational field: computed (eq. 59) | kinematic (eq. 65); "
         "open-loop field: elliptic (eq. 35) | squeeze (§3.5) | uniform | radial; "

@@ -10,7 +10,6 @@ support check) ``plant``. The :class:`~supervisor.scenario.Scenario` methods
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Iterable
 from typing import Any
 
@@ -60,14 +59,12 @@ def fault_records(faults: Iterable[Any]) -> list:
 
 
 def firmware_class(spec: str) -> type:
-    """Import and return the firmware class; ScenarioError naming ``cell.firmware`` if not."""
-    module, _, cls = spec.partition(":")
+    """The firmware class named by ``cell.firmware``, resolved by the project's one loader
+    (:func:`firmware.api.load_firmware`); a :class:`ScenarioError` naming ``cell.firmware``
+    if it cannot be loaded."""
+    from firmware.api import load_firmware
+
     try:
-        obj = getattr(importlib.import_module(module), cls)
-    except ImportError as exc:
-        raise ScenarioError([f"cell.firmware: cannot import module {module!r}: {exc}"]) from exc
-    except AttributeError as exc:
-        raise ScenarioError([f"cell.firmware: module {module!r} has no {cls!r}"]) from exc
-    if not isinstance(obj, type):
-        raise ScenarioError([f"cell.firmware: {spec!r} is not a class"])
-    return obj
+        return load_firmware(spec)
+    except ValueError as exc:
+        raise ScenarioError([f"cell.firmware: {exc}"]) from exc

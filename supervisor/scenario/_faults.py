@@ -15,9 +15,12 @@ from pydantic import Field, Strict, ValidationInfo, field_validator, model_valid
 
 from supervisor.scenario._errors import raise_problems, refuse, short, suggest
 from supervisor.scenario._rules import FAULT_RULES, check, end_problem
-from supervisor.scenario._types import Index, NonNegFloat, Prob, Section
+from supervisor.scenario._types import Choices, Index, NonNegFloat, Prob, Section
 
 __all__ = ["FaultSpec"]
+
+# the fault kinds are cellnet's
+FaultKind = Annotated[str, Choices(owner="cellnet.faults:FAULT_KINDS")]
 
 
 def _rc_pair(v: Any, what: str, integral: bool = True) -> tuple:
@@ -35,7 +38,7 @@ def _rc_pair(v: Any, what: str, integral: bool = True) -> tuple:
 class FaultSpec(Section):
     """``[[faults]]``: one fault-injection rule, active during [start, end) (``cellnet.faults.Fault``)."""
 
-    kind: Literal["drop", "delay", "duplicate", "reorder", "corrupt", "link_down", "crash"] = Field(
+    kind: FaultKind = Field(
         ...,
         description="drop | delay | duplicate | reorder | corrupt (bits flipped; the CRC-16 "
         "rejects the frame) | link_down (links dead; a set of them, or a cut, is a partition) "
@@ -138,7 +141,8 @@ class FaultSpec(Section):
         return list(self.links) if isinstance(self.links, tuple) else []
 
     def record_dict(self) -> dict[str, Any]:
-        """The table as keyword arguments of ``cellnet.faults.Fault`` (same names)."""
+        """The table as keyword arguments of ``cellnet.Fault`` (same names); the records
+        themselves come from :meth:`Scenario.faults_records`, the one conversion."""
         d = self.model_dump()
         d["p"] = 0.0 if self.p is None else self.p
         d["cells"] = tuple(tuple(c) for c in self.cells)

@@ -28,7 +28,7 @@ from supervisor.scenario._sections import (
     RunSection,
     SensingSection,
 )
-from supervisor.scenario._types import is_model, unwrap
+from supervisor.scenario._types import Choices, is_model, unwrap
 
 __all__ = ["scenario_reference"]
 
@@ -54,12 +54,15 @@ def _type_text(tp: Any, metadata: Iterable[Any] = ()) -> str:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return " or ".join(_type_text(a, metadata) for a in args)
+    choices = next((m for m in metadata if isinstance(m, Choices)), None)
+    if choices is not None:
+        return _choices_text(choices.values())
     tp_u = unwrap(tp)
     if tp_u in (float, int, str):
         return tp_u.__name__ + _bounds_text(metadata)
     origin = typing.get_origin(tp_u)
     if origin is Literal:
-        return " \\| ".join(f'`"{a}"`' for a in typing.get_args(tp_u))
+        return _choices_text(typing.get_args(tp_u))
     if origin in (typing.Union, types.UnionType):
         return " or ".join(_type_text(a) for a in typing.get_args(tp_u) if a is not type(None))
     if origin is list:
@@ -72,6 +75,10 @@ def _type_text(tp: Any, metadata: Iterable[Any] = ()) -> str:
     if tp_u is Any:
         return "see meaning"
     return getattr(tp_u, "__name__", str(tp_u))
+
+
+def _choices_text(values: Iterable[str]) -> str:
+    return " \\| ".join(f'`"{v}"`' for v in values)
 
 
 def _default_text(f: Any) -> str:

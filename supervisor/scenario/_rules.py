@@ -39,7 +39,6 @@ __all__ = [
     "CONTROL_RULES",
     "FAULT_RULES",
     "OBJECT_RULES",
-    "OPEN_LOOP_FIELDS",
     "Table",
     "check",
     "elliptic_k_problem",
@@ -51,7 +50,6 @@ Rule = Callable[..., Iterable[Problem]]
 Table = tuple[tuple[Rule, ...], ...]
 
 CLOSED_LOOP_FIELDS = ("computed", "kinematic")
-OPEN_LOOP_FIELDS = ("elliptic", "squeeze", "uniform", "radial")
 
 
 def check(table: Table, **given: Any) -> list[Problem]:
@@ -77,7 +75,7 @@ def field_problem(field: str, mode: str | None) -> str | None:
     if mode == "closed-loop":
         allowed = CLOSED_LOOP_FIELDS
     elif mode == "open-loop":
-        allowed = OPEN_LOOP_FIELDS
+        from supervisor.openloop import OPEN_LOOP_FIELDS as allowed
     else:
         return None
     if field in allowed:

@@ -98,7 +98,7 @@ class CellSection(Section):
         "tasks",
         description='how the cells\' ticks run: "tasks" = one trio task per cell woken by the '
         'shared RTI tick; "direct" = the world task runs every cell\'s tick itself in cell '
-        "order (same results, about twice as fast on large arrays)",
+        "order (same results without a task switch per cell, which pays on large arrays)",
     )
 
     @field_validator("firmware")
@@ -109,5 +109,6 @@ class CellSection(Section):
         return v
 
     def firmware_class(self) -> type:
-        """Import and return the firmware class; ScenarioError naming ``cell.firmware`` if not."""
+        """The firmware class (a ``firmware.api.CellFirmware`` subclass); ScenarioError naming
+        ``cell.firmware`` if it cannot be loaded."""
         return _convert.firmware_class(self.firmware)

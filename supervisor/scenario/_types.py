@@ -1,9 +1,14 @@
-"""The key types of the scenario schema: strict numbers, poses, grid indices.
+"""The key types of the scenario schema: strict numbers, poses, grid indices, choices.
 
 Rules of this module: every scenario key is typed with one of the aliases here (or a
 section model), so each kind of value is checked the same way everywhere. Types are strict
 — TOML gives an int or a float for a number, never a string, and ``mass = "1.0"`` is refused
 — and NaN or infinity never pass (``Section`` sets ``allow_inf_nan=False``).
+
+A key whose allowed values belong to another layer (the fault kinds of ``cellnet.faults``,
+the open-loop fields of ``supervisor.openloop``) is typed :class:`Choices`: the owner's tuple
+is imported only when a value is not among the ones listed here, so validating a file that
+does not use them does not import that layer (nor, through it, trio).
 
 :func:`unwrap` is the one place that looks inside these annotations; the error wording and
 the reference generator both use it.
@@ -11,13 +16,17 @@ the reference generator both use it.
 
 from __future__ import annotations
 
+import importlib
 import types
 import typing
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, Strict
+from pydantic_core import PydanticCustomError, core_schema
 
 __all__ = [
+    "Choices",
     "Float",
     "Index",
     "Name",
@@ -49,6 +58,42 @@ class Section(BaseModel):
     """Base of every scenario table: unknown keys refused, immutable, finite numbers only."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+@dataclass(frozen=True)
+class Choices:
+    """Annotation of a string key with a fixed set of allowed values (``Annotated[str, ...]``).
+
+    ``local`` are values named here; ``owner`` (``"module:NAME"``) names the tuple of the
+    layer that defines the others, imported on first need. The allowed values are ``local``
+    followed by the owner's, in order. A refused value is reported exactly as a pydantic
+    ``Literal`` would report it (error type ``literal_error``)."""
+
+    local: tuple[str, ...] = ()
+    owner: str | None = None
+
+    def values(self) -> tuple[str, ...]:
+        """Every allowed value, in order (imports the owner)."""
+        if self.owner is None:
+            return self.local
+        module, _, name = self.owner.partition(":")
+        owned = getattr(importlib.import_module(module), name)
+        return self.local + tuple(v for v in owned if v not in self.local)
+
+    def check(self, value: Any) -> str:
+        """``value`` if it is allowed, else a ``literal_error`` listing the allowed values."""
+        if isinstance(value, str) and (value in self.local or value in self.values()):
+            return value
+        allowed = [repr(v) for v in self.values()]
+        expected = (
+            allowed[0] if len(allowed) == 1 else f"{', '.join(allowed[:-1])} or {allowed[-1]}"
+        )
+        raise PydanticCustomError(
+            "literal_error", "Input should be {expected}", {"expected": expected}
+        )
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> Any:
+        return core_schema.no_info_plain_validator_function(self.check)
 
 
 def unwrap(tp: Any) -> Any:
