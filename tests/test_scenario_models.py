@@ -1,4 +1,5 @@
-"""Scenario models: defaults, the mapping onto plant and cellnet, overrides, reference docs."""
+"""Scenario models: defaults, the mapping onto plant and cellnet, overrides, reference docs,
+and one example per validation rule with its exact problem line."""
 
 from __future__ import annotations
 
@@ -311,3 +312,143 @@ def test_validating_a_closed_loop_file_imports_neither_trio_nor_the_network():
         cwd=ROOT,
     ).stdout
     assert out.strip() == "[]"
+
+
+# One example per validation rule the corpus does not exercise: (rule, text replaced in
+# MINIMAL, its replacement (appended when nothing is replaced), the exact problem lines).
+RULE_CASES = [
+    ("grid_size_given", "rows = 4\n", "", ["array.rows: missing required key (or give positions)"]),
+    (
+        "indices_need_positions",
+        "cols = 5\n",
+        "cols = 5\nindices = [[0, 0]]\n",
+        ["array.indices: only allowed together with positions"],
+    ),
+    (
+        "grid_keys_not_with_positions",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.0, 0.1], [0.1, 0.1], [0.2, 0.1]]\nrows = 2\n",
+        ["array.rows: not allowed together with positions"],
+    ),
+    (
+        "positions_distinct",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.0, 0.1], [0.0, 0.1]]\n",
+        [
+            "array.positions: two cells at the same position",
+            "array.indices: missing: rounding position / spacing gives two cells the same [row, col]; list the indices explicitly",
+        ],
+    ),
+    (
+        "indices_distinct",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.0, 0.1], [0.1, 0.1], [0.2, 0.1]]\nindices = [[0, 0]]\n",
+        ["array.indices: has 1 entries but positions has 6"],
+    ),
+    (
+        "rotation_per_cell",
+        "cols = 5\n",
+        "cols = 5\nrotations = [1, 2]\n",
+        ["array.rotations: has 2 entries but the array has 20 cells"],
+    ),
+    (
+        "polygon_keys",
+        "size = [0.3, 0.2]\n",
+        'shape = "polygon"\n',
+        ["object[0].vertices: missing required key for shape = 'polygon'"],
+    ),
+    (
+        "target_or_waypoints",
+        "pose = [0.24, 0.18, 0.0]\n",
+        "pose = [0.24, 0.18, 0.0]\ntarget = [0.3, 0.2, 0.0]\nwaypoints = [[0.3, 0.2, 0.0]]\n",
+        ["object[0].waypoints: give either target or waypoints, not both"],
+    ),
+    (
+        "waypoints_not_empty",
+        "pose = [0.24, 0.18, 0.0]\n",
+        "pose = [0.24, 0.18, 0.0]\nwaypoints = []\n",
+        ["object[0].waypoints: must list at least one pose"],
+    ),
+    (
+        "cm_inside_outline",
+        "size = [0.3, 0.2]\n",
+        "size = [0.3, 0.2]\ncm = [0.2, 0.0]\n",
+        ["object[0].cm: lies outside the object's outline"],
+    ),
+    (
+        "uniform_has_velocity",
+        "[control]\n",
+        '[control]\nmode = "open-loop"\nfield = "uniform"\n',
+        ["control.velocity: missing required key for field = 'uniform'"],
+    ),
+    (
+        "p_where_needed",
+        "",
+        '[[faults]]\nkind = "duplicate"\n',
+        ["faults[0].p: missing required key for kind = 'duplicate'"],
+    ),
+    (
+        "cells_for_crash_only",
+        "",
+        '[[faults]]\nkind = "link_down"\ncells = [[0, 0]]\n',
+        ["faults[0].cells: only used by kind = 'crash'"],
+    ),
+    (
+        "delay_delays",
+        "",
+        '[[faults]]\nkind = "delay"\n',
+        ["faults[0].delay: kind = 'delay' needs delay > 0 or jitter > 0"],
+    ),
+    (
+        "gilbert_elliott_moves",
+        "",
+        '[[faults]]\nkind = "drop"\nmodel = "gilbert_elliott"\np_bg = 0.0\n',
+        ["faults[0].p_bg: p_gb + p_bg must be > 0 for the gilbert_elliott model"],
+    ),
+    (
+        "step_shorter_than_run",
+        "",
+        "[run]\nduration = 0.001\n",
+        ["plant.dt: 0.001 s is not shorter than run.duration"],
+    ),
+    (
+        "trace_not_faster_than_step",
+        "",
+        "[run]\ntrace_rate = 2000.0\n",
+        ["run.trace_rate: 2000 Hz is faster than 1/plant.dt = 1000 Hz"],
+    ),
+    (
+        "control_not_faster_than_step",
+        "target = [0.30, 0.20, 0.0]\n",
+        "target = [0.30, 0.20, 0.0]\nrate = 2000.0\n",
+        ["control.rate: 2000 Hz is faster than 1/plant.dt = 1000 Hz"],
+    ),
+    (
+        "camera_not_faster_than_step",
+        "",
+        "[sensing]\nrate = 2000.0\n",
+        ["sensing.rate: 2000 Hz is faster than 1/plant.dt = 1000 Hz"],
+    ),
+    (
+        "tick_not_shorter_than_step",
+        "",
+        "[cell]\nrti_period = 0.0005\n",
+        ["cell.rti_period: 0.0005 s is shorter than plant.dt = 0.001 s"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("rule", "old", "new", "lines"), RULE_CASES, ids=[c[0] for c in RULE_CASES]
+)
+def test_each_rule_reports_its_key(rule, old, new, lines):
+    text = MINIMAL.replace(old, new, 1) if old else MINIMAL + new
+    assert validate_text(text) == lines
+
+
+def validate_text(text: str) -> list[str]:
+    try:
+        loads_scenario(text, "case")
+    except ScenarioError as exc:
+        return exc.problems
+    return []
