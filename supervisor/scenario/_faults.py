@@ -23,6 +23,48 @@ __all__ = ["FaultSpec"]
 FaultKind = Annotated[str, Choices(owner="cellnet.faults:FAULT_KINDS")]
 
 
+_LINKS_FORMS = (
+    'must be "all", "gateway", a list of [[row, col], [row, col]] pairs or '
+    "{ cut = [[r0, c0], [r1, c1]] }"
+)
+
+
+def _links_name(v: str) -> str:
+    if v not in ("all", "gateway"):
+        raise ValueError(f"{_LINKS_FORMS}, got {v!r}{suggest(v, ['all', 'gateway'])}")
+    return v
+
+
+def _links_cut(v: dict) -> dict:
+    if set(v) != {"cut"}:
+        extra = sorted(set(v) - {"cut"})
+        raise ValueError(
+            f"a links table takes only the key 'cut', got {extra or sorted(v)}"
+            + (suggest(extra[0], ["cut"]) if extra else "")
+        )
+    pts = v["cut"]
+    if not isinstance(pts, (list, tuple)) or len(pts) != 2:
+        raise ValueError("links.cut must be two [row, col] points")
+    p0 = _rc_pair(pts[0], "cut[0]", integral=False)
+    p1 = _rc_pair(pts[1], "cut[1]", integral=False)
+    if p0 == p1:
+        raise ValueError("the two cut points must differ")
+    return {"cut": (p0, p1)}
+
+
+def _links_pairs(v: list | tuple) -> tuple:
+    out = []
+    for i, pair in enumerate(v):
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise ValueError(f"[{i}] must be a pair [[row, col], [row, col]]")
+        a = _rc_pair(pair[0], f"[{i}][0]")
+        b = _rc_pair(pair[1], f"[{i}][1]")
+        if abs(a[0] - b[0]) + abs(a[1] - b[1]) != 1:
+            raise ValueError(f"[{i}]: {list(a)} and {list(b)} are not grid neighbours")
+        out.append((a, b))
+    return tuple(out)
+
+
 def _rc_pair(v: Any, what: str, integral: bool = True) -> tuple:
     num = (int,) if integral else (int, float)
     if (
@@ -87,43 +129,12 @@ class FaultSpec(Section):
     @classmethod
     def _links(cls, v: Any) -> Any:
         if isinstance(v, str):
-            if v not in ("all", "gateway"):
-                hint = suggest(v, ["all", "gateway"])
-                raise ValueError(
-                    f'must be "all", "gateway", a list of [[row, col], [row, col]] pairs or '
-                    f"{{ cut = [[r0, c0], [r1, c1]] }}, got {v!r}{hint}"
-                )
-            return v
+            return _links_name(v)
         if isinstance(v, dict):
-            if set(v) != {"cut"}:
-                extra = sorted(set(v) - {"cut"})
-                raise ValueError(
-                    f"a links table takes only the key 'cut', got {extra or sorted(v)}"
-                    + (suggest(extra[0], ["cut"]) if extra else "")
-                )
-            pts = v["cut"]
-            if not isinstance(pts, (list, tuple)) or len(pts) != 2:
-                raise ValueError("links.cut must be two [row, col] points")
-            p0 = _rc_pair(pts[0], "cut[0]", integral=False)
-            p1 = _rc_pair(pts[1], "cut[1]", integral=False)
-            if p0 == p1:
-                raise ValueError("the two cut points must differ")
-            return {"cut": (p0, p1)}
+            return _links_cut(v)
         if isinstance(v, (list, tuple)):
-            out = []
-            for i, pair in enumerate(v):
-                if not isinstance(pair, (list, tuple)) or len(pair) != 2:
-                    raise ValueError(f"[{i}] must be a pair [[row, col], [row, col]]")
-                a = _rc_pair(pair[0], f"[{i}][0]")
-                b = _rc_pair(pair[1], f"[{i}][1]")
-                if abs(a[0] - b[0]) + abs(a[1] - b[1]) != 1:
-                    raise ValueError(f"[{i}]: {list(a)} and {list(b)} are not grid neighbours")
-                out.append((a, b))
-            return tuple(out)
-        raise ValueError(
-            f'must be "all", "gateway", a list of [[row, col], [row, col]] pairs or '
-            f"{{ cut = [[r0, c0], [r1, c1]] }}, got {short(v)}"
-        )
+            return _links_pairs(v)
+        raise ValueError(f"{_LINKS_FORMS}, got {short(v)}")
 
     @field_validator("end")
     @classmethod
