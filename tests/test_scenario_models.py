@@ -1,7 +1,10 @@
-"""Scenario models: defaults, the mapping onto plant and cellnet, overrides, reference docs."""
+"""Scenario models: defaults, the mapping onto plant and cellnet, overrides, reference docs,
+and one example per validation rule with its exact problem line."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -11,6 +14,7 @@ import pytest
 
 import plant
 from cellnet.faults import Fault
+from firmware.builtin import BuiltinFirmware
 from supervisor.errors import UserError
 from supervisor.scenario import (
     SCENARIO_DIR,
@@ -222,10 +226,16 @@ def test_scenario_error_is_a_user_error_with_problems():
 def test_missing_file_and_firmware_class():
     with pytest.raises(ScenarioError, match="no such file"):
         load_scenario("/nonexistent/x.toml")
-    cell = CellSection(firmware="supervisor.scenario:Scenario")
-    assert cell.firmware_class() is Scenario
-    with pytest.raises(ScenarioError, match=r"cell\.firmware"):
-        CellSection(firmware="no_such_module_xyz:Foo").firmware_class()
+    assert CellSection().firmware_class() is BuiltinFirmware
+    for spec, what in (
+        ("no_such_module_xyz:Foo", "cannot import module 'no_such_module_xyz'"),
+        ("firmware.builtin:Nope", "has no attribute 'Nope'"),
+        ("supervisor.scenario:Scenario", "is not a subclass of firmware.api.CellFirmware"),
+    ):
+        with pytest.raises(ScenarioError) as e:
+            CellSection(firmware=spec).firmware_class()
+        (line,) = e.value.problems
+        assert line.startswith(f"cell.firmware: firmware spec {spec!r}") and what in line
 
 
 def test_paper_dimensions_in_shipped_open_loop_scenarios():
@@ -263,3 +273,182 @@ def test_reference_lists_every_key():
     assert ref in text, "docs/reference.md is stale: regenerate with scenario_reference()"
     for cmd in ("mdms run", "mdms validate", "trace.csv", "summary.json", "trace_sha256"):
         assert cmd in text
+
+
+def test_fault_kinds_and_open_loop_fields_come_from_their_owners():
+    import cellnet
+    from supervisor.openloop import OPEN_LOOP_FIELDS
+
+    needs = {"crash": "cells = [[0, 0]]", "delay": "delay = 0.1", "link_down": ""}
+    for kind in cellnet.FAULT_KINDS:
+        table = f'[[faults]]\nkind = "{kind}"\n{needs.get(kind, "p = 0.1")}\n'
+        assert loads_scenario(MINIMAL + table).faults[0].kind == kind
+    with pytest.raises(ScenarioError) as e:
+        loads_scenario(MINIMAL + '[[faults]]\nkind = "dorp"\np = 0.1\n')
+    listed = ", ".join(cellnet.FAULT_KINDS)
+    assert e.value.problems == [
+        f"faults[0].kind: 'dorp' is not one of {listed}; did you mean 'drop'?"
+    ]
+    open_loop = MINIMAL.replace("[control]", '[control]\nmode = "open-loop"\nvelocity = [0.0, 0.0]')
+    for field in OPEN_LOOP_FIELDS:
+        assert loads_scenario(open_loop + f'field = "{field}"\n').control.field == field
+    ref = scenario_reference()
+    assert " \\| ".join(f'`"{k}"`' for k in cellnet.FAULT_KINDS) in ref
+    assert " \\| ".join(f'`"{f}"`' for f in ("computed", "kinematic", *OPEN_LOOP_FIELDS)) in ref
+
+
+def test_validating_a_closed_loop_file_imports_neither_trio_nor_the_network():
+    code = (
+        "import sys; from supervisor.scenario import validate_file; "
+        "assert validate_file(sys.argv[1]) == []; "
+        "print(sorted(m for m in ('trio', 'cellnet', 'firmware', 'matplotlib') if m in sys.modules))"
+    )
+    path = SCENARIO_DIR / "mdms18_closed_loop.toml"
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+    ).stdout
+    assert out.strip() == "[]"
+
+
+# One example per validation rule the corpus does not exercise: (rule, text replaced in
+# MINIMAL, its replacement (appended when nothing is replaced), the exact problem lines).
+RULE_CASES = [
+    ("grid_size_given", "rows = 4\n", "", ["array.rows: missing required key (or give positions)"]),
+    (
+        "indices_need_positions",
+        "cols = 5\n",
+        "cols = 5\nindices = [[0, 0]]\n",
+        ["array.indices: only allowed together with positions"],
+    ),
+    (
+        "grid_keys_not_with_positions",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.0, 0.1], [0.1, 0.1], [0.2, 0.1]]\nrows = 2\n",
+        ["array.rows: not allowed together with positions"],
+    ),
+    (
+        "positions_distinct",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.0, 0.1], [0.0, 0.1]]\n",
+        [
+            "array.positions: two cells at the same position",
+            "array.indices: missing: rounding position / spacing gives two cells the same [row, col]; list the indices explicitly",
+        ],
+    ),
+    (
+        "indices_distinct",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.0, 0.1], [0.1, 0.1], [0.2, 0.1]]\nindices = [[0, 0]]\n",
+        ["array.indices: has 1 entries but positions has 6"],
+    ),
+    (
+        "rotation_per_cell",
+        "cols = 5\n",
+        "cols = 5\nrotations = [1, 2]\n",
+        ["array.rotations: has 2 entries but the array has 20 cells"],
+    ),
+    (
+        "polygon_keys",
+        "size = [0.3, 0.2]\n",
+        'shape = "polygon"\n',
+        ["object[0].vertices: missing required key for shape = 'polygon'"],
+    ),
+    (
+        "target_or_waypoints",
+        "pose = [0.24, 0.18, 0.0]\n",
+        "pose = [0.24, 0.18, 0.0]\ntarget = [0.3, 0.2, 0.0]\nwaypoints = [[0.3, 0.2, 0.0]]\n",
+        ["object[0].waypoints: give either target or waypoints, not both"],
+    ),
+    (
+        "waypoints_not_empty",
+        "pose = [0.24, 0.18, 0.0]\n",
+        "pose = [0.24, 0.18, 0.0]\nwaypoints = []\n",
+        ["object[0].waypoints: must list at least one pose"],
+    ),
+    (
+        "cm_inside_outline",
+        "size = [0.3, 0.2]\n",
+        "size = [0.3, 0.2]\ncm = [0.2, 0.0]\n",
+        ["object[0].cm: lies outside the object's outline"],
+    ),
+    (
+        "uniform_has_velocity",
+        "[control]\n",
+        '[control]\nmode = "open-loop"\nfield = "uniform"\n',
+        ["control.velocity: missing required key for field = 'uniform'"],
+    ),
+    (
+        "p_where_needed",
+        "",
+        '[[faults]]\nkind = "duplicate"\n',
+        ["faults[0].p: missing required key for kind = 'duplicate'"],
+    ),
+    (
+        "cells_for_crash_only",
+        "",
+        '[[faults]]\nkind = "link_down"\ncells = [[0, 0]]\n',
+        ["faults[0].cells: only used by kind = 'crash'"],
+    ),
+    (
+        "delay_delays",
+        "",
+        '[[faults]]\nkind = "delay"\n',
+        ["faults[0].delay: kind = 'delay' needs delay > 0 or jitter > 0"],
+    ),
+    (
+        "gilbert_elliott_moves",
+        "",
+        '[[faults]]\nkind = "drop"\nmodel = "gilbert_elliott"\np_bg = 0.0\n',
+        ["faults[0].p_bg: p_gb + p_bg must be > 0 for the gilbert_elliott model"],
+    ),
+    (
+        "step_shorter_than_run",
+        "",
+        "[run]\nduration = 0.001\n",
+        ["plant.dt: 0.001 s is not shorter than run.duration"],
+    ),
+    (
+        "trace_not_faster_than_step",
+        "",
+        "[run]\ntrace_rate = 2000.0\n",
+        ["run.trace_rate: 2000 Hz is faster than 1/plant.dt = 1000 Hz"],
+    ),
+    (
+        "control_not_faster_than_step",
+        "target = [0.30, 0.20, 0.0]\n",
+        "target = [0.30, 0.20, 0.0]\nrate = 2000.0\n",
+        ["control.rate: 2000 Hz is faster than 1/plant.dt = 1000 Hz"],
+    ),
+    (
+        "camera_not_faster_than_step",
+        "",
+        "[sensing]\nrate = 2000.0\n",
+        ["sensing.rate: 2000 Hz is faster than 1/plant.dt = 1000 Hz"],
+    ),
+    (
+        "tick_not_shorter_than_step",
+        "",
+        "[cell]\nrti_period = 0.0005\n",
+        ["cell.rti_period: 0.0005 s is shorter than plant.dt = 0.001 s"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("rule", "old", "new", "lines"), RULE_CASES, ids=[c[0] for c in RULE_CASES]
+)
+def test_each_rule_reports_its_key(rule, old, new, lines):
+    text = MINIMAL.replace(old, new, 1) if old else MINIMAL + new
+    assert validate_text(text) == lines
+
+
+def validate_text(text: str) -> list[str]:
+    try:
+        loads_scenario(text, "case")
+    except ScenarioError as exc:
+        return exc.problems
+    return []
