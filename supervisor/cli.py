@@ -25,6 +25,7 @@ _HANDLERS = {
     "orientability": "supervisor.analysis.orientability:cli_main",
     "stability-map": "supervisor.analysis.stability_map:cli_main",
     "circle": "supervisor.analysis.circle:cli_main",
+    "sweep": "supervisor.sweep.cli:main",
 }
 
 
@@ -47,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check a scenario file; exit 2 on any problem")
     val.add_argument("scenario", help="scenario TOML file")
+
+    from supervisor.sweep.cli import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
 
     ana = sub.add_parser("analyse", aliases=["analyze"], help="analysis tools")
     asub = ana.add_subparsers(dest="analysis", required=True, metavar="ANALYSIS")

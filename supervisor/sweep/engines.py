@@ -1,0 +1,182 @@
+"""Where a sweep's runs execute: a local joblib (loky) process pool, or a Dask cluster.
+
+Rules of this file: an engine only moves :class:`~.runner.Task` objects to worker
+processes and :class:`~.runner.Outcome` objects back, in whatever order they finish; it
+decides nothing about what a run is or what its result means (so no engine, and no number
+of workers, can change ``runs.csv``). No scheduling of our own: joblib and Dask do it.
+
+Theory of operation
+-------------------
+Both engines have the same three methods: :meth:`imap` yields the outcomes of an iterable
+of tasks as they complete, :meth:`cancel` drops whatever is still pending or running (the
+driver calls it on Ctrl-C and when the sweep is done), and :meth:`close` also shuts the
+engine down (the driver does so for an engine it made; one handed to
+:func:`supervisor.sweep.run` belongs to the caller, who may run several sweeps on it). One emulation runs per worker process at
+a time: each run is one ``trio.run`` in that process (DESIGN.md, Time).
+
+**joblib** (default): ``joblib.Parallel(backend="loky", return_as="generator_unordered",
+batch_size=1)``. ``jobs`` workers (default ``joblib.cpu_count()``, which honours CPU
+affinity and container limits); loky starts them once and reuses them, so each worker
+imports mdms once. With one job joblib runs the tasks in the calling process (no pool).
+Closing the generator early (Ctrl-C) makes joblib abort the pool's pending tasks and
+kill its workers.
+
+**Dask** (``--engine dask``): ``distributed.Client.map(execute, tasks, pure=False)`` and
+``distributed.as_completed``. With a scheduler address the client connects to that
+cluster — whose workers must have mdms installed (the same version) and should run one
+thread each (``dask worker ADDRESS --nthreads 1 --nworkers N``): a worker with more
+threads would run several emulations in one process, all sharing one interpreter. With no
+address a ``LocalCluster`` of ``jobs`` single-threaded worker processes is started here
+and shut down at the end. A task whose worker died (``KilledWorker`` after Dask's own
+retries) comes back as an ``error`` outcome, so the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from collections.abc import Iterable, Iterator
+from typing import Protocol
+
+from supervisor.errors import UserError
+from supervisor.sweep.runner import Outcome, Task, execute
+
+__all__ = ["ENGINES", "DaskEngine", "Engine", "JoblibEngine", "make_engine"]
+
+ENGINES = ("joblib", "dask")
+
+
+class Engine(Protocol):
+    name: str
+    workers: int
+
+    def imap(self, tasks: Iterable[Task]) -> Iterator[Outcome]: ...
+
+    def cancel(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def _jobs(jobs: int | None) -> int:
+    import joblib
+
+    if jobs is None:
+        return max(1, int(joblib.cpu_count()))
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+        raise UserError(f"--jobs must be an integer >= 1, got {jobs!r}")
+    return jobs
+
+
+class JoblibEngine:
+    """A local loky process pool through joblib."""
+
+    name = "joblib"
+
+    def __init__(self, jobs: int | None = None) -> None:
+        self.workers = _jobs(jobs)
+        self._gen = None
+
+    def imap(self, tasks: Iterable[Task]) -> Iterator[Outcome]:
+        from joblib import Parallel, delayed
+
+        par = Parallel(
+            n_jobs=self.workers,
+            backend="loky",
+            return_as="generator_unordered",
+            batch_size=1,
+            pre_dispatch="2*n_jobs",
+        )
+        self._gen = par(delayed(execute)(t) for t in tasks)
+        yield from self._gen
+
+    def cancel(self) -> None:
+        gen, self._gen = self._gen, None
+        if gen is not None:
+            gen.close()
+
+    def close(self) -> None:
+        self.cancel()
+
+
+class DaskEngine:
+    """A Dask distributed cluster: the one at ``scheduler``, or a LocalCluster."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, jobs: int | None = None) -> None:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise UserError(
+                "--engine dask needs Dask: pip install 'mdms[dask]' (dask[distributed])"
+            ) from None
+        self._futures: list = []
+        self.cluster = None
+        if scheduler:
+            try:
+                self.client = Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise UserError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+            try:
+                info = self.client.scheduler_info(n_workers=-1).get("workers", {})
+            except TypeError:  # distributed before 2025 lists every worker by default
+                info = self.client.scheduler_info().get("workers", {})
+            threads = [w.get("nthreads", 1) for w in info.values()]
+            self.workers = max(1, sum(threads))
+            if any(n > 1 for n in threads):
+                warnings.warn(
+                    "some Dask workers run more than one thread: several emulations will "
+                    "share one process; start workers with --nthreads 1",
+                    stacklevel=2,
+                )
+        else:
+            n = _jobs(jobs)
+            self.cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            self.client = Client(self.cluster)
+            self.workers = n
+
+    def imap(self, tasks: Iterable[Task]) -> Iterator[Outcome]:
+        from distributed import as_completed
+
+        tasks = list(tasks)
+        keys = [f"mdms-run-{t.run_hash}" for t in tasks]
+        self._futures = self.client.map(execute, tasks, key=keys, pure=False)
+        by_key = {f.key: t for f, t in zip(self._futures, tasks, strict=True)}
+        for fut in as_completed(self._futures):
+            try:
+                yield fut.result()
+            except Exception as exc:  # the worker died, or the task could not be run
+                t = by_key[fut.key]
+                msg = f"{type(exc).__name__}: {exc}"[:300]
+                yield Outcome(t.run_hash, "error", msg, None, 0.0, "")
+
+    def cancel(self) -> None:
+        futures, self._futures = self._futures, []
+        if futures:
+            self.client.cancel(futures)
+
+    def close(self) -> None:
+        try:
+            self.cancel()
+            self.client.close()
+        finally:
+            if self.cluster is not None:
+                self.cluster.close()
+                self.cluster = None
+
+
+def make_engine(engine: str = "joblib", jobs: int | None = None, scheduler: str | None = None):
+    """The engine named ``engine`` (``joblib`` | ``dask``)."""
+    if engine == "joblib":
+        if scheduler:
+            raise UserError("--scheduler is for --engine dask")
+        return JoblibEngine(jobs)
+    if engine == "dask":
+        return DaskEngine(scheduler, jobs)
+    raise UserError(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")
