@@ -29,6 +29,14 @@ rest (the kinematic field applies no force, eq. 63-64) ``phi`` is a function of 
 alone and ``V = J omega^2/2 + K' int_0^theta phi(s) s ds`` is a Lyapunov function
 (``V' = -phi omega^2``), so the conjecture holds there for every gain.
 
+**The sweep file.** ``scenarios/sweeps/kinematic_gain.toml`` runs the rotate grid of this
+script (positions x gains x plant steps) through the emulator itself — the scenario
+schema, the orchestrator and ``supervisor.controller`` with ideal sensing at every plant
+step, rather than the loop written out below — with ``mdms sweep``, its tables and its
+stability chart. This script stays for what a sweep does not do: the zero-order-hold
+critical gains, the automatic re-runs at smaller ``dt``, the translating runs' traces,
+overshoot and settling times.
+
 Usage: ``.venv/bin/python bench/kinematic_gain_sweep.py [--out DIR] [--quick]``
 """
 

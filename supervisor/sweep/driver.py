@@ -242,7 +242,7 @@ def run(
         for r in plan.runs
         if r.run_hash not in records or (retry_failed and records[r.run_hash].status in RETRYABLE)
     ]
-    status, message, engine_info = "complete", "", {}
+    status, message, engine_info, notes = "complete", "", {}, []
     ran = 0
     start = time.perf_counter()
     if todo:
@@ -250,6 +250,7 @@ def run(
         owned = isinstance(engine, str)
         eng = make_engine(engine, jobs, scheduler) if owned else engine
         engine_info = {"name": eng.name, "workers": eng.workers}
+        notes = list(getattr(eng, "notes", []))
         bar = _Bar(len(plan.runs), len(plan.runs) - len(todo), progress, f"mdms sweep {sw.name}")
         tasks = [
             Task(r.run_hash, sw.base_name, r.scenario, sw.spec.time_limit, keep_runs) for r in todo
@@ -295,4 +296,5 @@ def run(
         info["engine_error"] = message
     result = write_folder(plan, records, folder, status=status, run_info=info, plots=plots)
     result.message = message
+    result.warnings = notes + result.warnings
     return result

@@ -27,14 +27,17 @@ cluster — whose workers must have mdms installed (the same version) and should
 thread each (``dask worker ADDRESS --nthreads 1 --nworkers N``): a worker with more
 threads would run several emulations in one process, all sharing one interpreter. With no
 address a ``LocalCluster`` of ``jobs`` single-threaded worker processes is started here
-and shut down at the end. A task whose worker died (``KilledWorker`` after Dask's own
+(with SIGINT ignored, which its processes inherit: a Ctrl-C at the terminal reaches the
+whole process group, and it is the sweep's to handle) and shut down at the end. A task whose worker died (``KilledWorker`` after Dask's own
 retries) comes back as an ``error`` outcome, so the sweep goes on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
-import warnings
+import signal
+import threading
 from collections.abc import Iterable, Iterator
 from typing import Protocol
 
@@ -49,6 +52,7 @@ ENGINES = ("joblib", "dask")
 class Engine(Protocol):
     name: str
     workers: int
+    notes: list[str]  # warnings for the user (printed by mdms sweep)
 
     def imap(self, tasks: Iterable[Task]) -> Iterator[Outcome]: ...
 
@@ -74,6 +78,7 @@ class JoblibEngine:
 
     def __init__(self, jobs: int | None = None) -> None:
         self.workers = _jobs(jobs)
+        self.notes: list[str] = []
         self._gen = None
 
     def imap(self, tasks: Iterable[Task]) -> Iterator[Outcome]:
@@ -98,6 +103,20 @@ class JoblibEngine:
         self.cancel()
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while child processes start (they keep ignoring it: a terminal's
+    Ctrl-C reaches the whole process group, and the sweep shuts its workers down itself)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 class DaskEngine:
     """A Dask distributed cluster: the one at ``scheduler``, or a LocalCluster."""
 
@@ -111,6 +130,7 @@ class DaskEngine:
                 "--engine dask needs Dask: pip install 'mdms[dask]' (dask[distributed])"
             ) from None
         self._futures: list = []
+        self.notes: list[str] = []  # what the user should know about this cluster
         self.cluster = None
         if scheduler:
             try:
@@ -124,20 +144,20 @@ class DaskEngine:
             threads = [w.get("nthreads", 1) for w in info.values()]
             self.workers = max(1, sum(threads))
             if any(n > 1 for n in threads):
-                warnings.warn(
-                    "some Dask workers run more than one thread: several emulations will "
-                    "share one process; start workers with --nthreads 1",
-                    stacklevel=2,
+                self.notes.append(
+                    "some Dask workers run more than one thread: several emulations share "
+                    "one process there; start workers with --nthreads 1"
                 )
         else:
             n = _jobs(jobs)
-            self.cluster = LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
+            with _sigint_ignored():  # inherited by the workers: Ctrl-C is ours to handle
+                self.cluster = LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
             self.client = Client(self.cluster)
             self.workers = n
 
