@@ -150,9 +150,10 @@ def test_failing_runs_are_rows_and_the_sweep_goes_on(tmp_path, monkeypatch):
     assert [r["status"] for r in rows] == ["ok", "error", "error"]
     agg = [a for a in read_csv(tmp_path / "aggregate.csv") if a["metric"] == "network.dropped"]
     assert [(a["n_runs"], a["n"], a["n_missing"]) for a in agg] == [
-        ("1", "1", "0"),
+        ("1", "1", "0"),  # the builtin firmware's run has a value
+        ("1", "0", "1"),  # the failed runs count as missing
         ("1", "0", "1"),
-    ][:1] + [("1", "0", "1")] * 2
+    ]
 
 
 def test_time_limit_and_left_array(tmp_path):
