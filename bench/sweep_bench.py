@@ -23,7 +23,9 @@ The machine may be shared: the load average before and after, the *stretch* — 
 wall time of a run inside the sweep over its mean alone (1.0 when the workers had their
 cores to themselves) — and the *core share* — the runs' CPU time over their wall time (1.0
 when a worker never waited for a CPU) — are printed with the figures, to tell a slow
-engine from a busy machine.
+engine from a busy machine; ``cpu x`` is the runs' CPU time in the sweep over their CPU
+time alone (1.0: the workers did no more work than a lone run), ``main cpu`` the CPU
+seconds the ``mdms sweep`` process itself used meanwhile.
 """
 
 from __future__ import annotations
@@ -79,9 +81,9 @@ def tiny_sweep(n: int, seed: int):
     )
 
 
-def singles(sweep) -> tuple[list[float], float]:
-    """Each run of the sweep alone, in this process: the wall times, and the share of a
-    core the process got (CPU time / wall time)."""
+def singles(sweep) -> tuple[list[float], float, float]:
+    """Each run of the sweep alone, in this process: the wall times, the share of a core
+    the process got (CPU time / wall time) and the CPU time."""
     plan = make_plan(sweep)
     out, cpu = [], 0.0
     for r in plan.runs:
@@ -90,23 +92,23 @@ def singles(sweep) -> tuple[list[float], float]:
         out.append(time.perf_counter() - t0)
         cpu += o.cpu_s
         assert o.status == "ok", o.message
-    return out, cpu / sum(out)
+    return out, cpu / sum(out), cpu
 
 
 def timed_sweep(sweep, engine, jobs: int):
     """Wall time of the sweep and its runs' own wall times (timings.csv)."""
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = driver.run(sweep, out=tmp, engine=engine, jobs=jobs, plots=False)
-        wall = time.perf_counter() - t0
+        wall, main_cpu = time.perf_counter() - t0, time.process_time() - c0
         import csv
 
         with open(Path(tmp) / "timings.csv") as f:
             rows = list(csv.DictReader(f))
     assert res.status == "complete", res.message
     inner = [float(r["wall_s"]) for r in rows]
-    share = sum(float(r["cpu_s"]) for r in rows) / sum(inner)
-    return wall, inner, share
+    cpu = sum(float(r["cpu_s"]) for r in rows)
+    return wall, inner, cpu / sum(inner), cpu, main_cpu
 
 
 def load() -> str:
@@ -127,26 +129,31 @@ def main(argv=None) -> int:
     print(f"cores {os.cpu_count()}, workers W = {W}, load average before {load()}")
 
     singles(tiny_sweep(2, 99))  # warm up this process's imports
-    t_demo = singles(demo_sweep(args.runs, 1))
+    t_demo, share1, cpu1 = singles(demo_sweep(args.runs, 1))
     T1 = sum(t_demo)
     print(
         f"single runs alone: {args.runs} demo runs, {min(t_demo):.2f}-{max(t_demo):.2f} s each, "
-        f"sum T1 = {T1:.2f} s"
+        f"sum T1 = {T1:.2f} s, core share {share1:.2f}"
     )
     print(
-        f"{'engine':8s} {'case':6s} {'Tw (s)':>8s} {'T1/W (s)':>9s} {'efficiency':>10s} {'stretch':>8s}"
+        f"{'engine':8s} {'case':6s} {'Tw (s)':>8s} {'T1/W (s)':>9s} {'efficiency':>10s} "
+        f"{'stretch':>8s} {'core share':>10s} {'cpu x':>6s} {'main cpu':>8s}"
     )
     for eng in engines:
         engine = make_engine(eng, W)  # cold: the first sweep starts the workers' imports
         try:
             for case, seed in (("cold", 1), ("warm", 2)):
                 sweep = demo_sweep(args.runs, seed)
-                t1 = T1 if case == "cold" else sum(singles(sweep)[0])
-                wall, inner, share = timed_sweep(sweep, engine, W)
+                if case == "cold":
+                    t1, c1 = T1, cpu1
+                else:
+                    walls, _, c1 = singles(sweep)
+                    t1 = sum(walls)
+                wall, inner, share, cpu, main_cpu = timed_sweep(sweep, engine, W)
                 stretch = (sum(inner) / len(inner)) / (t1 / args.runs)
                 print(
                     f"{eng:8s} {case:6s} {wall:8.2f} {t1 / W:9.2f} {t1 / W / wall:10.2f} "
-                    f"{stretch:8.2f} {share:10.2f}"
+                    f"{stretch:8.2f} {share:10.2f} {cpu / c1:6.2f} {main_cpu:8.2f}"
                 )
         finally:
             engine.close()
@@ -155,7 +162,7 @@ def main(argv=None) -> int:
         engine = make_engine(eng, W)  # one engine for both sweeps: the second one is warm
         try:
             timed_sweep(tiny_sweep(W * 2, 7), engine, W)
-            wall, inner, _ = timed_sweep(tiny_sweep(args.tiny, 8), engine, W)
+            wall, inner, *_ = timed_sweep(tiny_sweep(args.tiny, 8), engine, W)
         finally:
             engine.close()
         over = (W * wall - sum(inner)) / args.tiny
