@@ -4,16 +4,24 @@
 supervisor). Modules, bottom up: :mod:`cellnet.streams` (named random streams),
 :mod:`cellnet.messages` (typed messages), :mod:`cellnet.codec` (msgpack wire format),
 :mod:`cellnet.framing` (COBS + CRC-16), :mod:`cellnet.topology` (four-neighbour lattice with
-mounting rotations), :mod:`cellnet.flooding` (duplicate suppression), :mod:`cellnet.faults`
-(fault records and decisions) and :mod:`cellnet.network` (links, gateway, the event queue,
-the endpoints). Each module's docstring is its theory of operation.
+mounting rotations), :mod:`cellnet.fate` (what became of a frame), :mod:`cellnet.faults`
+(fault records and decisions), :mod:`cellnet.links` (link directions: 8N1 timing, sender
+queues, faults applied), :mod:`cellnet.events` (the one event queue and its trio task),
+:mod:`cellnet.flooding` (duplicate suppression), :mod:`cellnet.wire_cache` (encoding
+caches), :mod:`cellnet.endpoints` (a cell's and the supervisor's network interface: the
+receiving side, flooding and convergecast) and :mod:`cellnet.network` (assembles a
+network from a topology; counters). Each module's docstring states its rules and its
+theory of operation.
 """
 
 from .codec import SCHEMA_VERSION, decode, encode
+from .endpoints import CellEndpoint, Delivery, SupervisorEndpoint
 from .errors import FrameError, MessageError
+from .fate import Fate
 from .faults import DELAY_DISTRIBUTIONS, FAULT_KINDS, Cut, Fault, LinkFaults, corrupt_wire
 from .flooding import FloodFilter
 from .framing import Deframer, crc16, frame, unframe
+from .links import COUNTER_NAMES, EXTRA_COUNTER_NAMES
 from .messages import (
     GATEWAY,
     MESSAGE_TYPES,
@@ -33,14 +41,7 @@ from .messages import (
     Upcast,
     UserMessage,
 )
-from .network import (
-    COUNTER_NAMES,
-    EXTRA_COUNTER_NAMES,
-    CellEndpoint,
-    Delivery,
-    Network,
-    SupervisorEndpoint,
-)
+from .network import Network
 from .streams import rng
 from .topology import Link, Topology, array_direction, own_port
 
@@ -58,6 +59,7 @@ __all__ = [
     "Cut",
     "Deframer",
     "Delivery",
+    "Fate",
     "Fault",
     "Flood",
     "FloodFilter",

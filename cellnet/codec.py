@@ -1,7 +1,7 @@
 """msgpack encoding of messages as compact positional arrays.
 
 Theory of operation: a message is written as the msgpack array
-``[SCHEMA_VERSION, TAG, field0, field1, ...]`` in the order of its class's ``_SCHEMA`` —
+``[SCHEMA_VERSION, TAG, field0, field1, ...]`` in the order of its class's ``SCHEMA`` —
 no field names on the wire. Tuples become arrays, floats are msgpack float32 (message
 constructors already round every float to single precision, so a round trip is exact and a
 pose costs 15 bytes, not 27, on a 9600-baud line), bytes are msgpack ``bin``. The network-layer wrappers (:class:`Flood`,
@@ -32,7 +32,7 @@ _MAX_LEN = 4096
 
 def _to_wire(msg: Message) -> list[Any]:
     out: list[Any] = [SCHEMA_VERSION, msg.TAG]
-    for name, kind in msg._SCHEMA:
+    for name, kind in msg.SCHEMA:
         v = getattr(msg, name)
         out.append(_to_wire(v) if kind == "msg" else v)
     return out
@@ -57,7 +57,7 @@ def encode_wrapper(wrapper: Message, inner_bytes: bytes) -> bytes:
     if type(wrapper) is not Flood and type(wrapper) is not Upcast:
         raise ValueError(f"wrapper must be a Flood or an Upcast, got {type(wrapper).__name__}")
     head: list[Any] = [SCHEMA_VERSION, wrapper.TAG]
-    for name, _kind in wrapper._SCHEMA[:-1]:
+    for name, _kind in wrapper.SCHEMA[:-1]:
         head.append(getattr(wrapper, name))
     b = msgpack.packb(head, use_bin_type=True, use_single_float=True)
     # fixarray header 0x90 | n (n <= 15 here: 5 or 6 elements)
@@ -77,7 +77,7 @@ def _from_wire(obj: Any, depth: int) -> Message:
     cls = MESSAGE_TYPES.get(tag) if type(tag) is int else None
     if cls is None:
         raise MessageError(f"unknown message type tag {tag!r}")
-    schema = cls._SCHEMA
+    schema = cls.SCHEMA
     if len(obj) != 2 + len(schema):
         raise MessageError(f"{cls.__name__} needs {len(schema)} fields, got {len(obj) - 2}")
     args = obj[2:]

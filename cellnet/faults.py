@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 from cobs import cobs
 
+from .fate import Fate
 from .framing import frame_body
 
 __all__ = [
@@ -224,13 +225,14 @@ class LinkFaults:
     """Sans-io fault decisions for one link direction.
 
     ``decide(start, end)`` for a frame transmitted over [start, end] returns ``None`` if the
-    frame is lost (``self.last_reason`` says ``"drop"`` or ``"link_down"``), else a list with
-    one entry per copy (two when duplicated): ``(extra_delay, corruption)``, corruption being
-    ``None`` or a ``(window_fraction, pattern)`` pair for :func:`corrupt_wire`."""
+    frame is lost (``self.last_reason`` says why: ``Fate.DROPPED`` or ``Fate.LINK_DOWN``),
+    else a list with one entry per copy (two when duplicated): ``(extra_delay,
+    corruption)``, corruption being ``None`` or a ``(window_fraction, pattern)`` pair for
+    :func:`corrupt_wire`."""
 
     def __init__(self, entries: Sequence[tuple[Fault, np.random.Generator]]) -> None:
         self.entries = [_Entry(f, g) for f, g in entries if f.kind != "crash"]
-        self.last_reason = ""
+        self.last_reason: Fate | None = None
 
     def __bool__(self) -> bool:
         return bool(self.entries)
@@ -247,18 +249,18 @@ class LinkFaults:
                 continue
             k = f.kind
             if k == "link_down":
-                self.last_reason = "link_down"
+                self.last_reason = Fate.LINK_DOWN
                 return None
             if k == "drop":
                 if f.model == "bernoulli":
                     if e.rng.random() < f.p:
-                        self.last_reason = "drop"
+                        self.last_reason = Fate.DROPPED
                         return None
                 else:
                     u = e.rng.random()
                     e.bad = (u >= f.p_bg) if e.bad else (u < f.p_gb)
                     if e.rng.random() < (f.loss_bad if e.bad else f.loss_good):
-                        self.last_reason = "drop"
+                        self.last_reason = Fate.DROPPED
                         return None
             elif k == "duplicate":
                 if e.rng.random() < f.p:

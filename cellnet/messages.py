@@ -1,7 +1,7 @@
 """Typed, immutable messages exchanged by cells and the supervisor.
 
 Theory of operation: every message is a frozen dataclass whose class carries a wire
-``TAG`` and a ``_SCHEMA`` — the ordered list of its fields with a *kind* each (``u8``,
+``TAG`` and a ``SCHEMA`` — the ordered list of its fields with a *kind* each (``u8``,
 ``u32``, ``f32``, ``port``, ``coord`` ...). The constructor checks and normalises every field
 against its kind (ints must be ints and in range, floats finite, tuples of the right length,
 ports 0..3; floats are rounded to single precision, the wire format, so that a round trip
@@ -180,27 +180,29 @@ def _check(kind: str, name: str, v: Any) -> Any:
 
 
 class Message:
-    """Base class of all messages (frozen dataclasses with a ``TAG`` and a ``_SCHEMA``)."""
+    """Base class of all messages (frozen dataclasses with a ``TAG`` and a ``SCHEMA``)."""
 
     __slots__ = ()
     TAG: ClassVar[int]
-    _SCHEMA: ClassVar[tuple[tuple[str, str], ...]]
+    SCHEMA: ClassVar[tuple[tuple[str, str], ...]]
 
     def __post_init__(self) -> None:
         cls = type(self).__name__
-        for name, kind in self._SCHEMA:
+        for name, kind in self.SCHEMA:
             object.__setattr__(self, name, _check(kind, f"{cls}.{name}", getattr(self, name)))
 
     @classmethod
-    def _trusted(cls, *values: Any) -> Message:
-        """Build a message from field values (in ``_SCHEMA`` order) *without* validation.
+    def trusted(cls, *values: Any) -> Message:
+        """Build a message from field values (in ``SCHEMA`` order) whose fields are
+        already validated: no check is made.
 
-        Internal fast path for values that were already validated — fields copied from a
-        received (hence validated) message plus constants known to be in range, e.g. a
-        forwarded wrapper or a relay acknowledgement. The result is equal, field for field,
-        to what the validating constructor would build from the same values."""
+        The fast path for values known to be valid — fields copied from a received (hence
+        validated) message plus constants known to be in range, e.g. a forwarded wrapper or
+        a relay acknowledgement. The caller vouches for every value: given the same values,
+        the result equals, field for field and type for type, what the validating
+        constructor builds (tests/test_cellnet_fastpaths.py checks the callers' cases)."""
         obj = object.__new__(cls)
-        for (name, _), v in zip(cls._SCHEMA, values, strict=True):
+        for (name, _), v in zip(cls.SCHEMA, values, strict=True):
             object.__setattr__(obj, name, v)
         return obj
 
@@ -215,7 +217,7 @@ class LocAnnounce(Message):
     port: Port
     epoch: int = 0
     TAG: ClassVar[int] = 1
-    _SCHEMA: ClassVar = (
+    SCHEMA: ClassVar = (
         ("coord", "coord"),
         ("heading", "heading"),
         ("port", "port"),
@@ -231,7 +233,7 @@ class LocAck(Message):
     port: Port
     epoch: int = 0
     TAG: ClassVar[int] = 2
-    _SCHEMA: ClassVar = (("coord", "coord"), ("port", "port"), ("epoch", "u32"))
+    SCHEMA: ClassVar = (("coord", "coord"), ("port", "port"), ("epoch", "u32"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -240,7 +242,7 @@ class LocRequest(Message):
 
     epoch: int = 0
     TAG: ClassVar[int] = 3
-    _SCHEMA: ClassVar = (("epoch", "u32"),)
+    SCHEMA: ClassVar = (("epoch", "u32"),)
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,7 +260,7 @@ class Command(Message):
     rot_command: float = 0.0
     t: float = 0.0
     TAG: ClassVar[int] = 4
-    _SCHEMA: ClassVar = (
+    SCHEMA: ClassVar = (
         ("seq", "u32"),
         ("object_id", "u8"),
         ("pose", "pose"),
@@ -282,7 +284,7 @@ class Report(Message):
     counters: tuple[int, ...] = ()
     t: float = 0.0
     TAG: ClassVar[int] = 5
-    _SCHEMA: ClassVar = (
+    SCHEMA: ClassVar = (
         ("cell", "u32"),
         ("kind", "u8"),
         ("present", "bool"),
@@ -301,7 +303,7 @@ class Heartbeat(Message):
     counter: int = 0
     t: float = 0.0
     TAG: ClassVar[int] = 6
-    _SCHEMA: ClassVar = (("cell", "u32"), ("counter", "u32"), ("t", "f32"))
+    SCHEMA: ClassVar = (("cell", "u32"), ("counter", "u32"), ("t", "f32"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -312,7 +314,7 @@ class UserMessage(Message):
     kind: int
     payload: bytes = b""
     TAG: ClassVar[int] = 7
-    _SCHEMA: ClassVar = (("kind", "u16"), ("payload", "bytes"))
+    SCHEMA: ClassVar = (("kind", "u16"), ("payload", "bytes"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -325,7 +327,7 @@ class Flood(Message):
     hops: int
     inner: Message
     TAG: ClassVar[int] = 16
-    _SCHEMA: ClassVar = (("origin", "origin"), ("seq", "u32"), ("hops", "u16"), ("inner", "msg"))
+    SCHEMA: ClassVar = (("origin", "origin"), ("seq", "u32"), ("hops", "u16"), ("inner", "msg"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -337,7 +339,7 @@ class Upcast(Message):
     hops: int
     inner: Message
     TAG: ClassVar[int] = 17
-    _SCHEMA: ClassVar = (("origin", "origin"), ("hops", "u16"), ("inner", "msg"))
+    SCHEMA: ClassVar = (("origin", "origin"), ("hops", "u16"), ("inner", "msg"))
 
 
 MESSAGE_TYPES: dict[int, type[Message]] = {

@@ -181,7 +181,7 @@ def _relay_ack(msg: Report) -> Report:
     ent = _ACKS.get(id(msg))
     if ent is not None and ent[0] is msg:
         return ent[1]
-    ack = Report._trusted(
+    ack = Report.trusted(
         msg.cell, _KIND_LOC, False, msg.coord, msg.heading, (msg.counters[0], LOC_RELAY_ACK), 0.0
     )
     if len(_ACKS) >= 4096:
@@ -194,7 +194,7 @@ def _batch_ack(msg: Report) -> Report:
     """The hop-by-hop acknowledgement of the ``LOC_RESULTS`` batch ``msg``: its epoch and
     sequence number under ``LOC_RESULTS_ACK`` (fields of the received, validated Report)."""
     cnt = msg.counters
-    return Report._trusted(
+    return Report.trusted(
         msg.cell, _KIND_LOC, False, (0, 0), 0, (cnt[0], LOC_RESULTS_ACK, cnt[2]), 0.0
     )
 
@@ -412,9 +412,9 @@ class ResultRelay:
             if batch:  # every value is a u32 in range (cell ids, packed results, the epoch)
                 seq = (self._seq + 1) & 0xFFFFFFFF
                 cnt = (epoch, LOC_RESULTS, seq, *counters)
-                msg = Report._trusted(sender, _KIND_LOC, False, (0, 0), 0, cnt, 0.0)
+                msg = Report.trusted(sender, _KIND_LOC, False, (0, 0), 0, cnt, 0.0)
             else:  # alone: the plain result (7 bytes shorter than a batch of one)
-                msg = Report._trusted(
+                msg = Report.trusted(
                     top[2], _KIND_LOC, False, coord, heading, (epoch, LOC_RESULT), 0.0
                 )
             if not ctx.send(parent, msg):

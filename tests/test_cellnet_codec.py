@@ -53,7 +53,7 @@ APP_TYPES = [c for c in MESSAGE_TYPES.values() if c not in (Flood, Upcast)]
 
 def message_strategy(cls):
     fields = []
-    for _, kind in cls._SCHEMA:
+    for _, kind in cls.SCHEMA:
         if kind == "msg":
             fields.append(st.one_of([message_strategy(c) for c in APP_TYPES]))
         else:
@@ -77,7 +77,7 @@ def test_round_trip_every_message_type(msg):
     # positional array led by the schema version and the type tag
     raw = msgpack.unpackb(data)
     assert raw[0] == SCHEMA_VERSION and raw[1] == msg.TAG
-    assert len(raw) == 2 + len(msg._SCHEMA)
+    assert len(raw) == 2 + len(msg.SCHEMA)
 
 
 def test_every_type_is_covered_and_tags_unique():

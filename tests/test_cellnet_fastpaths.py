@@ -10,6 +10,7 @@ import trio.testing
 from cellnet import Network, Topology
 from cellnet.codec import decode, encode, encode_wrapper
 from cellnet.framing import frame, unframe
+from cellnet.links import LinkDirection
 from cellnet.messages import (
     SUPERVISOR,
     Command,
@@ -22,6 +23,7 @@ from cellnet.messages import (
     Upcast,
     UserMessage,
 )
+from cellnet.wire_cache import WireCache
 
 
 def _inners(rng):
@@ -64,7 +66,7 @@ def test_encode_wrapper_is_byte_for_byte_encode():
             assert decode(encode_wrapper(fl, ib)) == fl
             up = Upcast(origin, hops, inner)
             assert encode_wrapper(up, ib) == encode(up)
-            assert Upcast._trusted(origin, hops, inner) == up
+            assert Upcast.trusted(origin, hops, inner) == up
 
 
 def test_trusted_constructor_equals_the_validating_one():
@@ -83,8 +85,8 @@ def test_trusted_constructor_equals_the_validating_one():
             )
             assert ack == ref
             assert encode(ack) == encode(ref)
-            assert [type(getattr(ack, f)) for f, _ in Report._SCHEMA] == [
-                type(getattr(ref, f)) for f, _ in Report._SCHEMA
+            assert [type(getattr(ack, f)) for f, _ in Report.SCHEMA] == [
+                type(getattr(ref, f)) for f, _ in Report.SCHEMA
             ]
             assert _relay_ack(m) is ack  # memoised by identity: every hop sends this object
             twin = Report(m.cell, m.kind, m.present, m.coord, m.heading, m.counters, m.t)
@@ -96,15 +98,13 @@ def _flood_run(n_rows: int, n_cols: int, n_floods: int):
     idx = np.array([(r, c) for r in range(n_rows) for c in range(n_cols)])
     net = Network(Topology.from_grid(idx), baud=19200, seed=1, gateway=(0, 0), log=True)
     sent = []
-    orig = net._submit
+    orig = LinkDirection.enqueue
 
     def spy(d, t, wire, msg):
         sent.append((d.id, wire))
         if msg is not None:  # the carried object is what the bytes say
             assert decode(unframe(wire)) == msg
         return orig(d, t, wire, msg)
-
-    net._submit = spy
 
     async def main():
         sup = net.supervisor
@@ -120,7 +120,11 @@ def _flood_run(n_rows: int, n_cols: int, n_floods: int):
         await trio.sleep(1.0)
         net.advance(trio.current_time())
 
-    trio.run(main, clock=trio.testing.MockClock(autojump_threshold=0))
+    LinkDirection.enqueue = spy  # every frame copy a link direction takes goes through it
+    try:
+        trio.run(main, clock=trio.testing.MockClock(autojump_threshold=0))
+    finally:
+        LinkDirection.enqueue = orig
     return sent, net
 
 
@@ -136,32 +140,24 @@ def test_forwarded_floods_and_upcasts_are_the_plain_encoding():
         assert encode(m) == unframe(w)
     hops = {decode(unframe(w)).hops for w in floods}
     assert hops == set(range(0, 11))  # 5 x 6 grid from (0, 0): received at 0 .. 9, +1
-    assert len(net._fwd_cache) > 0 and len(net._inner_bytes) > 0
+    sizes = net.wire_cache.sizes()
+    assert sizes["forward"] > 0 and sizes["encoded"] > 0
 
 
-def test_caches_change_no_byte_and_no_order():
+def test_caches_change_no_byte_and_no_order(monkeypatch):
     """The same run with the encoding caches bypassed sends the same frames in the same
     order on the same links, and ends with the same counters."""
     cached, net1 = _flood_run(4, 5, 3)
+    monkeypatch.setattr(WireCache, "encoded", lambda self, m: encode(m))
+    monkeypatch.setattr(WireCache, "framed", lambda self, m: frame(encode(m)))
 
-    orig_init = Network.__init__
+    def forward(self, m):
+        fwd = Flood(m.origin, m.seq, m.hops + 1, m.inner)
+        return fwd, frame(encode(fwd))
 
-    def uncached_init(self, *a, **kw):
-        orig_init(self, *a, **kw)
-        self._encoded = encode
-        self._framed = lambda m: frame(encode(m))
-        self._flood_forward = lambda m: [
-            m.inner,
-            Flood(m.origin, m.seq, m.hops + 1, m.inner),
-            None,
-        ]
-
-    Network.__init__ = uncached_init
-    try:
-        plain, net2 = _flood_run(4, 5, 3)
-    finally:
-        Network.__init__ = orig_init
-    assert len(net2._fwd_cache) == 0
+    monkeypatch.setattr(WireCache, "forward", forward)
+    plain, net2 = _flood_run(4, 5, 3)
+    assert net2.wire_cache.sizes() == {"encoded": 0, "framed": 0, "forward": 0}
     assert cached == plain
     assert net1.counters == net2.counters
     assert net1.delivery_log == net2.delivery_log

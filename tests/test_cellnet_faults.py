@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cellnet import Cut, Fault, Heartbeat, Network, Port, Topology, encode, frame
+from cellnet import Cut, Fate, Fault, Heartbeat, Network, Port, Topology, encode, frame
 
 TWO = Topology.from_grid([(0, 0), (0, 1)])
 MSG = Heartbeat(0, 1, 0.0)
@@ -78,7 +78,7 @@ def test_gilbert_elliott_loss_and_burst_length():
     assert abs(c["dropped"] / N - pi_bad) < five_sigma(pi_bad, N, (1 + rho) / (1 - rho))
     lost = np.zeros(N, bool)
     for _, _, seq, outcome in net.delivery_log:
-        lost[seq] = outcome == "drop"
+        lost[seq] = outcome == Fate.DROPPED
     runs = np.diff(np.flatnonzero(np.diff(np.r_[0, lost.astype(int), 0])))[::2]
     # bad-state sojourns are geometric with mean 1/p_bg = 4
     assert abs(runs.mean() - 1 / p_bg) < 5 * math.sqrt((1 - p_bg) / p_bg**2 / len(runs))

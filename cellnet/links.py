@@ -1,0 +1,221 @@
+"""Link directions: when a frame starts, when it arrives, what the faults do to it.
+
+Rules: everything that decides a frame's timing on one link direction lives here — the
+8N1 serialisation time, the sender's transmit queue and its bound, the fault decisions
+taken when a frame starts. Nothing here runs per link or per byte; every decision is made,
+sans-io, when a frame is submitted, and the result is one :class:`Transmission` per frame
+copy pushed into the network's event queue (``cellnet.events``).
+
+Theory of operation: a neighbour link is full duplex, two independent
+:class:`LinkDirection` objects, each a UART sending 8N1 (10 bit times per byte). A frame of
+``B`` wire bytes (COBS + CRC + delimiter, ``cellnet.framing``) that starts at ``s`` ends,
+and arrives, at ``s + 10*B/baud`` plus any fault delay. A frame starts at
+``max(submit time, end of the previous frame)``. The sender's queue holds at most
+``queue_limit`` frames that have not started yet: :meth:`LinkDirection.admit` refuses one
+more (counted ``queue_full``); :meth:`LinkDirection.queued` is the queue's level. A
+``duplicate`` fault sends a second copy right behind the first (it occupies the line for
+another frame time); a lost frame still occupies the line and, when the network logs
+fates, is queued as a record to be logged at its arrival time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from .faults import LinkFaults, corrupt_wire
+from .messages import Message
+
+__all__ = ["COUNTER_NAMES", "EXTRA_COUNTER_NAMES", "LinkDirection", "Transmission", "stop_senders"]
+
+#: the DESIGN.md counters, per link direction and in total
+COUNTER_NAMES = (
+    "sent",
+    "delivered",
+    "dropped",
+    "duplicated",
+    "corrupted",
+    "crc_rejected",
+    "overruns",
+)
+#: the other counters
+EXTRA_COUNTER_NAMES = ("queue_full", "decode_errors", "receiver_down", "suppressed", "no_route")
+ALL_COUNTER_NAMES = COUNTER_NAMES + EXTRA_COUNTER_NAMES
+_INF = math.inf
+
+
+class Transmission:
+    """One frame copy on one link direction: its bytes, the message object they encode
+    (``None`` for raw bytes), its size, when it started, whether a fault damaged it, and
+    ``cancelled`` (its sender crashed before it started) or ``lost`` (a fault lost it:
+    the :class:`~cellnet.fate.Fate` to log at its arrival time; ``None`` otherwise)."""
+
+    __slots__ = (
+        "cancelled",
+        "corrupt",
+        "direction",
+        "lost",
+        "msg",
+        "nbytes",
+        "seq",
+        "start",
+        "wire",
+    )
+
+    def __init__(self, direction, seq, wire, msg, nbytes, start, corrupt, lost=None):
+        self.direction = direction
+        self.seq = seq
+        self.wire = wire
+        self.msg = msg
+        self.nbytes = nbytes
+        self.start = start
+        self.corrupt = corrupt
+        self.cancelled = False
+        self.lost = lost
+
+
+class LinkDirection:
+    """One direction of one link: sender ``src`` (an endpoint) on its port ``src_port`` to
+    receiver ``dst`` on ``dst_port`` (a cell's own port, ``GATEWAY`` at the gateway cell,
+    ``None`` at the supervisor); ``id`` is its index in the network (the event queue's
+    second key) and ``name`` its stable name (``link:r,c:E``, ``gateway:up``).
+
+    ``counts`` holds its counters (:data:`COUNTER_NAMES` + :data:`EXTRA_COUNTER_NAMES`);
+    ``faults`` its :class:`~cellnet.faults.LinkFaults` (or None). ``push(arrival, id, seq,
+    transmission)`` is the event queue's push; ``log_lost``: queue lost frames too, to be
+    logged at their arrival time."""
+
+    __slots__ = (
+        "baud",
+        "busy_until",
+        "counts",
+        "dst",
+        "dst_port",
+        "faults",
+        "frames",
+        "id",
+        "log_lost",
+        "name",
+        "push",
+        "queue_limit",
+        "src",
+        "src_port",
+        "waiting",
+    )
+
+    def __init__(
+        self,
+        id_: int,
+        name: str,
+        src: Any,
+        src_port: Any,
+        dst: Any,
+        dst_port: Any,
+        baud: float,
+        queue_limit: int,
+        push: Callable[[float, int, int, Transmission], None],
+        log_lost: bool = False,
+    ) -> None:
+        self.id = id_
+        self.name = name
+        self.src = src
+        self.src_port = src_port
+        self.dst = dst
+        self.dst_port = dst_port
+        self.baud = float(baud)
+        self.queue_limit = queue_limit
+        self.push = push
+        self.log_lost = log_lost
+        self.busy_until = -_INF
+        self.waiting: deque[float] = deque()  # start times of frames not yet started
+        self.frames = 0  # per-direction frame counter (the event queue's third key)
+        self.counts = dict.fromkeys(ALL_COUNTER_NAMES, 0)
+        self.faults: LinkFaults | None = None
+
+    def queued(self, t: float) -> int:
+        """Frames in the sender's queue at ``t``: submitted, not started by ``t``."""
+        waiting = self.waiting
+        while waiting and waiting[0] <= t:
+            waiting.popleft()
+        return len(waiting)
+
+    def admit(self, t: float) -> bool:
+        """Has the sender's queue room for one more frame at ``t``? (frames whose
+        transmission has started by ``t`` have left it); counts ``queue_full`` if not."""
+        waiting = self.waiting
+        while waiting and waiting[0] <= t:
+            waiting.popleft()
+        if len(waiting) >= self.queue_limit:
+            self.counts["queue_full"] += 1
+            return False
+        return True
+
+    def submit(self, t: float, wire: bytes, msg: Message | None) -> bool:
+        """Queue ``wire`` (encoding ``msg``) at ``t`` if the sender's queue has room."""
+        if not self.admit(t):
+            return False
+        return self.enqueue(t, wire, msg)
+
+    def enqueue(self, t: float, wire: bytes, msg: Message | None) -> bool:
+        """:meth:`submit` once :meth:`admit` has said yes: serialise the frame behind the
+        previous one, apply the faults, push every copy's arrival."""
+        n = len(wire)
+        start = self.busy_until if self.busy_until > t else t
+        end = start + 10.0 * n / self.baud
+        c = self.counts
+        c["sent"] += 1
+        self.waiting.append(start)
+        seq = self.frames
+        self.frames += 1
+        faults = self.faults
+        if not faults:  # the common case
+            self.busy_until = end
+            self.push(end, self.id, seq, Transmission(self, seq, wire, msg, n, start, False))
+            return True
+        copies = faults.decide(start, end)
+        if copies is None:
+            self.busy_until = end
+            c["dropped"] += 1
+            if self.log_lost:  # logged in event order, at its arrival time
+                lost = Transmission(self, seq, wire, msg, n, start, False, faults.last_reason)
+                self.push(end, self.id, seq, lost)
+            return True
+        tx = end - start
+        for k, (extra, corruption) in enumerate(copies):
+            if k:
+                seq = self.frames
+                self.frames += 1
+                c["duplicated"] += 1
+                end = end + tx
+                start = start + tx
+            w = wire
+            if corruption is not None:
+                w = corrupt_wire(wire, corruption)
+                c["corrupted"] += 1
+            tr = Transmission(self, seq, w, msg, n, start, corruption is not None)
+            self.push(end + extra, self.id, seq, tr)
+        self.busy_until = end
+        return True
+
+
+def stop_senders(dirs: Iterable[LinkDirection], in_flight: Iterable[Transmission], now: float):
+    """The sender of ``dirs`` crashed at ``now``: of the transmissions ``in_flight``, those
+    of these directions that have not started are cancelled (counted ``dropped``); each
+    sender queue is emptied, and its line stays busy only until the end of the frame that
+    was on it."""
+    dirs = list(dirs)
+    ids = {d.id for d in dirs}
+    ends: dict[int, float] = {}
+    for tr in in_flight:
+        d = tr.direction
+        if d.id in ids and not (tr.cancelled or tr.lost):
+            if tr.start >= now:
+                tr.cancelled = True
+                d.counts["dropped"] += 1
+            else:
+                ends[d.id] = max(ends.get(d.id, -_INF), tr.start + 10.0 * tr.nbytes / d.baud)
+    for d in dirs:
+        d.waiting.clear()
+        d.busy_until = min(d.busy_until, max(now, ends.get(d.id, now)))

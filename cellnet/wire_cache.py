@@ -1,0 +1,86 @@
+"""Encoding caches: the bytes of a message that crosses many links are computed once.
+
+Rules: performance only — a cache never changes a byte or the order of anything (the
+tests run the same network with and without them). Every cache is bounded (cleared when
+it reaches ``CACHE_MAX`` entries) and holds the message objects it keys by identity, so an
+``id()`` cannot be reused while its entry lives.
+
+Theory of operation: a broadcast crosses every link of the array with the same inner
+message; a convergecast keeps its inner message across every hop; a relayed message object
+may be sent again unchanged. :meth:`WireCache.encoded` and :meth:`WireCache.framed` keep
+``encode(msg)`` / ``frame(encode(msg))`` by identity; :meth:`WireCache.forward` keeps the
+forwarded copy of a flood (``hops + 1``) and its frame, shared by every cell that forwards
+the same flood at the same hop count.
+"""
+
+from __future__ import annotations
+
+from .codec import encode, encode_wrapper
+from .framing import frame
+from .messages import Flood, Message
+
+__all__ = ["CACHE_MAX", "WireCache"]
+
+CACHE_MAX = 4096  # entries of each cache before it is cleared
+
+
+class WireCache:
+    """The encoding caches of one network (see the module docstring)."""
+
+    __slots__ = ("_forwards", "_inner_bytes", "_wire")
+
+    def __init__(self) -> None:
+        self._inner_bytes: dict[int, tuple[Message, bytes]] = {}
+        self._wire: dict[int, tuple[Message, bytes]] = {}
+        # (origin, seq, hops of the copy) -> (inner, forwarded Flood, its frame)
+        self._forwards: dict[tuple[int, int, int], tuple[Message, Flood, bytes]] = {}
+
+    def sizes(self) -> dict[str, int]:
+        """Entries per cache (for tests and benchmarks)."""
+        return {
+            "encoded": len(self._inner_bytes),
+            "framed": len(self._wire),
+            "forward": len(self._forwards),
+        }
+
+    def encoded(self, msg: Message) -> bytes:
+        """``encode(msg)``."""
+        cache = self._inner_bytes
+        ent = cache.get(id(msg))
+        if ent is not None and ent[0] is msg:
+            return ent[1]
+        b = encode(msg)
+        if len(cache) >= CACHE_MAX:
+            cache.clear()
+        cache[id(msg)] = (msg, b)
+        return b
+
+    def framed(self, msg: Message) -> bytes:
+        """``frame(encode(msg))``."""
+        cache = self._wire
+        ent = cache.get(id(msg))
+        if ent is not None and ent[0] is msg:
+            return ent[1]
+        w = frame(encode(msg))
+        if len(cache) >= CACHE_MAX:
+            cache.clear()
+        cache[id(msg)] = (msg, w)
+        return w
+
+    def forward(self, msg: Flood) -> tuple[Flood, bytes]:
+        """The copy of the received flood ``msg`` to forward — ``Flood(origin, seq, hops + 1,
+        inner)`` — and its frame."""
+        key = (msg.origin, msg.seq, msg.hops + 1)
+        cache = self._forwards
+        ent = cache.get(key)
+        inner = msg.inner
+        if ent is None or ent[0] is not inner:
+            if msg.hops < 0xFFFF:  # fields of a received (validated) Flood
+                fwd = Flood.trusted(msg.origin, msg.seq, msg.hops + 1, inner)
+            else:
+                fwd = Flood(msg.origin, msg.seq, msg.hops + 1, inner)  # raises: hops range
+            ent = (inner, fwd, frame(encode_wrapper(fwd, self.encoded(inner))))
+            if len(cache) >= CACHE_MAX:
+                cache.clear()
+            cache[key] = ent
+        return ent[1], ent[2]
