@@ -616,11 +616,10 @@ class BuiltinFirmware(CellFirmware):
             and qy.integrator == 0
             and not qx.saturated
             and not qy.saturated
-            and qx._fast
-            and qy._fast
         ):
             # an idle cell at rest (most of a large array): FixedPI.update(0, 0) with a zero
-            # integrator is the identity on its state and returns duty 0 (e = p = inc = 0)
+            # integrator, not saturated, is the identity on its state and returns duty 0
+            # (e = p = inc = 0, whatever the gains and the anti-windup setting)
             duty[i] = 0
             duty[i + 1] = 0
             return
@@ -768,13 +767,15 @@ class BuiltinFirmware(CellFirmware):
         ry = pos[1] - msg.pose[1]
         vx, vy = msg.velocity
         mode = msg.rot_mode
-        if mode == RotMode.KINEMATIC:
-            wx, wy = fields._kinematic_xy(rx, ry, msg.rot_command * 1.0)  # alpha = 1
+        if mode == RotMode.KINEMATIC:  # alpha = 1
+            wx, wy = fields.kinematic_rotational_kernel(rx, ry, msg.rot_command * 1.0)
             vx += wx
             vy += wy
         elif mode == RotMode.COMPUTED:
             # mu = W = 1: rot_command is tau / (mu W) already
-            wx, wy = fields._computed_xy(rx, ry, msg.rot_command / 1.0, self.config.v_max)
+            wx, wy = fields.computed_rotational_kernel(
+                rx, ry, msg.rot_command / 1.0, self.config.v_max
+            )
             vx += wx
             vy += wy
         self._set_reference(vx, vy)

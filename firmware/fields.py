@@ -43,13 +43,16 @@ viscous model is linear in ``V``.
 Scalar per-cell path: :func:`uniform_at`, :func:`computed_rotational_at` and
 :func:`kinematic_rotational_at` evaluate the same equations (53, 59, 65) for *one*
 cell with plain Python floats and return a ``(vx, vy)`` tuple.  A cell's firmware
-evaluates its own row only, and a numpy call on a ``(1, 2)`` array costs tens of
-microseconds of dispatch for a few flops.  The scalar functions perform the same
-IEEE operations in the same order as the vectorised ones (the saturation speed uses
-``np.hypot``, the same libm routine), so the results are bitwise equal; the tests check
-them against the vectorised functions on random inputs.
+evaluates its own row only, and a numpy call on a ``(1, 2)`` array costs far more in
+dispatch than its few flops.  The ``*_at`` functions validate their arguments and call
+the kernels :func:`computed_rotational_kernel` and :func:`kinematic_rotational_kernel`,
+which take floats already validated (the firmware calls them directly).  They perform
+the same IEEE operations in the same order as the vectorised functions (the saturation
+speed uses ``np.hypot``, the same libm routine), so the results are bitwise equal; the
+tests check that on random inputs.
 
-Arguments are validated; a bad argument raises :class:`ValueError` naming it.
+Arguments are validated (but those of the kernels); a bad argument raises
+:class:`ValueError` naming it.
 """
 
 from __future__ import annotations
@@ -62,9 +65,11 @@ import numpy as np
 __all__ = [
     "computed_rotational",
     "computed_rotational_at",
+    "computed_rotational_kernel",
     "elliptic",
     "kinematic_rotational",
     "kinematic_rotational_at",
+    "kinematic_rotational_kernel",
     "normal_forces_eq13",
     "pseudoinverse_force_torque",
     "radial",
@@ -361,12 +366,16 @@ def computed_rotational_at(
     tau = _finite(torque, "torque")
     mw = _positive(mu, "mu") * _positive(weight, "weight")
     vmax = None if v_max is None else _positive(v_max, "v_max")
-    return _computed_xy(x, y, tau / mw, vmax)
+    return computed_rotational_kernel(x, y, tau / mw, vmax)
 
 
-def _computed_xy(x: float, y: float, k: float, vmax: float | None) -> tuple[float, float]:
-    """:func:`computed_rotational_at` on validated floats, ``k = tau / (mu W)`` (the
-    firmware's hot path: a received Command is validated on arrival)."""
+def computed_rotational_kernel(
+    x: float, y: float, k: float, vmax: float | None
+) -> tuple[float, float]:
+    """The kernel of :func:`computed_rotational_at` on floats already validated (finite;
+    ``vmax`` > 0 or None), ``k = tau / (mu W)``: no argument is checked. For hot paths
+    whose inputs are validated elsewhere (the firmware: a Command is validated when it is
+    decoded). Bitwise equal to a row of :func:`computed_rotational`."""
     r2 = x * x + y * y
     if not r2 > 0.0:
         return 0.0, 0.0
@@ -391,11 +400,13 @@ def kinematic_rotational_at(
     x, y = _xy(x, y, "cell_rel")
     td = _finite(torque_d, "torque_d")
     a = _positive(alpha, "alpha")
-    return _kinematic_xy(x, y, td * a)
+    return kinematic_rotational_kernel(x, y, td * a)
 
 
-def _kinematic_xy(x: float, y: float, k: float) -> tuple[float, float]:
-    """:func:`kinematic_rotational_at` on validated floats, ``k = tau_d alpha``."""
+def kinematic_rotational_kernel(x: float, y: float, k: float) -> tuple[float, float]:
+    """The kernel of :func:`kinematic_rotational_at` on floats already validated (finite),
+    ``k = tau_d alpha``: no argument is checked. Bitwise equal to a row of
+    :func:`kinematic_rotational`."""
     return k * -y, k * x
 
 

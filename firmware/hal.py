@@ -66,14 +66,16 @@ class HalBank:
     * ``ticks`` — number of latches so far
 
     Memory layout. The latched encoder counters and the pending duty registers live in two
-    flat ``array('h')`` buffers (two int16 per cell, x then y, at offset ``2·cell``) — the
-    "register file" the cells address, like memory-mapped registers — and ``encoder`` /
-    ``duty_pending`` are numpy views *of the same memory*. So a cell reads or writes one
-    register as a plain Python int (an ``array`` item access, ~30 ns, instead of ~100 ns for
-    a numpy scalar), while the plant side moves all cells with one vectorised copy per tick
-    (:meth:`latch`) and no per-tick allocation. The latched presence bits are also mirrored
-    in a Python list of bools (same reason). The buffers keep their identity for the bank's
-    lifetime, so firmware may hold on to them (:attr:`Registers.encoder_buffer`).
+    flat ``array('h')`` buffers, ``encoder_buffer`` and ``duty_buffer`` (two int16 per cell,
+    x then y, at offset ``2·cell``) — the "register file" the cells address, like
+    memory-mapped registers — and ``encoder`` / ``duty_pending`` are numpy views *of the
+    same memory*. So a cell reads or writes one register as a plain Python int (an ``array``
+    item access, several times cheaper than a numpy scalar), while the plant side moves all
+    cells with one vectorised copy per tick (:meth:`latch`) and no per-tick allocation. The
+    latched presence bits are also mirrored in a Python list of bools, ``presence_buffer``
+    (same reason). The buffers keep their identity for the bank's lifetime, so firmware may
+    hold on to them (:attr:`Registers.encoder_buffer` and the others); only the bank writes
+    the input buffers.
     """
 
     def __init__(self, n_cells: int) -> None:
@@ -83,14 +85,14 @@ class HalBank:
         self.n_cells = n
         self._encoder_pending = np.zeros((n, 2), dtype=np.int16)
         self._presence_pending = np.zeros(n, dtype=bool)
-        self._enc_mem = array("h", bytes(4 * n))
-        self._duty_mem = array("h", bytes(4 * n))
-        self.encoder = np.frombuffer(self._enc_mem, dtype=np.int16).reshape(n, 2)
+        self.encoder_buffer = array("h", bytes(4 * n))
+        self.duty_buffer = array("h", bytes(4 * n))
+        self.encoder = np.frombuffer(self.encoder_buffer, dtype=np.int16).reshape(n, 2)
         self.presence = np.zeros(n, dtype=bool)
-        self.duty_pending = np.frombuffer(self._duty_mem, dtype=np.int16).reshape(n, 2)
+        self.duty_pending = np.frombuffer(self.duty_buffer, dtype=np.int16).reshape(n, 2)
         self.duty = np.zeros((n, 2), dtype=np.int16)
         self.ticks = 0
-        self._pres_list: list[bool] = [False] * n
+        self.presence_buffer: list[bool] = [False] * n
         self._any_presence = False
 
     # --- plant side ----------------------------------------------------------------------
@@ -114,7 +116,7 @@ class HalBank:
         any_now = bool(pres.any())
         if any_now or self._any_presence:  # all-clear stays all-clear: no list rebuild
             self.presence[:] = pres
-            self._pres_list[:] = pres.tolist()
+            self.presence_buffer[:] = pres.tolist()
         self._any_presence = any_now
         self.duty[:] = self.duty_pending
         self.ticks += 1
@@ -133,21 +135,22 @@ class HalBank:
 class Registers:
     """One cell's view of the HAL: encoder counts in, signed duty out, presence bit in.
 
-    For tight firmware loops the register memory itself is exposed:
-    ``encoder_buffer[offset]`` / ``[offset + 1]`` are the latched x / y encoder counters and
-    ``duty_buffer[offset]`` / ``[offset + 1]`` the x / y duty registers (``array('h')``,
-    stable identity). Writing ``duty_buffer`` directly skips :meth:`set_duty`'s saturation:
-    the caller must keep the value within ±DUTY_MAX.
+    For tight firmware loops the register memory itself is exposed (the bank's buffers,
+    stable identity): ``encoder_buffer[offset]`` / ``[offset + 1]`` are the latched x / y
+    encoder counters and ``duty_buffer[offset]`` / ``[offset + 1]`` the x / y duty registers
+    (``array('h')``); ``presence_buffer[cell]`` is the latched presence bit (a list of
+    bools; read only). Writing ``duty_buffer`` directly skips :meth:`set_duty`'s
+    saturation: the caller must keep the value within ±DUTY_MAX.
     """
 
-    __slots__ = ("_bank", "_off", "cell", "duty_buffer", "encoder_buffer")
+    __slots__ = ("_off", "cell", "duty_buffer", "encoder_buffer", "presence_buffer")
 
     def __init__(self, bank: HalBank, cell: int) -> None:
-        self._bank = bank
         self.cell = cell
         self._off = 2 * cell
-        self.encoder_buffer = bank._enc_mem
-        self.duty_buffer = bank._duty_mem
+        self.encoder_buffer = bank.encoder_buffer
+        self.duty_buffer = bank.duty_buffer
+        self.presence_buffer = bank.presence_buffer
 
     @property
     def offset(self) -> int:
@@ -164,7 +167,7 @@ class Registers:
     @property
     def presence(self) -> bool:
         """Latched presence-sensor bit."""
-        return self._bank._pres_list[self.cell]
+        return self.presence_buffer[self.cell]
 
     def set_duty(self, dx: int, dy: int) -> None:
         """Write the (x, y) duty registers; saturated to ±DUTY_MAX like the 8-bit hardware."""

@@ -236,11 +236,10 @@ class CellRuntime:
         self._last_presence = False
         # Common-path shortcuts (see step): the next time the slow path must run (boot, crash,
         # reboot; -inf until the first boot), the endpoint's bound poll, and the HAL's
-        # presence list (a firmware.hal.Registers) or None (generic ``hal.presence``).
+        # presence buffer (a firmware.hal.Registers) or None (generic ``hal.presence``).
         self._gate = -math.inf
         self._poll = endpoint.poll if endpoint is not None else None
-        bank = getattr(hal, "_bank", None)
-        self._pres = getattr(bank, "_pres_list", None)
+        self._pres = getattr(hal, "presence_buffer", None)
         self._pres_i = getattr(hal, "cell", 0)
 
     def _boot(self, cause: str) -> None:

@@ -53,6 +53,27 @@ def test_computed_rotational_at_matches_vectorised(seed, v_max):
         assert saturated > 0  # the saturation branch was exercised
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("v_max", [None, 0.05, 0.45])
+def test_scalar_kernels_equal_the_vectorised_laws_bitwise(seed, v_max):
+    """The kernels the firmware calls (and the validating *_at functions around them) give
+    exactly the bits of a row of the vectorised field: one source for each law."""
+    rng, cells = _random_cases(seed)
+    for _ in range(5):
+        td, alpha = rng.normal() * 3, rng.uniform(0.1, 5)
+        V = fields.kinematic_rotational(cells, td, alpha)
+        K = np.array([fields.kinematic_rotational_kernel(x, y, td * alpha) for x, y in cells])
+        A = np.array([fields.kinematic_rotational_at(x, y, td, alpha) for x, y in cells])
+        assert np.array_equal(K, V) and np.array_equal(A, V)
+        tau, mu, w = rng.normal() * 0.05, rng.uniform(0.5, 10), rng.uniform(1, 20)
+        V = fields.computed_rotational(cells, tau, mu, w, v_max)
+        K = np.array(
+            [fields.computed_rotational_kernel(x, y, tau / (mu * w), v_max) for x, y in cells]
+        )
+        A = np.array([fields.computed_rotational_at(x, y, tau, mu, w, v_max) for x, y in cells])
+        assert np.array_equal(K, V) and np.array_equal(A, V)
+
+
 def test_uniform_at_matches_vectorised():
     rng = np.random.default_rng(5)
     cells = rng.uniform(-1, 1, size=(3, 2))

@@ -27,15 +27,20 @@ P = MotorParams()
 
 
 @pytest.mark.parametrize(("kp", "ki"), [(0.0, 0.0), (1.0, 10.0), (2.0, 56.0), (5.0, 0.0)])
-def test_idle_wheel_shortcut_is_the_pi_update(kp, ki):
+@pytest.mark.parametrize("anti_windup", [True, False])
+@pytest.mark.parametrize("negative", [False, True])
+def test_idle_wheel_shortcut_is_the_pi_update(kp, ki, anti_windup, negative):
     """on_tick skips FixedPI.update(0, 0) when the integrator is 0 and not saturated: the
-    update must return duty 0 and leave the state as it was (what the shortcut assumes)."""
-    pi = FixedPI(kp, ki, 0.01, P.counts_per_metre)
-    assert pi._fast
+    update must return duty 0 and leave the state as it was (what the shortcut assumes),
+    on the fast path and off it (anti-windup off, negative gains)."""
+    pi = FixedPI(kp, ki, 0.01, P.counts_per_metre, anti_windup=anti_windup)
+    if negative:
+        pi.kp_q, pi.ki_q = -pi.kp_q - 1, -pi.ki_q
     for _ in range(3):
         assert pi.update(0, 0) == 0
         assert pi.integrator == 0 and pi.saturated is False
         assert pi.update_reference(0, 0) == 0
+        assert pi.integrator == 0 and pi.saturated is False
 
 
 class _Ctx:
