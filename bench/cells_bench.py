@@ -43,8 +43,8 @@ import trio.testing
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cellnet import Network, Topology
-from cellnet.messages import Command, RotMode
-from firmware import BuiltinFirmware, CellConfig, HalBank, SharedTick
+from cellnet.messages import GATEWAY, Command, LocAck, LocResultAck, Port, RotMode
+from firmware import BuiltinFirmware, CellConfig, HalBank, SharedTick, make_seed
 from firmware.localisation import STEP, port_direction
 from firmware.task import make_runtimes, start_cells
 from plant.motor import MotorParams, WheelBank
@@ -116,16 +116,15 @@ def build_cells(rows: int, cols: int):
     )
     for i, rt in enumerate(runtimes):  # power on, then an idle localised steady state
         rt.step(0.0)
-        fw = rt.firmware
-        loc = fw.loc
-        loc.seed(indices[i], rotations[i], 1, 0.0)
-        for p in loc.ports:
-            dr, dc = STEP[port_direction(p, rotations[i])]
-            loc.receive_ack(p, (indices[i][0] + dr, indices[i][1] + dc), 1, 0.0)
-        fw.relay.pending.clear()
-        fw._loc_next = loc.next_deadline()
-        fw._relay_next = math.inf
-        fw.on_message(rt.ctx, 0, cmd)  # field evaluated; the next tick re-derives timers
+        fw, ctx = rt.firmware, rt.ctx
+        (r, c), h = indices[i], rotations[i]
+        fw.on_message(ctx, GATEWAY, make_seed((r, c), h, 1))  # "you are at (r, c)"
+        for p in ctx.ports:  # every neighbour acknowledges: no announce timer left
+            dr, dc = STEP[port_direction(p, h)]
+            fw.on_message(ctx, p, LocAck((r + dr, c + dc), Port.N, 1))
+        fw.on_message(ctx, GATEWAY, LocResultAck(i, (r, c), h, 1))  # nothing left to relay
+        fw.on_message(ctx, 0, cmd)  # field evaluated; the next tick re-derives timers
+        assert fw.loc.next_deadline() is None and fw.relay.next_due() == math.inf
     net.advance(math.inf)
     for ep in net.endpoints:
         ep.poll(math.inf)

@@ -11,11 +11,22 @@ array ``[SCHEMA_VERSION, TAG, field0, field1, ...]`` and, on decoding, hands the
 to the constructor, so decoding validates exactly as construction does.
 
 Application messages: :class:`LocAnnounce`, :class:`LocAck`, :class:`LocRequest` (the
-localisation exchange), :class:`Command` (the supervisor's broadcast: sequence number,
-object id and pose, desired uniform-field velocity, rotational command — paper §4, eq. 53,
-59, 65, 67-70), :class:`Report` (a cell's report: presence change, localisation result,
-counters), :class:`Heartbeat` and :class:`UserMessage` (an opaque application payload for
-user protocols).
+localisation exchange between neighbours); :class:`LocResult`, :class:`LocResultAck`,
+:class:`LocResults`, :class:`LocResultsAck` (the hop-by-hop relay of localisation results
+towards the supervisor, ``firmware.relay``), :class:`LocConflict` (a cell's conflict
+report) and :class:`LocPoll` (the supervisor's poll for missing results);
+:class:`Command` (the supervisor's broadcast: sequence number, object id and pose, desired
+uniform-field velocity, rotational command — paper §4, eq. 53, 59, 65, 67-70),
+:class:`Report` (a cell's report: presence change, counters, or what a user firmware
+likes), :class:`Heartbeat` and :class:`UserMessage` (an opaque application payload for user
+protocols).
+
+Kinds (:data:`KINDS`): ``u8`` ``u16`` ``u32``; ``origin`` (a cell id or
+``SUPERVISOR``); ``f32``; ``bool``; ``port`` (0..3, a :class:`Port`); ``port_or_gateway``
+(also 4, ``GATEWAY``); ``heading`` (0..3); ``heading_or_unknown`` (also -1); ``coord``
+(row, col); ``pose`` and ``vec2`` (3 / 2 floats); ``counters`` and ``cells`` (at most 32
+u32); ``results`` (at most 32 ``(cell, coord, heading)``); ``bytes`` (at most 1024);
+``msg`` (an application message, inside a wrapper).
 
 Network-layer wrappers, handled by the endpoints themselves and never seen by firmware:
 :class:`Flood` (broadcast from the gateway, duplicate-suppressed by ``(origin, seq)``) and
@@ -31,6 +42,7 @@ from __future__ import annotations
 import math
 import numbers
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, ClassVar
@@ -39,6 +51,10 @@ from .errors import MessageError
 
 __all__ = [
     "GATEWAY",
+    "MAX_CELLS",
+    "MAX_COUNTERS",
+    "MAX_PAYLOAD",
+    "MAX_RESULTS",
     "MESSAGE_TYPES",
     "SUPERVISOR",
     "Command",
@@ -47,7 +63,13 @@ __all__ = [
     "Heartbeat",
     "LocAck",
     "LocAnnounce",
+    "LocConflict",
+    "LocPoll",
     "LocRequest",
+    "LocResult",
+    "LocResultAck",
+    "LocResults",
+    "LocResultsAck",
     "Message",
     "Port",
     "Report",
@@ -63,6 +85,8 @@ U32 = (0, 0xFFFFFFFF)
 I32 = (-(2**31), 2**31 - 1)
 MAX_PAYLOAD = 1024  # bytes in a UserMessage payload
 MAX_COUNTERS = 32  # entries in Report.counters
+MAX_CELLS = 32  # cell ids in LocPoll.cells
+MAX_RESULTS = 32  # results in LocResults.results
 SUPERVISOR = -1  # the ``origin`` of floods sent by the supervisor
 
 
@@ -86,7 +110,7 @@ GATEWAY = Gateway.GATEWAY
 
 class ReportKind(IntEnum):
     PRESENCE = 0  # presence-sensor change: ``present``
-    LOCALISATION = 1  # localisation result: ``coord``, ``heading``
+    LOCALISATION = 1  # a user firmware's localisation result: ``coord``, ``heading``
     COUNTERS = 2  # fault / network counters: ``counters``
     USER = 3  # anything else: ``counters`` as the application likes
 
@@ -132,51 +156,83 @@ def _seq(name: str, v: Any, n: int | None, maxlen: int = 0) -> tuple:
     return tuple(v)
 
 
-def _check(kind: str, name: str, v: Any) -> Any:
-    if kind == "u8":
-        return _int(name, v, *U8)
-    if kind == "u16":
-        return _int(name, v, *U16)
-    if kind == "u32":
-        return _int(name, v, *U32)
-    if kind == "i32":
-        return _int(name, v, *I32)
-    if kind == "origin":
-        return _int(name, v, SUPERVISOR, I32[1])
-    if kind == "f32":
-        return _float(name, v)
-    if kind == "bool":
-        if not isinstance(v, bool):
-            raise MessageError(f"{name} must be a bool, got {type(v).__name__}")
-        return v
-    if kind == "port":
-        return Port(_int(name, v, 0, 3))
-    if kind == "heading":
-        return _int(name, v, 0, 3)
-    if kind == "coord":
-        t = _seq(name, v, 2)
-        return (_int(f"{name}[0]", t[0], *I32), _int(f"{name}[1]", t[1], *I32))
-    if kind == "pose":
-        t = _seq(name, v, 3)
-        return tuple(_float(f"{name}[{i}]", x) for i, x in enumerate(t))
-    if kind == "vec2":
-        t = _seq(name, v, 2)
-        return tuple(_float(f"{name}[{i}]", x) for i, x in enumerate(t))
-    if kind == "counters":
-        t = _seq(name, v, None, MAX_COUNTERS)
-        return tuple(_int(f"{name}[{i}]", x, *U32) for i, x in enumerate(t))
-    if kind == "bytes":
-        if not isinstance(v, (bytes, bytearray, memoryview)):
-            raise MessageError(f"{name} must be bytes, got {type(v).__name__}")
-        b = bytes(v)
-        if len(b) > MAX_PAYLOAD:
-            raise MessageError(f"{name} must be at most {MAX_PAYLOAD} bytes, got {len(b)}")
-        return b
-    if kind == "msg":
-        if not isinstance(v, Message) or isinstance(v, (Flood, Upcast)):
-            raise MessageError(f"{name} must be an application message, got {type(v).__name__}")
-        return v
-    raise AssertionError(kind)  # pragma: no cover
+def _bool(name: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise MessageError(f"{name} must be a bool, got {type(v).__name__}")
+    return v
+
+
+def _coord(name: str, v: Any) -> tuple[int, int]:
+    t = _seq(name, v, 2)
+    return (_int(f"{name}[0]", t[0], *I32), _int(f"{name}[1]", t[1], *I32))
+
+
+def _floats(name: str, v: Any, n: int) -> tuple[float, ...]:
+    t = _seq(name, v, n)
+    return tuple(_float(f"{name}[{i}]", x) for i, x in enumerate(t))
+
+
+def _u32s(name: str, v: Any, maxlen: int) -> tuple[int, ...]:
+    t = _seq(name, v, None, maxlen)
+    return tuple(_int(f"{name}[{i}]", x, *U32) for i, x in enumerate(t))
+
+
+def _bytes(name: str, v: Any) -> bytes:
+    if not isinstance(v, (bytes, bytearray, memoryview)):
+        raise MessageError(f"{name} must be bytes, got {type(v).__name__}")
+    b = bytes(v)
+    if len(b) > MAX_PAYLOAD:
+        raise MessageError(f"{name} must be at most {MAX_PAYLOAD} bytes, got {len(b)}")
+    return b
+
+
+def _port_or_gateway(name: str, v: Any) -> Port | Gateway:
+    p = _int(name, v, 0, 4)
+    return GATEWAY if p == GATEWAY else Port(p)
+
+
+def _results(name: str, v: Any) -> tuple[tuple[int, tuple[int, int], int], ...]:
+    out = []
+    for i, entry in enumerate(_seq(name, v, None, MAX_RESULTS)):
+        e = _seq(f"{name}[{i}]", entry, 3)
+        out.append(
+            (
+                _int(f"{name}[{i}][0]", e[0], *U32),
+                _coord(f"{name}[{i}][1]", e[1]),
+                _int(f"{name}[{i}][2]", e[2], 0, 3),
+            )
+        )
+    return tuple(out)
+
+
+def _inner(name: str, v: Any) -> Message:
+    if not isinstance(v, Message) or isinstance(v, (Flood, Upcast)):
+        raise MessageError(f"{name} must be an application message, got {type(v).__name__}")
+    return v
+
+
+#: field kind -> its check: ``check(field name, value)`` returns the normalised value or
+#: raises MessageError naming the field
+KINDS: dict[str, Callable[[str, Any], Any]] = {
+    "u8": lambda name, v: _int(name, v, *U8),
+    "u16": lambda name, v: _int(name, v, *U16),
+    "u32": lambda name, v: _int(name, v, *U32),
+    "origin": lambda name, v: _int(name, v, SUPERVISOR, I32[1]),  # a cell or SUPERVISOR
+    "f32": _float,
+    "bool": _bool,
+    "port": lambda name, v: Port(_int(name, v, 0, 3)),
+    "port_or_gateway": _port_or_gateway,  # a Port, or GATEWAY (4)
+    "heading": lambda name, v: _int(name, v, 0, 3),
+    "heading_or_unknown": lambda name, v: _int(name, v, -1, 3),  # -1: unknown
+    "coord": _coord,  # (row, col), i32 each
+    "pose": lambda name, v: _floats(name, v, 3),
+    "vec2": lambda name, v: _floats(name, v, 2),
+    "counters": lambda name, v: _u32s(name, v, MAX_COUNTERS),
+    "cells": lambda name, v: _u32s(name, v, MAX_CELLS),  # cell ids
+    "results": _results,  # ((cell, coord, heading), ...)
+    "bytes": _bytes,
+    "msg": _inner,  # an application message (not a network-layer wrapper)
+}
 
 
 class Message:
@@ -189,7 +245,8 @@ class Message:
     def __post_init__(self) -> None:
         cls = type(self).__name__
         for name, kind in self.SCHEMA:
-            object.__setattr__(self, name, _check(kind, f"{cls}.{name}", getattr(self, name)))
+            value = KINDS[kind](f"{cls}.{name}", getattr(self, name))
+            object.__setattr__(self, name, value)
 
     @classmethod
     def trusted(cls, *values: Any) -> Message:
@@ -243,6 +300,104 @@ class LocRequest(Message):
     epoch: int = 0
     TAG: ClassVar[int] = 3
     SCHEMA: ClassVar = (("epoch", "u32"),)
+
+
+@dataclass(frozen=True, slots=True)
+class LocResult(Message):
+    """Localisation result relay: "cell ``cell`` is at ``coord`` with heading ``heading``
+    (round ``epoch``)", sent one hop towards the supervisor (to the parent port)."""
+
+    cell: int
+    coord: tuple[int, int]
+    heading: int
+    epoch: int
+    TAG: ClassVar[int] = 8
+    SCHEMA: ClassVar = (
+        ("cell", "u32"),
+        ("coord", "coord"),
+        ("heading", "heading"),
+        ("epoch", "u32"),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LocResultAck(Message):
+    """Localisation result relay: the hop's acknowledgement of the :class:`LocResult` with
+    these very fields, sent back on the link it came in on."""
+
+    cell: int
+    coord: tuple[int, int]
+    heading: int
+    epoch: int
+    TAG: ClassVar[int] = 9
+    SCHEMA: ClassVar = (
+        ("cell", "u32"),
+        ("coord", "coord"),
+        ("heading", "heading"),
+        ("epoch", "u32"),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LocResults(Message):
+    """Localisation result relay: a batch of results of round ``epoch``, ``results`` =
+    ``((cell, coord, heading), ...)`` (at most 32), numbered ``seq`` by the relay that
+    sends it (its batches on this link are acknowledged by that number)."""
+
+    seq: int
+    epoch: int
+    results: tuple[tuple[int, tuple[int, int], int], ...]
+    TAG: ClassVar[int] = 10
+    SCHEMA: ClassVar = (("seq", "u32"), ("epoch", "u32"), ("results", "results"))
+
+
+@dataclass(frozen=True, slots=True)
+class LocResultsAck(Message):
+    """Localisation result relay: the hop's acknowledgement of batch ``seq``."""
+
+    seq: int
+    TAG: ClassVar[int] = 11
+    SCHEMA: ClassVar = (("seq", "u32"),)
+
+
+@dataclass(frozen=True, slots=True)
+class LocConflict(Message):
+    """Localisation, to the supervisor: cell ``cell`` (at ``own_coord`` with ``own_heading``
+    in round ``epoch``) heard a claim that contradicts it on its own ``port`` (``GATEWAY``:
+    the supervisor's seed) — ``claimed_coord`` with ``claimed_heading`` (-1: unknown, when
+    the claim came from an acknowledgement, which carries no heading)."""
+
+    cell: int
+    epoch: int
+    port: int
+    claimed_coord: tuple[int, int]
+    claimed_heading: int
+    own_coord: tuple[int, int]
+    own_heading: int
+    TAG: ClassVar[int] = 12
+    SCHEMA: ClassVar = (
+        ("cell", "u32"),
+        ("epoch", "u32"),
+        ("port", "port_or_gateway"),
+        ("claimed_coord", "coord"),
+        ("claimed_heading", "heading_or_unknown"),
+        ("own_coord", "coord"),
+        ("own_heading", "heading"),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LocPoll(Message):
+    """Localisation, the supervisor's broadcast poll for round ``epoch``: the cells listed
+    in ``cells`` (at most 32 ids), or every cell if ``everyone``, report their result
+    again. A poll that lists nobody is harmless; being a flood, it builds the tree the
+    convergecast travels along."""
+
+    epoch: int
+    everyone: bool = False
+    cells: tuple[int, ...] = ()
+    TAG: ClassVar[int] = 13
+    SCHEMA: ClassVar = (("epoch", "u32"), ("everyone", "bool"), ("cells", "cells"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -348,6 +503,12 @@ MESSAGE_TYPES: dict[int, type[Message]] = {
         LocAnnounce,
         LocAck,
         LocRequest,
+        LocResult,
+        LocResultAck,
+        LocResults,
+        LocResultsAck,
+        LocConflict,
+        LocPoll,
         Command,
         Report,
         Heartbeat,

@@ -4,19 +4,30 @@
 - :mod:`firmware.hal` — double-buffered registers (encoders, duty, presence);
 - :mod:`firmware.pi` — the PI wheel-speed loop, 16-bit fixed point or float;
 - :mod:`firmware.localisation` — the localisation protocol (sans-io) and its tracker;
+- :mod:`firmware.relay` — the reliable convergecast of localisation results (sans-io);
 - :mod:`firmware.api` — the pluggable firmware interface; :mod:`firmware.builtin` the
-  built-in firmware; :mod:`firmware.task` — the shared RTI tick and the cell tasks.
+  built-in firmware and the supervisor's side of its protocols; :mod:`firmware.task` —
+  the shared RTI tick and the cell tasks.
 """
 
 from . import fields
 from .api import DEFAULT_FIRMWARE, CellConfig, CellContext, CellFirmware, load_firmware
-from .builtin import BuiltinFirmware, LocalisationDriver, make_loc_poll, make_seed, parse_report
+from .builtin import (
+    BuiltinFirmware,
+    LocalisationDriver,
+    PresenceChange,
+    make_loc_poll,
+    make_seed,
+    parse_report,
+)
 from .fields import (
     computed_rotational,
     computed_rotational_at,
+    computed_rotational_kernel,
     elliptic,
     kinematic_rotational,
     kinematic_rotational_at,
+    kinematic_rotational_kernel,
     pseudoinverse_force_torque,
     radial,
     squeeze,
@@ -36,6 +47,7 @@ from .localisation import (
     neighbour_claim,
 )
 from .pi import FixedPI, FloatPI, WheelPI
+from .relay import ResultRelay
 from .task import (
     CellRuntime,
     SharedTick,
@@ -59,9 +71,11 @@ __all__ = [
     "LocalisationDriver",
     "LocalisationTracker",
     "Localiser",
+    "PresenceChange",
     "Registers",
     "ReportConflict",
     "ReportResult",
+    "ResultRelay",
     "SendAck",
     "SendAnnounce",
     "SendRequest",
@@ -69,12 +83,14 @@ __all__ = [
     "WheelPI",
     "computed_rotational",
     "computed_rotational_at",
+    "computed_rotational_kernel",
     "crash_schedule",
     "elliptic",
     "encoder_delta",
     "fields",
     "kinematic_rotational",
     "kinematic_rotational_at",
+    "kinematic_rotational_kernel",
     "load_firmware",
     "make_loc_poll",
     "make_runtimes",

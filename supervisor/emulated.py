@@ -273,12 +273,9 @@ class EmulatedArray:
         return dict(self.network.counters)
 
     def messages(self) -> list:
-        """Messages the supervisor received that are not localisation traffic (raw)."""
-        out = []
-        for info in self.reports:
-            msg = info.get("message") if isinstance(info, dict) else info
-            out.append(msg if msg is not None else info)
-        return out
+        """Messages the supervisor received that are not localisation traffic (presence
+        reports as ``firmware.builtin.PresenceChange``, anything else as the message)."""
+        return list(self.reports)
 
     def localisation_summary(self) -> dict[str, Any]:
         s = self.tracker.summary(

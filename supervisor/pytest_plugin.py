@@ -123,7 +123,8 @@ class ArrayHandle:
 
     def messages(self) -> list:
         """Every non-localisation message the built-in supervisor has received so far
-        (Reports of other kinds as parsed dicts, anything else as the message)."""
+        (presence reports as ``firmware.builtin.PresenceChange``, anything else as the
+        message)."""
         return self.array.messages()
 
     def firmware(self, cell: int):

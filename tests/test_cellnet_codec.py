@@ -13,11 +13,17 @@ from hypothesis import strategies as st
 
 import cellnet
 from cellnet import (
+    GATEWAY,
     MESSAGE_TYPES,
     Command,
     Flood,
     FrameError,
     LocAnnounce,
+    LocConflict,
+    LocPoll,
+    LocResult,
+    LocResults,
+    LocResultsAck,
     MessageError,
     Port,
     Report,
@@ -36,7 +42,6 @@ KIND = {
     "u8": st.integers(0, 255),
     "u16": st.integers(0, 65535),
     "u32": st.integers(0, 2**32 - 1),
-    "i32": I32,
     "origin": st.integers(-1, 2**31 - 1),
     "f32": F32,
     "bool": st.booleans(),
@@ -46,6 +51,13 @@ KIND = {
     "pose": st.tuples(F32, F32, F32),
     "vec2": st.tuples(F32, F32),
     "counters": st.lists(st.integers(0, 2**32 - 1), max_size=32).map(tuple),
+    "cells": st.lists(st.integers(0, 2**32 - 1), max_size=32).map(tuple),
+    "results": st.lists(
+        st.tuples(st.integers(0, 2**32 - 1), st.tuples(I32, I32), st.integers(0, 3)),
+        max_size=32,
+    ).map(tuple),
+    "port_or_gateway": st.sampled_from([*Port, GATEWAY]),
+    "heading_or_unknown": st.integers(-1, 3),
     "bytes": st.binary(max_size=1024),
 }
 APP_TYPES = [c for c in MESSAGE_TYPES.values() if c not in (Flood, Upcast)]
@@ -82,7 +94,9 @@ def test_round_trip_every_message_type(msg):
 
 def test_every_type_is_covered_and_tags_unique():
     tags = [c.TAG for c in MESSAGE_TYPES.values()]
-    assert len(set(tags)) == len(tags) == 9
+    assert len(set(tags)) == len(tags) == 15
+    kinds = {kind for c in MESSAGE_TYPES.values() for _, kind in c.SCHEMA}
+    assert kinds == set(cellnet.messages.KINDS) == set(KIND) | {"msg"}  # all fuzzed
 
 
 def test_floats_are_single_precision_on_the_wire():
@@ -108,6 +122,18 @@ def test_floats_are_single_precision_on_the_wire():
         (lambda: Report(0, 0, counters=tuple(range(33))), "Report.counters"),
         (lambda: UserMessage(0, "text"), "UserMessage.payload"),
         (lambda: UserMessage(0, bytes(1025)), "UserMessage.payload"),
+        (lambda: LocResult(-1, (0, 0), 0, 1), "LocResult.cell"),
+        (lambda: LocResult(0, (0, 0), 4, 1), "LocResult.heading"),
+        (lambda: LocResults(0, 1, ((1, (0, 0), 0),) * 33), "LocResults.results"),
+        (lambda: LocResults(0, 1, ((1, (0, 0)),)), "LocResults.results[0]"),
+        (lambda: LocResults(0, 1, ((1, (0, 0), 0), (1, (0, 0.5), 0))), r"results[1][1][1]"),
+        (lambda: LocResults(0, 1, ((1, (0, 0), 7),)), r"results[0][2]"),
+        (lambda: LocResultsAck(2**32), "LocResultsAck.seq"),
+        (lambda: LocConflict(0, 1, 5, (0, 0), 0, (0, 0), 0), "LocConflict.port"),
+        (lambda: LocConflict(0, 1, 0, (0, 0), -2, (0, 0), 0), "LocConflict.claimed_heading"),
+        (lambda: LocConflict(0, 1, 0, (0, 0), 0, (0, 0), -1), "LocConflict.own_heading"),
+        (lambda: LocPoll(1, 1), "LocPoll.everyone"),
+        (lambda: LocPoll(1, False, tuple(range(33))), "LocPoll.cells"),
         (lambda: Flood(-2, 0, 0, UserMessage(0)), "Flood.origin"),
         (lambda: Flood(-1, 0, 0, Flood(-1, 0, 0, UserMessage(0))), "Flood.inner"),
     ],
@@ -148,6 +174,9 @@ def _samples():
             Upcast(5, 2, Report(5, 1, coord=(2, 3), heading=1, counters=(1, 2, 3))),
             LocAnnounce((1, 2), 3, Port.W, 9),
             UserMessage(77, bytes(range(40))),
+            LocResults(5, 1, tuple((c, (c // 10, c % 10), c % 4) for c in range(10))),
+            Upcast(9, 4, LocConflict(9, 1, GATEWAY, (1, 2), -1, (2, 2), 3)),
+            Flood(-1, 13, 2, LocPoll(1, False, (3, 5, 700))),
         )
     ]
 

@@ -16,6 +16,10 @@ from cellnet.messages import (
     Command,
     Flood,
     LocAnnounce,
+    LocResult,
+    LocResultAck,
+    LocResults,
+    LocResultsAck,
     Port,
     Report,
     ReportKind,
@@ -69,28 +73,39 @@ def test_encode_wrapper_is_byte_for_byte_encode():
             assert Upcast.trusted(origin, hops, inner) == up
 
 
-def test_trusted_constructor_equals_the_validating_one():
-    from firmware.builtin import LOC_RELAY_ACK, _relay_ack
+def _same(trusted, ref):
+    """Equal, encoded alike, and with the same field types."""
+    assert trusted == ref and encode(trusted) == encode(ref)
+    assert [type(getattr(trusted, f)) for f, _ in ref.SCHEMA] == [
+        type(getattr(ref, f)) for f, _ in ref.SCHEMA
+    ]
+
+
+def test_trusted_constructors_equal_the_validating_ones():
+    """Where the relay (firmware.relay) and the driver build messages with the trusted
+    constructor, the result is the message the validating constructor builds."""
+    from firmware.relay import ResultRelay
 
     rng = np.random.default_rng(4)
-    for m in _inners(rng):
-        if isinstance(m, Report) and m.counters:
-            ack = _relay_ack(m)
-            ref = Report(
-                cell=m.cell,
-                kind=ReportKind.LOCALISATION,
-                coord=m.coord,
-                heading=m.heading,
-                counters=(m.counters[0], LOC_RELAY_ACK),
-            )
-            assert ack == ref
-            assert encode(ack) == encode(ref)
-            assert [type(getattr(ack, f)) for f, _ in Report.SCHEMA] == [
-                type(getattr(ref, f)) for f, _ in Report.SCHEMA
-            ]
-            assert _relay_ack(m) is ack  # memoised by identity: every hop sends this object
-            twin = Report(m.cell, m.kind, m.present, m.coord, m.heading, m.counters, m.t)
-            assert _relay_ack(twin) == ack  # an equal result (another object): an equal ack
+    for _ in range(200):
+        cell = int(rng.integers(0, 2**32))
+        coord = (int(rng.integers(-(2**31), 2**31)), int(rng.integers(0, 50)))
+        heading, epoch = int(rng.integers(0, 4)), int(rng.integers(0, 2**32))
+        res = LocResult(cell, coord, heading, epoch)
+        relay = ResultRelay(0.05, 1.0)
+        _same(relay.receive_result(res, 0.0), LocResultAck(cell, coord, heading, epoch))
+        batch = LocResults(int(rng.integers(0, 2**32)), epoch, ((cell, coord, heading),) * 3)
+        _same(relay.receive_results(batch, 0.0), LocResultsAck(batch.seq))
+        # the frames the relay builds from what it was given
+        relay = ResultRelay(0.05, 1.0)
+        relay.receive_result(res, 0.0)
+        _same(relay.take(0.0).message, res)
+        relay = ResultRelay(0.05, 1.0)
+        relay.receive_result(res, 0.0)
+        relay.submit(7, (1, 2), 3, epoch, 0.0)
+        _same(
+            relay.take(0.0).message, LocResults(1, epoch, ((cell, coord, heading), (7, (1, 2), 3)))
+        )
 
 
 def _flood_run(n_rows: int, n_cols: int, n_floods: int):

@@ -11,12 +11,31 @@ import trio
 import trio.testing
 
 from cellnet import Network, Topology
-from cellnet.messages import Command, ReportKind, RotMode
+from cellnet.messages import (
+    GATEWAY,
+    Command,
+    LocConflict,
+    LocPoll,
+    LocResult,
+    LocResultAck,
+    LocResults,
+    LocResultsAck,
+    Report,
+    ReportKind,
+    RotMode,
+    UserMessage,
+)
 from firmware import fields
 from firmware.api import CellConfig, CellFirmware, load_firmware
-from firmware.builtin import BuiltinFirmware, LocalisationDriver, parse_report
+from firmware.builtin import (
+    BuiltinFirmware,
+    LocalisationDriver,
+    PresenceChange,
+    make_seed,
+    parse_report,
+)
 from firmware.hal import HalBank
-from firmware.localisation import LocalisationTracker
+from firmware.localisation import LocalisationTracker, ReportConflict
 from firmware.task import CellRuntime, SharedTick, make_runtimes, run_cell, start_cells
 from plant.motor import MotorParams, WheelBank
 
@@ -196,9 +215,61 @@ def test_presence_is_debounced_and_changes_are_reported() -> None:
         t += T
     reports = [parse_report(m) for m in ep.up_msgs if m.kind == ReportKind.PRESENCE]
     # a bounce shorter than 3 ticks is ignored; the stable 1 run and the stable 0 run count
-    assert [r["present"] for r in reports] == [True, False]
-    assert reports[0]["cell"] == 7 and reports[0]["coord"] is None  # not localised
-    assert reports[0]["t"] == pytest.approx(9 * T, abs=1e-6)
+    assert all(type(r) is PresenceChange for r in reports)
+    assert [r.present for r in reports] == [True, False]
+    assert reports[0].cell == 7 and reports[0].coord is None  # not localised
+    assert reports[0].t == pytest.approx(9 * T, abs=1e-6)
+
+
+class FakeSupervisor:
+    def __init__(self, inbox=()):
+        self.inbox = list(inbox)
+        self.sent = []
+        self.broadcasts = []
+
+    def poll(self, before):
+        out, self.inbox = self.inbox, []
+        return out
+
+    def send(self, msg):
+        self.sent.append(msg)
+        return True
+
+    def broadcast(self, msg):
+        self.broadcasts.append(msg)
+        return True
+
+
+def test_the_built_in_protocol_speaks_typed_messages_end_to_end() -> None:
+    """A cell's conflict and presence change, relayed results and a user message, as the
+    supervisor's driver sees them: results into the tracker and acknowledged, the conflict
+    recorded as the localiser's ReportConflict, the rest returned typed."""
+    hal = HalBank(1)
+    ep = FakeEndpoint()
+    rt = CellRuntime(BuiltinFirmware, CellConfig(cell=3), hal.registers(0), ep)
+    ep.inbox = [(GATEWAY, make_seed((0, 0), 0, epoch=1))]
+    rt.step(0.0)
+    ep.inbox = [(GATEWAY, make_seed((4, 4), 1, epoch=1))]  # a contradicting seed
+    rt.step(T)
+    (conflict,) = [m for m in ep.up_msgs if type(m) is LocConflict]
+    assert conflict == LocConflict(3, 1, GATEWAY, (4, 4), 1, (0, 0), 0)
+    assert [m for p, m in ep.sent if p == GATEWAY] == [LocResult(3, (0, 0), 0, 1)]
+    hal.write_inputs(presence=np.array([True]))
+    hal.latch()
+    for k in range(2, 6):
+        rt.step(k * T)
+    presence = [m for m in ep.up_msgs if type(m) is Report]
+    batch = LocResults(9, 1, ((1, (0, 1), 0), (2, (1, 0), 2)))
+    user = UserMessage(5, b"x")
+    sup = FakeSupervisor([batch, LocResult(0, (0, 0), 0, 1), conflict, *presence, user])
+    tracker = LocalisationTracker(range(4), gateway=0)
+    driver = LocalisationDriver(sup, tracker, (0, 0))
+    other = driver.step(1.0)
+    assert tracker.results == {0: ((0, 0), 0), 1: ((0, 1), 0), 2: ((1, 0), 2)}
+    assert sup.sent[:2] == [LocResultsAck(9), LocResultAck(0, (0, 0), 0, 1)]
+    assert tracker.conflicts == [(3, ReportConflict(-1, (4, 4), 1, (0, 0), 0, 1))]
+    assert other == [PresenceChange(3, True, (0, 0), pytest.approx(4 * T)), user]
+    assert sup.broadcasts == [LocPoll(1)]  # the first step floods an empty poll
 
 
 class CountingFirmware(CellFirmware):

@@ -6,21 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
-from cellnet.messages import Report, ReportKind
-from firmware.builtin import (
-    INFLIGHT_MAX,
-    LOC_RESULT,
-    LOC_RESULTS,
-    RESULTS_MAX,
-    ResultRelay,
-    pack_result,
-    parse_report,
-    unpack_result,
-)
+from cellnet.messages import LocResult, LocResultAck, LocResults, LocResultsAck
 from firmware.pi import FixedPI
+from firmware.relay import INFLIGHT_MAX, RESULTS_MAX, ResultRelay
 from plant.motor import MotorParams
 
 P = MotorParams()
@@ -68,12 +57,29 @@ class _Ctx:
         return 1 if self.level_calls in self.busy else 0
 
 
+def _send_due(relay: ResultRelay, ctx, now, parent):
+    """The firmware's I/O loop around the sans-io relay (BuiltinFirmware._send_results)."""
+    while relay.due(now):
+        if ctx.tx_pending(parent):
+            relay.hold()
+            return
+        out = relay.take(now)
+        if not ctx.send(parent, out.message):
+            relay.rejected(out)
+            return
+        relay.accepted(out, now)
+
+
+def _cells_of(msg):
+    return [msg.cell] if type(msg) is LocResult else [c for c, _, _ in msg.results]
+
+
 class _ScanRelay:
     """The relay's specification as a plain scan (no heap): due entries are taken in order
-    of (due time, order of scheduling) and sent up to RESULTS_MAX to a LOC_RESULTS frame
-    (consecutive entries of one epoch whose coordinates pack; an entry with none to share
-    its frame, or that does not pack, goes alone as a plain LOC_RESULT) until a frame is
-    refused; a sent entry is due again after its interval, which doubles up to the cap."""
+    of (due time, order of scheduling) and sent up to RESULTS_MAX to a LocResults frame
+    (consecutive entries of one epoch; an entry with none to share its frame goes alone as
+    a LocResult) until a frame is refused or one waits for the line; a sent entry is due
+    again after its interval, which doubles up to the cap."""
 
     def __init__(self, base, cap):
         self.base, self.cap = base, cap
@@ -109,7 +115,7 @@ class _ScanRelay:
         for cell, key in self.inflight.pop(seq, ()):
             self.ack(cell, *key, now)
 
-    def poll(self, ctx, now, fallback, sender):
+    def poll(self, ctx, now, parent):
         due = [
             c
             for _, _, c in sorted((e[1], e[3], c) for c, e in self.pending.items())
@@ -117,28 +123,22 @@ class _ScanRelay:
         ]
         i = 0
         while i < len(due):
-            if ctx.tx_pending(fallback):  # a frame waits for the line: hold everything
+            if ctx.tx_pending(parent):  # a frame waits for the line: hold everything
                 return
             coord, heading, epoch = self.pending[due[i]][0]
             group = [due[i]]
-            if pack_result(coord, heading) is not None:
-                for c in due[i + 1 :]:
-                    k = self.pending[c][0]
-                    if len(group) == RESULTS_MAX or k[2] != epoch or pack_result(*k[:2]) is None:
-                        break
-                    group.append(c)
+            for c in due[i + 1 :]:
+                if len(group) == RESULTS_MAX or self.pending[c][0][2] != epoch:
+                    break
+                group.append(c)
             if len(group) == 1:
-                msg = Report(
-                    due[i], ReportKind.LOCALISATION, False, coord, heading, (epoch, LOC_RESULT)
-                )
+                msg = LocResult(due[i], coord, heading, epoch)
             else:
-                counters = [epoch, LOC_RESULTS, self.seq + 1]
-                for c in group:
-                    counters += [c, pack_result(*self.pending[c][0][:2])]
-                msg = Report(sender, ReportKind.LOCALISATION, counters=tuple(counters))
-            if not ctx.send(fallback, msg):
+                entries = tuple((c, *self.pending[c][0][:2]) for c in group)
+                msg = LocResults(self.seq + 1, epoch, entries)
+            if not ctx.send(parent, msg):
                 return
-            if len(msg.counters) > 2:
+            if type(msg) is LocResults:
                 self.seq += 1
                 self.inflight[self.seq] = [(c, self.pending[c][0]) for c in group]
                 while len(self.inflight) > INFLIGHT_MAX:
@@ -164,10 +164,10 @@ class _ScanRelay:
 
 
 def test_result_relay_heap_matches_a_plain_scan():
-    """Random submit / ack / poll sequences with a transmit queue that sometimes refuses,
-    two epochs and some coordinates too large to pack: the heap-indexed relay sends exactly
-    the frames the plain scan of its specification sends, in the same order, and agrees on
-    every entry's due time and on next_due()."""
+    """Random submit / ack / poll sequences with a transmit queue that sometimes refuses
+    and sometimes has a frame waiting, and two epochs: the heap-indexed relay sends
+    exactly the frames the plain scan of its specification sends, in the same order, and
+    agrees on every entry's due time and on next_due()."""
     rng = np.random.default_rng(11)
     batched = 0
     for trial in range(40):
@@ -181,32 +181,31 @@ def test_result_relay_heap_matches_a_plain_scan():
             now += float(rng.choice([0.0, 0.01, 0.03, 0.2]))
             op = rng.integers(0, 5)
             cell = int(rng.integers(0, 24))
-            row = cell if rng.random() < 0.9 else 20000 + cell  # 20000: does not pack
-            args = (cell, (row, int(rng.integers(-3, 3))), int(rng.integers(0, 4)))
+            args = (cell, (cell, int(rng.integers(-3, 3))), int(rng.integers(0, 4)))
             epoch = 1 if rng.random() < 0.85 else 2
             if op <= 1:
                 a.submit(*args, epoch, now)
                 b.submit(*args, epoch, now)
             elif op == 2:
-                a.ack(*args, epoch, now)
+                a.receive_ack(LocResultAck(*args, epoch), now)
                 b.ack(*args, epoch, now)
             elif op == 3:
                 seq = int(rng.integers(max(0, b.seq - 80), b.seq + 2))  # some forgotten
-                a.ack_batch(seq, now)
+                a.receive_results_ack(LocResultsAck(seq), now)
                 b.ack_batch(seq, now)
             else:
-                a.poll(ca, now, fallback=2, sender=99)
-                b.poll(cb, now, fallback=2, sender=99)
+                _send_due(a, ca, now, parent=2)
+                b.poll(cb, now, parent=2)
             assert a.next_due() == b.next_due()
             assert a.rto == pytest.approx(b.rto, rel=1e-12) and a.srtt == pytest.approx(b.srtt)
-            assert {c: (e[0], e[1], e[5]) for c, e in a.pending.items()} == {
+            assert {c: (e.result, e.due, e.sends) for c, e in a.pending.items()} == {
                 c: (e[0], e[1], e[5]) for c, e in b.pending.items()
             }
         assert ca.sent == cb.sent and a.forwarded == b.forwarded, trial
         assert ca.calls == cb.calls and a.refused == len(refuse & set(range(1, ca.calls + 1)))
         assert a.batches == len(ca.sent) and ca.level_calls == cb.level_calls
         assert a.held == len(busy & set(range(1, ca.level_calls + 1)))
-        batched += sum(len(m.counters) > 5 for _, m in ca.sent)
+        batched += sum(type(m) is LocResults and len(m.results) > 2 for _, m in ca.sent)
     assert batched > 50  # the batching path was exercised
 
 
@@ -217,41 +216,37 @@ def test_result_relay_keeps_refused_entries_due():
     r.submit(3, (0, 3), 1, 1, 1.0)
     r.submit(4, (0, 4), 2, 1, 1.0)
     ctx = _Ctx(refuse={1})
-    r.poll(ctx, 1.0, fallback=0, sender=7)
+    _send_due(r, ctx, 1.0, parent=0)
     assert ctx.sent == [] and r.forwarded == 0 and r.refused == 1
-    assert r.next_due() == 1.0 and r.pending[3][5] == 0  # not sent, not backed off
-    r.poll(ctx, 1.01, fallback=0, sender=7)
+    assert r.next_due() == 1.0 and r.pending[3].sends == 0  # not sent, not backed off
+    _send_due(r, ctx, 1.01, parent=0)
     ((port, msg),) = ctx.sent
-    assert port == 0 and msg.cell == 7 and r.forwarded == 2 and r.batches == 1
-    assert parse_report(msg)["results"] == [(3, (0, 3), 1), (4, (0, 4), 2)]
-    assert r.next_due() == pytest.approx(1.06) and r.pending[3][2] == 0.1
-    assert msg.counters[2] == 1  # the first batch sent (the refused attempt took no number)
-    r.ack_batch(1, 1.03)
+    assert port == 0 and r.forwarded == 2 and r.batches == 1
+    assert msg == LocResults(1, 1, ((3, (0, 3), 1), (4, (0, 4), 2)))  # the first batch
+    assert r.next_due() == pytest.approx(1.06) and r.pending[3].interval == 0.1
+    r.receive_results_ack(LocResultsAck(1), 1.03)
     assert r.pending == {} and r.next_due() == math.inf
     r.submit(5, (1, 0), 3, 1, 2.0)  # alone: the plain result, acknowledged as such
-    r.poll(ctx, 2.0, fallback=1, sender=7)
-    port, msg = ctx.sent[-1]
-    assert port == 1 and parse_report(msg) == {
-        "type": "result",
-        "cell": 5,
-        "coord": (1, 0),
-        "heading": 3,
-        "epoch": 1,
-        "t": 0.0,
+    _send_due(r, ctx, 2.0, parent=1)
+    assert ctx.sent[-1] == (1, LocResult(5, (1, 0), 3, 1))
+    r.receive_ack(LocResultAck(5, (1, 0), 2, 1), 2.01)  # another result's ack: no effect
+    assert 5 in r.pending
+    r.receive_ack(LocResultAck(5, (1, 0), 3, 1), 2.02)
+    assert r.pending == {} and r.done[5] == ((1, 0), 3, 1)
+
+
+def test_result_relay_acknowledges_what_it_receives():
+    r = ResultRelay(0.05, 0.8)
+    assert r.receive_result(LocResult(9, (2, 3), 1, 4), 0.5) == LocResultAck(9, (2, 3), 1, 4)
+    batch = LocResults(77, 4, ((10, (2, 4), 0), (11, (3, 3), 2)))
+    assert r.receive_results(batch, 0.5) == LocResultsAck(77)
+    assert {c: e.result for c, e in r.pending.items()} == {
+        9: ((2, 3), 1, 4),
+        10: ((2, 4), 0, 4),
+        11: ((3, 3), 2, 4),
     }
-    r.ack(5, (1, 0), 3, 1, 2.02)
-    assert r.pending == {}
-
-
-@given(st.integers(-(2**14), 2**14 - 1), st.integers(-(2**14), 2**14 - 1), st.integers(0, 3))
-def test_packed_results_round_trip(row, col, heading):
-    p = pack_result((row, col), heading)
-    assert 0 <= p < 2**32 and unpack_result(p) == ((row, col), heading)
-
-
-def test_unpackable_coordinates_are_refused():
-    for coord in [(2**14, 0), (0, -(2**14) - 1), (-(2**20), 5)]:
-        assert pack_result(coord, 0) is None
+    out = r.take(0.5)  # all three, in the order they arrived, in one batch
+    assert out.message == LocResults(1, 4, ((9, (2, 3), 1), *batch.results))
 
 
 def test_result_relay_timeout_adapts_to_a_slow_link():
@@ -270,12 +265,11 @@ def test_result_relay_timeout_adapts_to_a_slow_link():
             r.submit(k, (0, k), 0, 1, t)
         for when, cell in [x for x in in_flight if x[0] <= t + 1e-12]:
             in_flight.remove((when, cell))
-            r.ack(cell, (0, cell), 0, 1, t)
+            r.receive_ack(LocResultAck(cell, (0, cell), 0, 1), t)
         before = len(ctx.sent)
-        r.poll(ctx, t, fallback=0, sender=9)
+        _send_due(r, ctx, t, parent=0)
         for _, msg in ctx.sent[before:]:
-            cells = [msg.cell] if msg.counters[1] == LOC_RESULT else msg.counters[3::2]
-            for c in cells:
+            for c in _cells_of(msg):
                 if any(c == x[1] for x in in_flight) or c in r.done:
                     retransmitted.append((t, c))
                 in_flight.append((round(t + 0.15, 10), c))

@@ -390,12 +390,12 @@ def test_batched_results_reach_the_supervisor_sooner(monkeypatch) -> None:
     relay packs several results per frame, and batching (RESULTS_MAX = 10) gets the last
     result in sooner, with fewer frames on the wire, than one result per frame
     (RESULTS_MAX = 1: the unbatched protocol). Each variant in its own trio run."""
-    import firmware.builtin as fb
+    import firmware.relay
 
     idx = [(r, c) for r in range(12) for c in range(12)]
     runs = {}
     for rmax in (10, 1):
-        monkeypatch.setattr(fb, "RESULTS_MAX", rmax)
+        monkeypatch.setattr(firmware.relay, "RESULTS_MAX", rmax)
         rts, tracker, net, _ = trio.run(
             emulate, idx, [0] * len(idx), clock=trio.testing.MockClock(autojump_threshold=0)
         )
