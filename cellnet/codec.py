@@ -1,5 +1,8 @@
 """msgpack encoding of messages as compact positional arrays.
 
+Rules: the wire format of a message lives here and nowhere else; what a message may contain
+is ``cellnet.messages``' business (its schema), so the codec never validates a field itself.
+
 Theory of operation: a message is written as the msgpack array
 ``[SCHEMA_VERSION, TAG, field0, field1, ...]`` in the order of its class's ``SCHEMA`` —
 no field names on the wire. Tuples become arrays, floats are msgpack float32 (message

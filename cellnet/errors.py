@@ -1,5 +1,7 @@
 """The package's error types.
 
+Rules: every error the package raises about bytes or message fields is one of these.
+
 Theory of operation: everything that can go wrong with bytes coming off an emulated wire is
 reported as :class:`MessageError` (a ``ValueError``), so a receiver needs exactly one
 ``except`` clause: framing faults (bad COBS stuffing, bad CRC) raise its subclass

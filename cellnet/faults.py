@@ -1,5 +1,9 @@
 """Fault injection: faults as plain records, and the sans-io per-link-direction decisions.
 
+Rules: everything that decides what a fault does to a frame — lost, delayed, duplicated,
+corrupted — lives here, drawn only from the fault's own random stream; when the decided
+copies travel is ``cellnet.links``' business.
+
 Theory of operation: a :class:`Fault` is a plain, validated record that a scenario's
 ``[[faults]]`` table maps onto one-to-one (:meth:`Fault.from_dict`; the keys are the field
 names). It applies to a set of ``links`` — ``"all"`` (every cell-to-cell link and the

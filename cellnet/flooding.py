@@ -1,5 +1,7 @@
 """Duplicate suppression for flooding broadcasts (sans-io).
 
+Rules: the one record of which floods a cell has seen; forwarding is the endpoint's job.
+
 Theory of operation: a flood carries ``(origin, seq)``; every cell forwards the first copy it
 sees on all its other ports and drops later copies. :class:`FloodFilter` remembers, per
 origin, the last ``window`` sequence numbers it has seen (a set plus a FIFO for eviction), so

@@ -1,5 +1,7 @@
 """Frames on the emulated byte stream: COBS with a zero delimiter, and a CRC-16.
 
+Rules: the only module that knows the byte stuffing and the CRC; it sees payloads as bytes.
+
 Theory of operation: a frame is ``COBS(payload + CRC) + b"\\x00"``. COBS (Consistent
 Overhead Byte Stuffing, the ``cobs`` package) removes every zero byte from the body at a
 cost of one byte per 254, so a zero always means "end of frame": a receiver that joins

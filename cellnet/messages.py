@@ -1,5 +1,9 @@
 """Typed, immutable messages exchanged by cells and the supervisor.
 
+Rules: every message that crosses a link is defined here, with its wire ``TAG`` (never
+reused) and the kind of every field; a message is valid by construction, and the kinds of
+:data:`KINDS` are the only checks a field gets.
+
 Theory of operation: every message is a frozen dataclass whose class carries a wire
 ``TAG`` and a ``SCHEMA`` — the ordered list of its fields with a *kind* each (``u8``,
 ``u32``, ``f32``, ``port``, ``coord`` ...). The constructor checks and normalises every field
@@ -303,15 +307,14 @@ class LocRequest(Message):
 
 
 @dataclass(frozen=True, slots=True)
-class LocResult(Message):
-    """Localisation result relay: "cell ``cell`` is at ``coord`` with heading ``heading``
-    (round ``epoch``)", sent one hop towards the supervisor (to the parent port)."""
+class _LocResultFields(Message):
+    """The fields of one localisation result: cell ``cell`` is at ``coord`` with heading
+    ``heading`` (round ``epoch``)."""
 
     cell: int
     coord: tuple[int, int]
     heading: int
     epoch: int
-    TAG: ClassVar[int] = 8
     SCHEMA: ClassVar = (
         ("cell", "u32"),
         ("coord", "coord"),
@@ -321,21 +324,19 @@ class LocResult(Message):
 
 
 @dataclass(frozen=True, slots=True)
-class LocResultAck(Message):
+class LocResult(_LocResultFields):
+    """Localisation result relay: "cell ``cell`` is at ``coord`` with heading ``heading``
+    (round ``epoch``)", sent one hop towards the supervisor (to the parent port)."""
+
+    TAG: ClassVar[int] = 8
+
+
+@dataclass(frozen=True, slots=True)
+class LocResultAck(_LocResultFields):
     """Localisation result relay: the hop's acknowledgement of the :class:`LocResult` with
     these very fields, sent back on the link it came in on."""
 
-    cell: int
-    coord: tuple[int, int]
-    heading: int
-    epoch: int
     TAG: ClassVar[int] = 9
-    SCHEMA: ClassVar = (
-        ("cell", "u32"),
-        ("coord", "coord"),
-        ("heading", "heading"),
-        ("epoch", "u32"),
-    )
 
 
 @dataclass(frozen=True, slots=True)

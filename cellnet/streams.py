@@ -1,5 +1,7 @@
 """Stable, named random streams.
 
+Rules: every random number of an emulation comes from a stream made here.
+
 Theory of operation: every random decision in an emulation (a link direction's fault draws,
 the camera's noise, ...) comes from its own ``numpy.random.Generator``, obtained as
 ``rng(seed, name)``. The stream is a PCG64 generator seeded by a ``SeedSequence`` whose

@@ -1,5 +1,8 @@
 """The four-neighbour topology of an actuator array.
 
+Rules: everything that decides which cells are linked, through which of their own ports,
+and the stable names of links and link directions lives here.
+
 Theory of operation: cells sit on a square lattice at grid indices (row, col); array
 direction N is +y (row + 1), E is +x (col + 1), S is row - 1, W is col - 1 (DESIGN.md:
 x along columns, y along rows). A cell may be mounted turned by k quarter turns CCW

@@ -1,5 +1,8 @@
 """The user-pluggable cell firmware interface.
 
+Rules: this is the whole contract between a firmware and the emulator (the runtime and the
+pytest fixture read a firmware only through it): add to it, never rename.
+
 Theory of operation
 -------------------
 A cell's firmware is a class with three handlers, called by the cell's runtime

@@ -1,5 +1,10 @@
 """The built-in cell firmware: localisation, presence reports, fields from broadcasts, PI loops.
 
+Rules: written against the public :mod:`firmware.api` like any user firmware; the protocol
+decisions belong to the sans-io modules it drives (:mod:`firmware.localisation`,
+:mod:`firmware.relay`, :mod:`firmware.fields`, :mod:`firmware.pi`), and this module only
+routes messages, timers and registers between them and the cell.
+
 Theory of operation
 -------------------
 :class:`BuiltinFirmware` is written against the public :mod:`firmware.api` like any user

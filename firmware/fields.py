@@ -1,5 +1,8 @@
 """Manipulation fields: the wheel-speed laws of the paper (§3.1, §3.5, §4.1-4.2).
 
+Rules: each field law is written once, here; the per-cell scalar kernels are tested
+bitwise against the vectorised laws.
+
 Theory of operation
 -------------------
 A *field* maps cell positions to wheel surface velocities.  Every function here

@@ -1,5 +1,8 @@
 """The cell's hardware abstraction layer: double-buffered registers sampled at tick boundaries.
 
+Rules: the only path between plant and firmware; firmware reads latched inputs and writes
+pending outputs, and only :meth:`HalBank.latch` moves values between the two sides.
+
 Theory of operation
 -------------------
 A real MDMS cell's MC68HC11 sees its hardware through a few registers: two 16-bit encoder

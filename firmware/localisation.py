@@ -1,5 +1,8 @@
 """Distributed localisation: how each cell learns its grid coordinate and mounting rotation.
 
+Rules: everything that decides a cell's coordinate and heading lives here; no I/O anywhere
+(the built-in firmware maps the actions to messages).
+
 Theory of operation (sans-io, in the style of h11)
 --------------------------------------------------
 Nothing here touches trio, a clock or a network. :class:`Localiser` is one cell's protocol

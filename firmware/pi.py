@@ -1,5 +1,8 @@
 """PI wheel-speed loop of one wheel: 16-bit fixed-point (as the MC68HC11 does it) or float.
 
+Rules: the wheel-speed law lives here; the fast path of :meth:`FixedPI.update` is tested
+bit for bit against its step-by-step transcription :meth:`FixedPI.update_reference`.
+
 Theory of operation
 -------------------
 Paper §2.5.2: "a proportional plus integral feedback controller is used on the cell's motors

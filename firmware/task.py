@@ -1,11 +1,15 @@
 """The thin trio layer: one shared RTI tick, one task per cell, crash and reboot.
 
+Rules: the only trio code of the firmware package; what a cell does in a tick is decided
+by its firmware, this module only decides when it runs.
+
 Theory of operation
 -------------------
 Every cell's microcontroller runs its RTI handler every ``rti_period``. A periodic
 ``trio.sleep`` in each of N cell tasks would cost N timer-heap operations per tick; instead
 every cell task parks on one :class:`SharedTick` and a single ticker (the orchestrator, or
-:meth:`SharedTick.run`) fires it at the tick boundary (DESIGN.md, Time: ~7× cheaper).
+:meth:`SharedTick.run`) fires it at the tick boundary (DESIGN.md, Time; bench/cells_bench.py
+measures the floor this gives).
 Firing swaps in a fresh set of parked tasks and reschedules the old one, so every waiting
 cell wakes exactly once per tick; :meth:`SharedTick.join` lets the ticker wait until every
 cell has run the tick.
@@ -71,9 +75,8 @@ class SharedTick:
     Waiting tasks park themselves directly with trio's low-level
     ``wait_task_rescheduled`` in an insertion-ordered dict, and :meth:`fire` reschedules
     every one of them: what ``trio.Event`` does through its ``ParkingLot``, without the
-    extra coroutine layers per wake-up (the same serve loop on an Event: 383k / 370k
-    wake-ups per second with 18 / 1,024 tasks; on this class 457k / 497k, best of four in
-    one run). A cancelled waiter removes itself (O(1)), so cancelling 10,000 waiting cells
+    extra coroutine layers per wake-up (bench/cells_bench.py's ``floor`` measures the
+    rate). A cancelled waiter removes itself (O(1)), so cancelling 10,000 waiting cells
     stays linear.
     """
 
