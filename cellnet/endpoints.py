@@ -258,7 +258,8 @@ class CellEndpoint(_Endpoint):
         port's sender queue is full (counted ``queue_full``). A port without a link accepts
         the frame and the bytes go nowhere (True)."""
         port = self._check_port(port)
-        _application_message(msg)
+        if not isinstance(msg, Message) or isinstance(msg, (Flood, Upcast)):  # (per frame:
+            _application_message(msg)  # the check inlined, the message built only to raise)
         return self._send_frame(port, lambda: self._cache.framed(msg), msg)
 
     def tx_pending(self, port: Any) -> int:
@@ -295,7 +296,8 @@ class CellEndpoint(_Endpoint):
         """Convergecast ``msg`` to the supervisor along the flood tree (via ``parent_port``).
         False if down, if no flood has been heard yet (counted ``no_route`` on no link), or
         if the parent port's queue is full."""
-        _application_message(msg)
+        if not isinstance(msg, Message) or isinstance(msg, (Flood, Upcast)):
+            _application_message(msg)  # raises
         if not self._up:
             return False
         queue = self._queue

@@ -42,10 +42,21 @@ class EventQueue:
     called for every arrival that was not cancelled, in event order.
 
     ``heap`` holds ``(arrival, direction id, frame counter, transmission)`` items; read it
-    (``heap[0][0]`` is the next arrival), never change it but through :meth:`push`."""
+    (``heap[0][0]`` is the next arrival), add to it only as :meth:`push` does (a
+    ``heapq.heappush``, then :meth:`wake` if the arrival is before ``wake_before``: the
+    per-frame path of ``LinkDirection.enqueue`` inlines exactly that)."""
 
-    __slots__ = ("_clock", "_handle", "_kick", "_last_time", "_next_event", "_running", "_waiters")
-    __slots__ += ("heap",)
+    __slots__ = (
+        "_clock",
+        "_handle",
+        "_kick",
+        "_last_time",
+        "_next_event",
+        "_running",
+        "_waiters",
+        "heap",
+        "wake_before",
+    )
 
     def __init__(self, clock: Callable[[], float] | None, handle: Callable[[Any, float], None]):
         self.heap: list[tuple[float, int, int, Any]] = []
@@ -53,6 +64,9 @@ class EventQueue:
         self._handle = handle
         self._last_time = -_INF
         self._next_event = _INF  # when run() is due to wake (-inf: it has been kicked)
+        #: an arrival pushed earlier than this must wake run() (:meth:`wake`): the next
+        #: event run() waits for while a task waits in receive(), else -inf
+        self.wake_before = -_INF
         self._kick: trio.Event | None = None
         self._waiters = 0
         self._running = False
@@ -82,8 +96,8 @@ class EventQueue:
         """Schedule ``transmission`` to arrive at ``arrival`` (and wake :meth:`run` if a
         waiter needs it earlier than it planned)."""
         heapq.heappush(self.heap, (arrival, direction_id, seq, transmission))
-        if arrival < self._next_event and self._waiters:
-            self._wake()
+        if arrival < self.wake_before:
+            self.wake()
 
     def transmissions(self) -> Iterator[Any]:
         """Every transmission in the heap (in heap order, not event order)."""
@@ -94,16 +108,23 @@ class EventQueue:
     def add_waiter(self) -> None:
         """A task blocks in ``receive()``: :meth:`run` must now wake for arrivals."""
         self._waiters += 1
-        self._wake()
+        self._set_next_event(self._next_event)
+        self.wake()
 
     def remove_waiter(self) -> None:
         """A blocked task was woken (or cancelled)."""
         self._waiters -= 1
+        self._set_next_event(self._next_event)
 
-    def _wake(self) -> None:
+    def wake(self) -> None:
+        """Kick :meth:`run` (if it runs) to look at the heap again."""
         if self._kick is not None:
             self._kick.set()
-            self._next_event = -_INF
+            self._set_next_event(-_INF)
+
+    def _set_next_event(self, t: float) -> None:
+        self._next_event = t
+        self.wake_before = t if self._waiters else -_INF
 
     async def run(self) -> None:
         """Drive the queue (see the module docstring) until cancelled."""
@@ -117,11 +138,11 @@ class EventQueue:
                 # Lazy: every endpoint call first processes all arrivals before its own
                 # time, so only a task blocked in receive() needs the network to wake.
                 nxt = heap[0][0] if (heap and self._waiters) else _INF
-                self._next_event = nxt
+                self._set_next_event(nxt)
                 self._kick = ev = trio.Event()
                 with trio.move_on_at(math.nextafter(nxt, _INF) if nxt < _INF else _INF):
                     await ev.wait()
         finally:
             self._running = False
             self._kick = None
-            self._next_event = _INF
+            self._set_next_event(_INF)

@@ -22,13 +22,22 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
+from heapq import heappush
 from typing import Any
 
+from .events import EventQueue
 from .faults import LinkFaults, corrupt_wire
 from .messages import Message
 
-__all__ = ["COUNTER_NAMES", "EXTRA_COUNTER_NAMES", "LinkDirection", "Transmission", "stop_senders"]
+__all__ = [
+    "ALL_COUNTER_NAMES",
+    "COUNTER_NAMES",
+    "EXTRA_COUNTER_NAMES",
+    "LinkDirection",
+    "Transmission",
+    "stop_senders",
+]
 
 #: the DESIGN.md counters, per link direction and in total
 COUNTER_NAMES = (
@@ -42,6 +51,7 @@ COUNTER_NAMES = (
 )
 #: the other counters
 EXTRA_COUNTER_NAMES = ("queue_full", "decode_errors", "receiver_down", "suppressed", "no_route")
+#: every counter, in the order ``Network.counters`` lists them
 ALL_COUNTER_NAMES = COUNTER_NAMES + EXTRA_COUNTER_NAMES
 _INF = math.inf
 
@@ -83,9 +93,9 @@ class LinkDirection:
     second key) and ``name`` its stable name (``link:r,c:E``, ``gateway:up``).
 
     ``counts`` holds its counters (:data:`COUNTER_NAMES` + :data:`EXTRA_COUNTER_NAMES`);
-    ``faults`` its :class:`~cellnet.faults.LinkFaults` (or None). ``push(arrival, id, seq,
-    transmission)`` is the event queue's push; ``log_lost``: queue lost frames too, to be
-    logged at their arrival time."""
+    ``faults`` its :class:`~cellnet.faults.LinkFaults` (or None). ``queue`` is the
+    network's :class:`~cellnet.events.EventQueue`, which every transmission is pushed into;
+    ``log_lost``: push lost frames too, to be logged at their arrival time."""
 
     __slots__ = (
         "baud",
@@ -98,7 +108,7 @@ class LinkDirection:
         "id",
         "log_lost",
         "name",
-        "push",
+        "queue",
         "queue_limit",
         "src",
         "src_port",
@@ -115,7 +125,7 @@ class LinkDirection:
         dst_port: Any,
         baud: float,
         queue_limit: int,
-        push: Callable[[float, int, int, Transmission], None],
+        queue: EventQueue,
         log_lost: bool = False,
     ) -> None:
         self.id = id_
@@ -126,7 +136,7 @@ class LinkDirection:
         self.dst_port = dst_port
         self.baud = float(baud)
         self.queue_limit = queue_limit
-        self.push = push
+        self.queue = queue
         self.log_lost = log_lost
         self.busy_until = -_INF
         self.waiting: deque[float] = deque()  # start times of frames not yet started
@@ -170,9 +180,14 @@ class LinkDirection:
         seq = self.frames
         self.frames += 1
         faults = self.faults
-        if not faults:  # the common case
+        if not faults:  # the common case (EventQueue.push inlined)
             self.busy_until = end
-            self.push(end, self.id, seq, Transmission(self, seq, wire, msg, n, start, False))
+            q = self.queue
+            heappush(
+                q.heap, (end, self.id, seq, Transmission(self, seq, wire, msg, n, start, False))
+            )
+            if end < q.wake_before:
+                q.wake()
             return True
         copies = faults.decide(start, end)
         if copies is None:
@@ -180,7 +195,7 @@ class LinkDirection:
             c["dropped"] += 1
             if self.log_lost:  # logged in event order, at its arrival time
                 lost = Transmission(self, seq, wire, msg, n, start, False, faults.last_reason)
-                self.push(end, self.id, seq, lost)
+                self.queue.push(end, self.id, seq, lost)
             return True
         tx = end - start
         for k, (extra, corruption) in enumerate(copies):
@@ -195,7 +210,7 @@ class LinkDirection:
                 w = corrupt_wire(wire, corruption)
                 c["corrupted"] += 1
             tr = Transmission(self, seq, w, msg, n, start, corruption is not None)
-            self.push(end + extra, self.id, seq, tr)
+            self.queue.push(end + extra, self.id, seq, tr)
         self.busy_until = end
         return True
 

@@ -197,7 +197,7 @@ class Network:
             dst_port,
             baud,
             self.queue_frames,
-            self._queue.push,
+            self._queue,
             self.delivery_log is not None,
         )
         self._dirs.append(d)

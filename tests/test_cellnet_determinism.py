@@ -10,11 +10,12 @@ an instant really changes with that seed — the test checks that too.
 from __future__ import annotations
 
 import hashlib
+from collections import Counter
 
 import trio
 import trio.testing
 
-from cellnet import Command, Fault, Heartbeat, Network, Report, ReportKind, Topology
+from cellnet import Command, Fate, Fault, Heartbeat, Network, Report, ReportKind, Topology
 
 FAULTS = [
     Fault("drop", p=0.1),
@@ -82,6 +83,12 @@ def test_log_hash_independent_of_scheduler_shuffle_and_seed_sensitive():
     c = net.counters
     assert c["dropped"] and c["duplicated"] and c["crc_rejected"] and c["suppressed"]
     assert len(net.delivery_log) > 1000
+    fates = Counter(fate for *_, fate in net.delivery_log)
+    assert all(type(f) is Fate for f in fates)
+    assert fates[Fate.CORRUPTED] == c["crc_rejected"] and fates[Fate.SUPPRESSED] == c["suppressed"]
+    assert fates[Fate.DROPPED] + fates[Fate.LINK_DOWN] <= c["dropped"]  # crashes cancel too
+    delivered = fates[Fate.DELIVERED] + fates[Fate.SUPPRESSED] + fates[Fate.NO_ROUTE]
+    assert delivered == c["delivered"]  # (a suppressed or unroutable frame was received)
     # every frame copy is accounted for
     lost = sum(c[k] for k in ("dropped", "delivered", "crc_rejected", "overruns"))
     lost += c["decode_errors"] + c["receiver_down"] + net.in_flight()
