@@ -187,3 +187,33 @@ async def test_tx_pending_counts_the_frames_still_waiting_for_the_line(autojump_
         a.up = False
         assert a.tx_pending(Port.E) == 0
         n.cancel_scope.cancel()
+
+
+async def test_a_frame_sent_while_someone_waits_wakes_the_network_in_time(autojump_clock):
+    """The network's task sleeps until the next arrival while a task waits in receive(); a
+    frame submitted meanwhile that arrives earlier (here on another link) must wake it, so
+    the waiting task gets it just after its arrival, not at the later one."""
+    topo = Topology.from_grid([(0, 0), (0, 1), (0, 2)])
+    net = Network(topo, baud=9600)
+    left, mid, right = net.endpoint(0), net.endpoint(1), net.endpoint(2)
+    slow = UserMessage(1, bytes(200))  # a long frame: arrives late
+    fast = Heartbeat(2, 0, 0.0)
+    got = []
+
+    async def wait_for_two():
+        got.append((await mid.receive_delivery(), trio.current_time()))
+        got.append((await mid.receive_delivery(), trio.current_time()))
+
+    async with trio.open_nursery() as n:
+        n.start_soon(net.run)
+        n.start_soon(wait_for_two)
+        await trio.sleep(1.0)
+        assert left.send(Port.E, slow)  # the network now sleeps until its arrival
+        await trio.sleep(0.01)
+        assert right.send(Port.W, fast)  # arrives long before the slow one
+        await trio.sleep(1.0)
+        n.cancel_scope.cancel()
+    (d1, t1), (d2, t2) = got
+    assert d1.msg == fast and t1 == math.nextafter(d1.t, math.inf)
+    assert d2.msg == slow and t2 == math.nextafter(d2.t, math.inf)
+    assert d1.t == 1.01 + 10 * nbytes(fast) / 9600 < d2.t == 1.0 + 10 * nbytes(slow) / 9600
