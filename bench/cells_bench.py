@@ -43,8 +43,8 @@ import trio.testing
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cellnet import Network, Topology
-from cellnet.messages import GATEWAY, Command, LocAck, LocResultAck, Port, RotMode
-from firmware import BuiltinFirmware, CellConfig, HalBank, SharedTick, make_seed
+from cellnet.messages import Command, RotMode
+from firmware import BuiltinFirmware, CellConfig, HalBank, SharedTick
 from firmware.localisation import STEP, port_direction
 from firmware.task import make_runtimes, start_cells
 from plant.motor import MotorParams, WheelBank
@@ -116,15 +116,17 @@ def build_cells(rows: int, cols: int):
     )
     for i, rt in enumerate(runtimes):  # power on, then an idle localised steady state
         rt.step(0.0)
-        fw, ctx = rt.firmware, rt.ctx
+        fw = rt.firmware
+        loc = fw.loc
+        # the localiser learns its place (its actions are dropped: no frame is sent, the
+        # result is not relayed) and every neighbour acknowledges: no timer is left
         (r, c), h = indices[i], rotations[i]
-        fw.on_message(ctx, GATEWAY, make_seed((r, c), h, 1))  # "you are at (r, c)"
-        for p in ctx.ports:  # every neighbour acknowledges: no announce timer left
+        loc.seed((r, c), h, 1, 0.0)
+        for p in loc.ports:
             dr, dc = STEP[port_direction(p, h)]
-            fw.on_message(ctx, p, LocAck((r + dr, c + dc), Port.N, 1))
-        fw.on_message(ctx, GATEWAY, LocResultAck(i, (r, c), h, 1))  # nothing left to relay
-        fw.on_message(ctx, 0, cmd)  # field evaluated; the next tick re-derives timers
-        assert fw.loc.next_deadline() is None and fw.relay.next_due() == math.inf
+            loc.receive_ack(p, (r + dr, c + dc), 1, 0.0)
+        assert loc.next_deadline() is None and fw.relay.next_due() == math.inf
+        fw.on_message(rt.ctx, 0, cmd)  # field evaluated; the next tick re-derives timers
     net.advance(math.inf)
     for ep in net.endpoints:
         ep.poll(math.inf)
