@@ -118,13 +118,14 @@ def build_cells(rows: int, cols: int):
         rt.step(0.0)
         fw = rt.firmware
         loc = fw.loc
-        loc.seed(indices[i], rotations[i], 1, 0.0)
+        # the localiser learns its place (its actions are dropped: no frame is sent, the
+        # result is not relayed) and every neighbour acknowledges: no timer is left
+        (r, c), h = indices[i], rotations[i]
+        loc.seed((r, c), h, 1, 0.0)
         for p in loc.ports:
-            dr, dc = STEP[port_direction(p, rotations[i])]
-            loc.receive_ack(p, (indices[i][0] + dr, indices[i][1] + dc), 1, 0.0)
-        fw.relay.pending.clear()
-        fw._loc_next = loc.next_deadline()
-        fw._relay_next = math.inf
+            dr, dc = STEP[port_direction(p, h)]
+            loc.receive_ack(p, (r + dr, c + dc), 1, 0.0)
+        assert loc.next_deadline() is None and fw.relay.next_due() == math.inf
         fw.on_message(rt.ctx, 0, cmd)  # field evaluated; the next tick re-derives timers
     net.advance(math.inf)
     for ep in net.endpoints:

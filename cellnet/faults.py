@@ -1,5 +1,9 @@
 """Fault injection: faults as plain records, and the sans-io per-link-direction decisions.
 
+Rules: everything that decides what a fault does to a frame — lost, delayed, duplicated,
+corrupted — lives here, drawn only from the fault's own random stream; when the decided
+copies travel is ``cellnet.links``' business.
+
 Theory of operation: a :class:`Fault` is a plain, validated record that a scenario's
 ``[[faults]]`` table maps onto one-to-one (:meth:`Fault.from_dict`; the keys are the field
 names). It applies to a set of ``links`` — ``"all"`` (every cell-to-cell link and the
@@ -48,6 +52,7 @@ from typing import Any
 import numpy as np
 from cobs import cobs
 
+from .fate import Fate
 from .framing import frame_body
 
 __all__ = [
@@ -224,13 +229,14 @@ class LinkFaults:
     """Sans-io fault decisions for one link direction.
 
     ``decide(start, end)`` for a frame transmitted over [start, end] returns ``None`` if the
-    frame is lost (``self.last_reason`` says ``"drop"`` or ``"link_down"``), else a list with
-    one entry per copy (two when duplicated): ``(extra_delay, corruption)``, corruption being
-    ``None`` or a ``(window_fraction, pattern)`` pair for :func:`corrupt_wire`."""
+    frame is lost (``self.last_reason`` says why: ``Fate.DROPPED`` or ``Fate.LINK_DOWN``),
+    else a list with one entry per copy (two when duplicated): ``(extra_delay,
+    corruption)``, corruption being ``None`` or a ``(window_fraction, pattern)`` pair for
+    :func:`corrupt_wire`."""
 
     def __init__(self, entries: Sequence[tuple[Fault, np.random.Generator]]) -> None:
         self.entries = [_Entry(f, g) for f, g in entries if f.kind != "crash"]
-        self.last_reason = ""
+        self.last_reason: Fate | None = None
 
     def __bool__(self) -> bool:
         return bool(self.entries)
@@ -247,18 +253,18 @@ class LinkFaults:
                 continue
             k = f.kind
             if k == "link_down":
-                self.last_reason = "link_down"
+                self.last_reason = Fate.LINK_DOWN
                 return None
             if k == "drop":
                 if f.model == "bernoulli":
                     if e.rng.random() < f.p:
-                        self.last_reason = "drop"
+                        self.last_reason = Fate.DROPPED
                         return None
                 else:
                     u = e.rng.random()
                     e.bad = (u >= f.p_bg) if e.bad else (u < f.p_gb)
                     if e.rng.random() < (f.loss_bad if e.bad else f.loss_good):
-                        self.last_reason = "drop"
+                        self.last_reason = Fate.DROPPED
                         return None
             elif k == "duplicate":
                 if e.rng.random() < f.p:

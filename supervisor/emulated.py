@@ -193,7 +193,8 @@ class EmulatedArray:
         return dict(self.network.counters)
 
     def messages(self) -> list:
-        """Messages the supervisor received that are not localisation traffic (raw)."""
+        """Messages the supervisor received that are not localisation traffic (presence
+        reports as ``firmware.builtin.PresenceChange``, anything else as the message)."""
         return self.pc.messages()
 
     def localisation_summary(self) -> dict[str, Any]:

@@ -117,12 +117,9 @@ class SupervisorPC:
         self._next_free = t + len(commands) * self._airtime
 
     def messages(self) -> list:
-        """Messages the supervisor received that are not localisation traffic (raw)."""
-        out = []
-        for info in self.reports:
-            msg = info.get("message") if isinstance(info, dict) else info
-            out.append(msg if msg is not None else info)
-        return out
+        """Messages received that are not localisation traffic (presence reports as
+        ``firmware.builtin.PresenceChange``, anything else as the message)."""
+        return list(self.reports)
 
 
 def _command_airtime(baud: float) -> float:
