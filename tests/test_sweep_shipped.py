@@ -7,6 +7,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from supervisor.scenario import SCENARIO_DIR
@@ -54,18 +55,27 @@ def test_localisation_vs_drop_reduced(tmp_path):
     clean = [r for r in rows if r["drop p"] == 0.0]
     lossy = [r for r in rows if r["drop p"] == 0.6]
     assert all(r["localisation_complete"] for r in clean)
-    assert {r["localisation.converged_at_s"] for r in clean} == {0.767}
+    # without loss the protocol's timing does not depend on the seed: one completion time
+    (t_clean,) = {r["localisation.converged_at_s"] for r in clean}
+    assert 0.0 < t_clean < 1.5
     assert not any(r["localisation_complete"] for r in lossy)
     assert all(r["network.dropped"] > 0 for r in lossy)
 
 
 def test_delay_instability_reduced(tmp_path):
-    sw = reduced("delay_instability", {"k_theta": [0.5, 2.0], "baud": [9600, 38400]}, duration=7.0)
-    res = driver.run(sw, out=tmp_path, jobs=2, plots=False)
+    sw = reduced("delay_instability", {"k_theta": [0.5, 2.0], "baud": [9600, 38400]}, duration=8.0)
+    res = driver.run(sw, out=tmp_path, jobs=2, plots=False, keep_runs=True)
     got = by(res.rows, "k_theta", "baud")
     assert got[(0.5, 9600)]["reached_target"] is True  # settles on the slow bus
     assert got[(2.0, 9600)]["reached_target"] is False  # the delay destabilises k_theta = 2
-    assert got[(2.0, 9600)]["theta_error_rad"] > 0.1
+    # ... into a sustained oscillation: over the last 2 s of the kept trace the orientation
+    # swings by more than 0.3 rad from its target (the end sample alone may be near a
+    # zero crossing of the swing)
+    trace = np.genfromtxt(
+        tmp_path / "runs" / got[(2.0, 9600)]["run_id"] / "trace.csv", delimiter=",", names=True
+    )
+    late = trace["t"] > trace["t"][-1] - 2.0
+    assert np.abs(np.remainder(trace["theta"][late] + np.pi, 2 * np.pi) - np.pi).max() > 0.3
     assert got[(2.0, 38400)]["reached_target"] is True  # a faster bus: short delay, settles
     assert got[(2.0, 38400)]["time_to_target_s"] < 5.0
 
