@@ -16,7 +16,8 @@ Theory of operation
   :func:`cell_forces`).
 - :mod:`plant.constants_of_motion` — the lifted constants of motion of eq. 18 and 23
   (:class:`ConstantsOfMotion`); :mod:`plant.dynamics` — the lifted right-hand side and
-  the RK4 step.
+  the RK4 step; :mod:`plant.stick_slip` — Coulomb friction with stiction per wheel axis
+  (the implicit friction kick and its velocity-Verlet step).
 - :mod:`plant.motion` — the public integrator (:class:`Plant`, :func:`simulate`,
   :class:`Trajectory`), recomputing constants only when the supports change (§3.5);
   behind it :mod:`plant.body` (per-object state), :mod:`plant.support_sets`,

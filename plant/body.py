@@ -33,7 +33,7 @@ class Substep(NamedTuple):
     a step before or after a support switch)."""
 
     sset: SupportSet  # the support set
-    coeffs: LiftedConstants  # its constants for the step's wheel speeds
+    coeffs: LiftedConstants  # its constants for the step's wheel speeds (Coulomb: StickSlip)
     V_A: np.ndarray  # wheel speeds of the carrying cells
     start: tuple  # state at the start of the stretch
     h: float  # its length, s
@@ -53,8 +53,9 @@ class Body:
     ``n_changes`` (support-set changes so far).
 
     Wheel speeds: ``V_A`` / ``V_key`` (the carrying cells' wheel speeds and their bytes),
-    ``coeffs`` (:class:`plant.dynamics.LiftedConstants`, None when they must be packed
-    again), ``acc`` (the right-hand side), ``consts`` (the public
+    ``coeffs`` (:class:`plant.dynamics.LiftedConstants`; for Coulomb friction the
+    :class:`plant.stick_slip.StickSlip` data; None when they must be packed again),
+    ``acc`` (the right-hand side; Coulomb: the same StickSlip), ``consts`` (the public
     :class:`plant.ConstantsOfMotion`, built on demand).
 
     Certificates: ``anchor`` (:class:`plant.certificates.Anchor`), ``lift``

@@ -27,8 +27,10 @@ the object's velocity at the cell (eq. 14), so its RK4-weighted mean over a subs
 with the stage moments ``m_q = sum_s w_s z_s q_s`` of ``q = 1``,
 ``q_x = v_x + omega (Y - o_y)``, ``q_y = v_y - omega (X - o_x)`` and ``q = omega``
 (:func:`stage_moments`): one (n_A, 3) @ (3, 4) product per substep instead of four
-per-cell evaluations of eq. 13-14. Coulomb and no-slip evaluate the traction law at the
-four stages.
+per-cell evaluations of eq. 13-14. No-slip evaluates the traction law at the four
+stages; Coulomb friction is the sum of the impulses of the step's two kicks
+(:mod:`plant.stick_slip`: sliding axes ``mu N_i`` against the slip, sticking axes their
+static share), divided by dt.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from .body import Body
-from .dynamics import right_hand_side, rk4
+from .dynamics import right_hand_side, step_map
 from .traction import traction
 
 __all__ = ["CellForces", "stage_moments"]
@@ -108,10 +110,15 @@ class CellForces:
                 if h <= 0.0:
                     continue
                 geom = sset.geom
-                if stages is None:  # the substep's RK4 stages again
-                    cW = self.mu * b.W
-                    acc = right_hand_side(self.friction, coeffs, geom, V_A, cW, b.inv_m, b.inv_J)
-                    stages = rk4(start, h, acc)[1]
+                if stages is None:  # the substep's RK4 stages (Coulomb: impulses) again
+                    if self.friction == "coulomb":
+                        acc = coeffs  # the stick-slip data of the substep
+                    else:
+                        cW = self.mu * b.W
+                        acc = right_hand_side(
+                            self.friction, coeffs, geom, V_A, cW, b.inv_m, b.inv_J
+                        )
+                    stages = step_map(self.friction)(start, h, acc)[1]
                 if viscous:
                     scale = self.mu * b.W / self.dt
                     m = stage_moments(stages, h, coeffs.o_x, coeffs.o_y, scale)
@@ -119,6 +126,8 @@ class CellForces:
                     f = V_A * Mm[:, :1]
                     f -= Mm[:, 1:3]
                     f += sset.perp * Mm[:, 3:]
+                elif self.friction == "coulomb":
+                    f = (stages[0] + stages[1]) * (1.0 / self.dt)  # the two kicks' impulses
                 else:
                     f = self._per_cell(b, geom, V_A, stages[0:5])
                     f += self._per_cell(b, geom, V_A, stages[15:20])

@@ -30,7 +30,9 @@ polynomial in X_cm with coefficients that depend only on the support set and V:
   see :mod:`plant.traction`.)
 
 Coulomb (eq. 25/26): the same with V replaced by the sign matrix S of the slips and
-no damping; the constants are valid while S does not change. No-slip (eq. 28):
+no damping; the constants are valid while every wheel slides with the signs S (the
+integrator steps Coulomb friction with stiction, :mod:`plant.stick_slip`, and reports
+these constants for ``S = sign(V)``). No-slip (eq. 28):
 ``f = f_o^N - n b^N Xdot_cm + omega b^N J (sum X_i - n X_cm)`` with
 ``f_o^N = (K_m G/R_m) sum V_i``; the torque (not given in the paper) follows from the
 same sums: ``tau = (K_m G/R_m) sum r_i x V_i - b^N (sum r_i) x Xdot_cm

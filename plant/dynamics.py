@@ -4,10 +4,12 @@ Rules
 -----
 - Everything the integrator evaluates as a right-hand side lives here, once: the
   lifted dynamics of eq. 18 / 23 (and their no-slip form, eq. 28) as a function of the
-  named constants :class:`LiftedConstants`, the Coulomb dynamics of eq. 24 on a fixed
-  support set, and the one classical RK4 step that every path of :class:`plant.Plant`
-  takes (a whole step, a part of a step up to a support switch, the trial steps of the
-  switch location, the stage values behind the cell forces).
+  named constants :class:`LiftedConstants`, and the one classical RK4 step that every
+  path of :class:`plant.Plant` takes for the viscous and no-slip models (a whole step, a
+  part of a step up to a support switch, the trial steps of the switch location, the
+  stage values behind the cell forces). Coulomb friction is set valued at zero slip and
+  is stepped by :mod:`plant.stick_slip` instead; :func:`step_map` is the one place that
+  picks the map of a model.
 - Pure float arithmetic, no validation: these are the hot paths. A right-hand side is
   built once per set of constants (a closure over their unpacked values) and then
   called four times per RK4 step.
@@ -38,13 +40,15 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .stick_slip import StickSlip, stick_slip_step
+
 __all__ = [
     "Dynamics",
     "LiftedConstants",
-    "coulomb_dynamics",
     "lifted_dynamics",
     "right_hand_side",
     "rk4",
+    "step_map",
 ]
 
 Dynamics = Callable[[float, float, float, float, float], tuple[float, float, float]]
@@ -116,35 +120,24 @@ def lifted_dynamics(c: LiftedConstants, inv_m: float = 1.0, inv_J: float = 1.0) 
     return acc
 
 
-def coulomb_dynamics(geom, V_A: np.ndarray, cW: float, inv_m: float, inv_J: float) -> Dynamics:
-    """The right-hand side of Coulomb friction (eq. 24) on the fixed support set ``geom``
-    (:class:`plant.constants_of_motion.SupportGeometry`): normal forces from its cached
-    eq. 13 matrix, the slip signs of every wheel evaluated at every call (they are not
-    constant over a step, so the lifted constants of eq. 25/26 are not used to step).
-    ``cW = mu W``; ``V_A`` the wheel speeds of the carrying cells."""
-    P, M, o = geom.P, geom.M, geom.origin
-    im, iJ = inv_m, inv_J
-
-    def acc(x, y, vx, vy, w):
-        N = M @ np.array([1.0, x - o[0], y - o[1]])
-        rx = P[:, 0] - x
-        ry = P[:, 1] - y
-        fx = cW * np.sign(V_A[:, 0] - (vx - w * ry)) * N
-        fy = cW * np.sign(V_A[:, 1] - (vy + w * rx)) * N
-        return (float(fx.sum()) * im, float(fy.sum()) * im, float(rx @ fy - ry @ fx) * iJ)
-
-    return acc
-
-
 def right_hand_side(
     friction: str, c: LiftedConstants, geom, V_A: np.ndarray, cW: float, inv_m: float, inv_J: float
-) -> Dynamics:
-    """The right-hand side the integrator steps with for the friction model ``friction``
-    (a name of ``FRICTION_MODELS``): :func:`coulomb_dynamics` for Coulomb friction, else
-    :func:`lifted_dynamics` of the constants ``c`` (viscous eq. 18/23, no-slip eq. 28)."""
+):
+    """What the integrator steps with for the friction model ``friction`` (a name of
+    ``FRICTION_MODELS``): :func:`lifted_dynamics` of the constants ``c`` (viscous eq. 18/23,
+    no-slip eq. 28), or for Coulomb friction the stick-slip data of the support set
+    ``geom`` and the wheel speeds ``V_A`` (:class:`plant.stick_slip.StickSlip`, ``cW = mu
+    W``). :func:`step_map` says which map takes it."""
     if friction == "coulomb":
-        return coulomb_dynamics(geom, V_A, cW, inv_m, inv_J)
+        return StickSlip(geom, V_A, cW, 1.0 / inv_m, 1.0 / inv_J)
     return lifted_dynamics(c, inv_m, inv_J)
+
+
+def step_map(friction: str) -> Callable:
+    """The one-step map ``(s, h, rhs) -> (new state, stages)`` of the friction model: the
+    classical RK4 step (:func:`rk4`) for the viscous and no-slip models, the stick-slip
+    step (:func:`plant.stick_slip.stick_slip_step`) for Coulomb friction."""
+    return stick_slip_step if friction == "coulomb" else rk4
 
 
 def rk4(s: tuple, h: float, acc: Dynamics) -> tuple[tuple, tuple]:

@@ -10,6 +10,9 @@ Rules
   the new support set found (:class:`plant.support_sets.SupportSets`) and the rest of
   the step integrated; several switches per step are handled in turn (at most
   ``MAX_SWITCHES_PER_STEP``).
+- The one-step map is the model's (:func:`plant.dynamics.step_map`): classical RK4 for the
+  viscous and no-slip models, the stick-slip step of :mod:`plant.stick_slip` for Coulomb
+  friction; everything else (support checks, switch location) is the same for all.
 - An object in a sliding mode along a support boundary (:func:`plant.switching.note_switch`)
   is stepped the paper's way: a whole step, then the support check.
 - An object whose supports cannot carry it stops (:mod:`plant.support_sets`' stop rule)
@@ -35,7 +38,8 @@ import numpy as np
 from .body import Body, Substep
 from .certificates import changed
 from .constants_of_motion import ConstantsOfMotion, ViscousMap
-from .dynamics import right_hand_side, rk4
+from .dynamics import right_hand_side, step_map
+from .dynamics import rk4 as RK4
 from .layout import ArrayLayout
 from .shapes import RigidObject
 from .support_sets import ArrayHull, ObjectStopped, SupportSets
@@ -54,7 +58,7 @@ class Integrator:
     (:func:`plant.traction.motor_law`) or None. Holds no per-object state: that is in
     each :class:`plant.body.Body`."""
 
-    __slots__ = ("dt", "friction", "hull", "law", "layout", "margin", "mu", "viscous")
+    __slots__ = ("dt", "friction", "hull", "law", "layout", "margin", "mu", "step_fn", "viscous")
 
     def __init__(self, layout: ArrayLayout, dt: float, friction: str, mu: float, law) -> None:
         self.layout = layout
@@ -65,6 +69,7 @@ class Integrator:
         self.law = law
         self.margin = 0.5 * layout.spacing  # the certificates' box margin
         self.hull = ArrayHull(layout)  # built on first use
+        self.step_fn = step_map(friction)  # RK4, or the stick-slip step (Coulomb)
 
     def new_body(self, obj: RigidObject, state) -> Body:
         """The integrator state of ``obj`` at ``state`` (6,), on its support set (or
@@ -110,15 +115,22 @@ class Integrator:
         else:
             if not np.all(np.isfinite(V_A)):
                 raise ValueError("V: wheel velocities must be finite")
-            b.consts = ConstantsOfMotion.from_geometry(
-                ss.geom, V_A, b.W, self.mu, self.friction, self.law
-            )
-            coeffs = b.coeffs = b.consts.lifted
+            if self.friction == "coulomb":
+                b.consts = None  # built on demand by constants() (eq. 25/26)
+                coeffs = None
+            else:
+                b.consts = ConstantsOfMotion.from_geometry(
+                    ss.geom, V_A, b.W, self.mu, self.friction, self.law
+                )
+                coeffs = b.consts.lifted
         b.V_A = V_A
         b.V_key = key
         b.acc = right_hand_side(
             self.friction, coeffs, ss.geom, V_A, self.mu * b.W, b.inv_m, b.inv_J
         )
+        if coeffs is None:  # Coulomb: the stick-slip data are the step's constants
+            coeffs = b.acc
+        b.coeffs = coeffs
 
     def constants(self, b: Body) -> ConstantsOfMotion | None:
         """The public constants of motion of the body's last step (None if stopped)."""
@@ -133,6 +145,7 @@ class Integrator:
         wheel speeds V, appending its substeps to ``b.substeps``."""
         h_left = self.dt
         s0 = b.s
+        rk4 = self.step_fn
         if k < b.chatter_until:
             # Sliding along a support boundary: locating every switch would be Zeno.
             # Fall back to the paper's scheme (§3.5): integrate the whole step, then
@@ -157,7 +170,9 @@ class Integrator:
                 b.substeps.append(_tuple_new(Substep, (b.sset, b.coeffs, b.V_A, s0, h_left, st)))
                 b.s = s1
                 return
-            hi, s_hi = locate_switch(b, s0, s1, h_left, self.dt, self.layout)
+            hi, s_hi = locate_switch(
+                b, s0, s1, h_left, self.dt, self.layout, None if rk4 is RK4 else rk4
+            )
             b.substeps.append(Substep(b.sset, b.coeffs, b.V_A, s0, hi, None))
             s0 = s_hi
             elapsed += hi

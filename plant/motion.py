@@ -25,6 +25,7 @@ theta. The package's modules, in the order a step uses them:
   (eq. 13 with lift-off), and when an object stops;
 - :mod:`plant.constants_of_motion` -- the constants for the current wheel speeds;
 - :mod:`plant.dynamics` -- the lifted right-hand side and the RK4 step;
+  :mod:`plant.stick_slip` -- Coulomb friction's step (stick-slip kicks);
 - :mod:`plant.certificates` -- the support check at the end of a step (and of a run);
 - :mod:`plant.switching` -- where inside the step the supports changed, and the
   sliding-mode rule;

@@ -213,11 +213,14 @@ class SwitchFrame:
         return G
 
 
-def locate_switch(b: Body, s0, s1, h: float, dt: float, layout: ArrayLayout) -> tuple[float, tuple]:
+def locate_switch(
+    b: Body, s0, s1, h: float, dt: float, layout: ArrayLayout, step=None
+) -> tuple[float, tuple]:
     """First support switch inside a step of length h from s0 (s1: its end, where the
     supports have changed): ``(t, state at t)`` with the guarantees of the module
-    docstring; the trial states are RK4 steps of length t from s0 on the body's current
-    dynamics ``b.acc``.
+    docstring; the trial states are steps of length t from s0 on the body's current
+    dynamics ``b.acc`` by the model's one-step map ``step`` (None: RK4; the stick-slip step
+    of Coulomb friction: :func:`plant.dynamics.step_map`).
 
     The switch is the first root of the crossing functions of the items that flip
     over the step (:meth:`SwitchFrame.items`), found by the safeguarded Illinois
@@ -225,6 +228,8 @@ def locate_switch(b: Body, s0, s1, h: float, dt: float, layout: ArrayLayout) -> 
     the whole step is bisected on the full rule."""
     fr = SwitchFrame(layout, b, s0, s1)
     acc = b.acc
+    if step is None:
+        step = rk4
     tol = dt * SWITCH_TOL
     found = fr.items(s0, s1)
     if found is not None:
@@ -244,7 +249,7 @@ def locate_switch(b: Body, s0, s1, h: float, dt: float, layout: ArrayLayout) -> 
                 else:
                     t = a + ga * width / (ga - gb)
                 t = min(max(t, a + 0.5 * tol), c_ - 0.5 * tol)
-                st = rk4(s0, t, acc)[0]
+                st = step(s0, t, acc)[0]
                 gt = G(st)
                 if gt < 0.0:
                     c_, gb, s_b = t, gt, st
@@ -264,7 +269,7 @@ def locate_switch(b: Body, s0, s1, h: float, dt: float, layout: ArrayLayout) -> 
     s_hi = s1
     for _ in range(BISECT_ITERS):
         mid = 0.5 * (lo + hi)
-        s_mid = rk4(s0, mid, acc)[0]
+        s_mid = step(s0, mid, acc)[0]
         if fr.changed(s_mid):
             hi, s_hi = mid, s_mid
         else:

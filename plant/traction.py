@@ -13,9 +13,11 @@ Per-cell traction on the object (the reference model, :func:`cell_forces`):
 
 - viscous, eq. 14: ``f_i = mu (V_i - u_i) N_i``;
 - Coulomb, eq. 24: each roller wheel pushes only along its own axis, with the sign of
-  the slip along that axis: ``f_i = mu sign(V_i - u_i) N_i`` componentwise. (Eq. 24
-  writes ``sign(V_i)``, which is the same under its full-sliding assumption.) Stiction
-  is not modelled: ``sign(0) = 0``;
+  the slip along that axis: ``f_i = mu sign(V_i - u_i) N_i`` componentwise while it
+  slides. (Eq. 24 writes ``sign(V_i)``, which is the same under its full-sliding
+  assumption.) At zero slip the law is set valued (stiction: any force up to ``mu N_i``);
+  this reference returns 0 there, and the integrator decides the static forces by the
+  stick-slip kick of :mod:`plant.stick_slip`;
 - no-slip, eq. 27: the wheels roll on the object and are back-driven; with reference
   speeds ``V_i`` (the commanded wheel speeds) each wheel pushes
   ``f_i = (K_m G / R_m) V_i - b^N u_i``, ``b^N = B_m + K_m^2/R_m + K_m G/R_m``, for every
