@@ -13,7 +13,8 @@ Rules
   the step at which one is possible is done by the single-step path (switch location,
   lift-off, sliding mode, stop), exactly as :meth:`plant.Plant.step` does it.
 - Viscous friction only: Coulomb and no-slip friction, and objects in a sliding mode
-  along a support boundary, are stepped one step at a time.
+  along a support boundary, are stepped one step at a time. With a traction limit, only
+  the steps a bound proves below it (:func:`below_limit`) are taken in bulk.
 - Runs start at ``CHUNK_MIN`` steps after a possible switch and double up to
   ``CHUNK_MAX``; every call of :meth:`plant.Plant.advance` starts a new run, so call it
   with long runs of steps.
@@ -42,6 +43,7 @@ import numpy as np
 from .body import Substep
 from .certificates import first_unsafe
 from .dynamics import LiftedConstants
+from .shapes import GRAVITY
 
 if TYPE_CHECKING:
     from .body import Body
@@ -298,6 +300,8 @@ def advance_body(
             Z = chunk(b, m, dt, ws)
             j = first_unsafe(b, Z, m, integ.layout, integ.margin)  # Z[1..j-1] certified
             j = min(j - 1, m)
+            if integ.limit is not None:
+                j = min(j, below_limit(b, Z, j, integ))
             if j > 0:
                 _commit(b, Z, done, j, r, rec, nsup)
                 b.substeps = [
@@ -317,6 +321,28 @@ def advance_body(
             rec[done // r - 1] = b.s
             nsup[done // r - 1] = len(b.sset.active) if b.sset is not None else 0
     return nsup
+
+
+def below_limit(b: Body, Z: np.ndarray, j: int, integ: Integrator) -> int:
+    """How many of the steps ``Z[:, 1..j]`` provably stay below the traction limit
+    (viscous: every slip below ``mu_s / mu``): a bound on the slips at every RK4 stage of
+    each step, from the velocities at its ends (a stage's velocity is within ``h mu g``
+    times the largest slip of them, eq. 17). The first step the bound cannot clear goes to
+    the single-step path, which tests its stages exactly."""
+    if j <= 0:
+        return j
+    lim = integ.limit
+    ss = b.sset
+    o = ss.geom.origin
+    r0 = float(np.sqrt((ss.geom.Pc**2).sum(axis=1).max()))
+    vmax = float(np.abs(b.V_A).max())
+    S = Z[:, : j + 1]
+    reach = r0 + np.hypot(S[0] - o[0], S[1] - o[1])
+    speed = np.maximum(np.abs(S[3]), np.abs(S[4])) + np.abs(S[5]) * reach
+    worst = np.maximum(speed[:-1], speed[1:]) + vmax  # a bound on the slips at both ends
+    worst *= 1.0 + 2.0 * integ.dt * lim.mu * GRAVITY
+    ok = lim.mu * worst < lim.mu_s * (1.0 - 1e-9)
+    return j if ok.all() else int(np.argmin(ok))
 
 
 def _commit(b: Body, Z: np.ndarray, done: int, j: int, r: int, rec, nsup) -> None:

@@ -13,6 +13,8 @@ Rules
   for the viscous model, whose RK4 mean is reduced to stage moments (below);
   tests/test_run_hardware.py checks it against an RK4 built from the public
   ``plant.cell_forces`` / ``plant.normal_forces``, and against momentum.
+- With a traction limit, a substep that reached it (:func:`plant.traction_limit.saturates`,
+  the integrator's own test) is averaged from the clipped per-cell law at its four stages.
 - Objects do not interact: a cell under two objects carries the sum of both.
 
 Theory of operation
@@ -42,6 +44,7 @@ import numpy as np
 from .body import Body
 from .dynamics import right_hand_side, step_map
 from .traction import traction
+from .traction_limit import LimitedStep, limited_step, saturates
 
 __all__ = ["CellForces", "stage_moments"]
 
@@ -77,9 +80,9 @@ class CellForces:
     step and calls :meth:`update` before a read that finds it False (only the rows
     written last time are cleared)."""
 
-    __slots__ = ("_buf", "_rows", "dt", "friction", "law", "mu", "valid", "view")
+    __slots__ = ("_buf", "_rows", "dt", "friction", "law", "limit", "mu", "valid", "view")
 
-    def __init__(self, n_cells: int, friction: str, mu: float, dt: float, law) -> None:
+    def __init__(self, n_cells: int, friction: str, mu: float, dt: float, law, limit=None):
         self._buf = np.zeros((n_cells, 2))  # written here; users get a read-only view
         self.view = self._buf.view()
         self.view.setflags(write=False)
@@ -89,6 +92,7 @@ class CellForces:
         self.mu = mu
         self.dt = dt
         self.law = law
+        self.limit = limit  # plant.traction_limit.TractionLimit or None
 
     def __getstate__(self):
         return {k: getattr(self, k) for k in self.__slots__ if k != "view"}
@@ -111,6 +115,7 @@ class CellForces:
                     continue
                 geom = sset.geom
                 if stages is None:  # the substep's RK4 stages (Coulomb: impulses) again
+                    stepf = step_map(self.friction)
                     if self.friction == "coulomb":
                         acc = coeffs  # the stick-slip data of the substep
                     else:
@@ -118,8 +123,14 @@ class CellForces:
                         acc = right_hand_side(
                             self.friction, coeffs, geom, V_A, cW, b.inv_m, b.inv_J
                         )
-                    stages = step_map(self.friction)(start, h, acc)[1]
-                if viscous:
+                        if self.limit is not None:  # the integrator's map, checked
+                            acc = LimitedStep(acc, geom, V_A, b.W, b.inv_m, b.inv_J, self.limit)
+                            stepf = limited_step
+                    stages = stepf(start, h, acc)[1]
+                clipped = self.limit is not None and (
+                    self.friction != "coulomb" and saturates(geom, V_A, b.W, self.limit, stages)
+                )
+                if viscous and not clipped:
                     scale = self.mu * b.W / self.dt
                     m = stage_moments(stages, h, coeffs.o_x, coeffs.o_y, scale)
                     Mm = geom.M @ m
@@ -151,5 +162,10 @@ class CellForces:
         """The traction law (eq. 14 / 24 / 27) per carrying cell at one RK4 stage
         ``(x, y, vx, vy, omega)``."""
         x, y, vx, vy, w = stage
-        N = None if self.friction == "no-slip" else geom.normal_forces(b.W, x, y)
-        return traction(geom.P, N, V_A, (x, y), (vx, vy), w, self.mu, self.friction, self.law)
+        limit = None if self.limit is None else self.limit.mu_s
+        N = None
+        if self.friction != "no-slip" or limit is not None:
+            N = np.maximum(geom.normal_forces(b.W, x, y), 0.0)
+        return traction(
+            geom.P, N, V_A, (x, y), (vx, vy), w, self.mu, self.friction, self.law, limit
+        )

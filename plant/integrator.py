@@ -12,7 +12,9 @@ Rules
   ``MAX_SWITCHES_PER_STEP``).
 - The one-step map is the model's (:func:`plant.dynamics.step_map`): classical RK4 for the
   viscous and no-slip models, the stick-slip step of :mod:`plant.stick_slip` for Coulomb
-  friction; everything else (support checks, switch location) is the same for all.
+  friction, RK4 checked against the traction limit
+  (:func:`plant.traction_limit.limited_step`) when there is one; everything else
+  (support checks, switch location) is the same for all.
 - An object in a sliding mode along a support boundary (:func:`plant.switching.note_switch`)
   is stepped the paper's way: a whole step, then the support check.
 - An object whose supports cannot carry it stops (:mod:`plant.support_sets`' stop rule)
@@ -44,6 +46,7 @@ from .layout import ArrayLayout
 from .shapes import RigidObject
 from .support_sets import ArrayHull, ObjectStopped, SupportSets
 from .switching import locate_switch, note_switch
+from .traction_limit import LimitedStep, limited_step
 
 __all__ = ["MAX_SWITCHES_PER_STEP", "Integrator"]
 
@@ -53,14 +56,18 @@ _tuple_new = tuple.__new__
 
 
 class Integrator:
-    """Steps objects on one array: ``Integrator(layout, dt, friction, mu, law)`` with
+    """Steps objects on one array: ``Integrator(layout, dt, friction, mu, law, limit)`` with
     ``friction`` a name of ``FRICTION_MODELS``, ``law`` the no-slip motor law
-    (:func:`plant.traction.motor_law`) or None. Holds no per-object state: that is in
-    each :class:`plant.body.Body`."""
+    (:func:`plant.traction.motor_law`) or None, ``limit`` a
+    :class:`plant.traction_limit.TractionLimit` or None. Holds no per-object state: that is
+    in each :class:`plant.body.Body`."""
 
-    __slots__ = ("dt", "friction", "hull", "law", "layout", "margin", "mu", "step_fn", "viscous")
+    __slots__ = ("dt", "friction", "hull", "law", "layout", "limit", "margin", "mu", "step_fn")
+    __slots__ += ("viscous",)
 
-    def __init__(self, layout: ArrayLayout, dt: float, friction: str, mu: float, law) -> None:
+    def __init__(
+        self, layout: ArrayLayout, dt: float, friction: str, mu: float, law, limit=None
+    ) -> None:
         self.layout = layout
         self.dt = dt
         self.friction = friction
@@ -70,6 +77,10 @@ class Integrator:
         self.margin = 0.5 * layout.spacing  # the certificates' box margin
         self.hull = ArrayHull(layout)  # built on first use
         self.step_fn = step_map(friction)  # RK4, or the stick-slip step (Coulomb)
+        # the traction limit (plant.traction_limit.TractionLimit) or None
+        self.limit = limit
+        if limit is not None:
+            self.step_fn = limited_step
 
     def new_body(self, obj: RigidObject, state) -> Body:
         """The integrator state of ``obj`` at ``state`` (6,), on its support set (or
@@ -130,6 +141,8 @@ class Integrator:
         )
         if coeffs is None:  # Coulomb: the stick-slip data are the step's constants
             coeffs = b.acc
+        elif self.limit is not None:  # checked against the limit at every step
+            b.acc = LimitedStep(b.acc, ss.geom, V_A, b.W, b.inv_m, b.inv_J, self.limit)
         b.coeffs = coeffs
 
     def constants(self, b: Body) -> ConstantsOfMotion | None:

@@ -61,7 +61,14 @@ from .constants_of_motion import ConstantsOfMotion
 from .integrator import Integrator
 from .layout import ArrayLayout
 from .shapes import GRAVITY, RigidObject
-from .traction import NoSlipMotor, friction_coefficient, friction_model, motor_law
+from .traction import (
+    NoSlipMotor,
+    friction_coefficient,
+    friction_model,
+    motor_law,
+    traction_limit_coefficient,
+)
+from .traction_limit import TractionLimit
 
 __all__ = ["Plant", "Trajectory", "simulate"]
 
@@ -81,6 +88,8 @@ class Plant:
     motor : motor constants for no-slip (eq. 27), :class:`plant.NoSlipMotor` (its
         defaults if None)
     velocities : (k, 3) initial ``(vx, vy, omega)``, default 0
+    traction_limit : mu_s, or None (default: no limit): no wheel pushes harder than
+        ``mu_s N_i`` along its axis (viscous and no-slip; :mod:`plant.traction_limit`)
 
     ``step(V)`` advances all objects by ``dt`` with wheel surface velocities ``V``
     ((n_cells, 2), world axes; no-slip: reference speeds), held constant over the step.
@@ -96,6 +105,7 @@ class Plant:
         dt: float = 1e-3,
         motor=None,
         velocities=None,
+        traction_limit=None,
     ) -> None:
         if not isinstance(layout, ArrayLayout):
             raise ValueError(f"layout: must be a plant.ArrayLayout, got {type(layout).__name__}")
@@ -127,6 +137,9 @@ class Plant:
             motor = NoSlipMotor()  # documented defaults (plant.NoSlipMotor)
         self.motor = motor
         law = motor_law(motor) if self.friction == "no-slip" else None
+        mu_s = traction_limit_coefficient(traction_limit, self.friction)
+        self.traction_limit = mu_s
+        limit = None if mu_s is None else TractionLimit(mu_s, self.friction, self.mu, law)
         try:
             self.dt = float(dt)
         except (TypeError, ValueError):
@@ -145,11 +158,11 @@ class Plant:
         self.layout = layout
         self.objects = objects
         self._n_steps = 0
-        self._integrator = Integrator(layout, self.dt, self.friction, self.mu, law)
+        self._integrator = Integrator(layout, self.dt, self.friction, self.mu, law, limit)
         self._bodies = [
             self._integrator.new_body(o, (*P[i], *Vel[i])) for i, o in enumerate(objects)
         ]
-        self._cell_forces = CellForces(layout.n_cells, self.friction, self.mu, self.dt, law)
+        self._cell_forces = CellForces(layout.n_cells, self.friction, self.mu, self.dt, law, limit)
         self._workspace = Workspace()  # advance()'s arrays
 
     # ------------------------------------------------------------------ public state
@@ -352,6 +365,7 @@ def simulate(
     motor=None,
     velocities=None,
     record_every: int = 1,
+    traction_limit=None,
 ) -> Trajectory:
     """Simulate whole runs (paper §3.5).
 
@@ -360,7 +374,7 @@ def simulate(
     called at the start of every step with the (k, 6) state. ``record_every`` keeps
     every n-th step in the trajectory (the last state is always kept).
     """
-    plant = Plant(layout, objects, poses, mu, friction, dt, motor, velocities)
+    plant = Plant(layout, objects, poses, mu, friction, dt, motor, velocities, traction_limit)
     try:
         T = float(duration)
     except (TypeError, ValueError):

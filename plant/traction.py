@@ -23,6 +23,10 @@ Per-cell traction on the object (the reference model, :func:`cell_forces`):
   ``f_i = (K_m G / R_m) V_i - b^N u_i``, ``b^N = B_m + K_m^2/R_m + K_m G/R_m``, for every
   cell in contact (N_i > 0).
 
+Traction limit (off by default): with ``traction_limit = mu_s`` no wheel pushes harder
+than ``mu_s N_i`` along its axis; the viscous and no-slip forces are clipped to that
+(:mod:`plant.traction_limit`).
+
 Net force ``f = sum f_i`` and torque about the CM ``tau = sum r_i x f_i``
 (``a x b = a_x b_y - a_y b_x``): :func:`wrench`.
 
@@ -61,6 +65,7 @@ __all__ = [
     "friction_model",
     "motor_law",
     "traction",
+    "traction_limit_coefficient",
     "wrench",
 ]
 
@@ -132,32 +137,56 @@ def friction_coefficient(mu) -> float:
     return positive(mu, "mu")
 
 
-def traction(P, N, V, cm, vel, omega, mu, friction, law):
+def traction(P, N, V, cm, vel, omega, mu, friction, law, limit=None):
     """:func:`cell_forces` without argument validation: the traction law of ``friction``
     (a name of ``FRICTION_MODELS``) per cell, (n, 2). ``law`` is :func:`motor_law`'s pair
-    for no-slip (else unused); ``N`` may be None for no-slip (all cells in contact)."""
+    for no-slip (else unused); ``N`` may be None for no-slip (all cells in contact) unless
+    a traction ``limit`` mu_s is given: then every wheel's force is clipped to
+    ``[-mu_s N_i, mu_s N_i]`` (viscous, no-slip; :mod:`plant.traction_limit`)."""
     r = P - cm
     u = np.empty_like(r)
     u[:, 0] = vel[0] - omega * r[:, 1]
     u[:, 1] = vel[1] + omega * r[:, 0]
     if friction == "viscous":
-        return mu * (V - u) * N[:, None]
-    if friction == "coulomb":
+        f = mu * (V - u) * N[:, None]
+    elif friction == "coulomb":
         return mu * np.sign(V - u) * N[:, None]
-    kf, b = law
-    f = kf * V - b * u
-    if N is not None:
-        f[~(N > 0)] = 0.0
+    else:
+        kf, b = law
+        f = kf * V - b * u
+        if N is not None:
+            f[~(N > 0)] = 0.0
+    if limit is not None:
+        cap = limit * N[:, None]
+        np.clip(f, -cap, cap, out=f)
     return f
 
 
-def _validate(cells, N, V, cm, vel, omega, mu, friction, motor):
+def traction_limit_coefficient(traction_limit, friction: str) -> float | None:
+    """The traction limit mu_s (dimensionless, > 0) or None (no limit), or ``ValueError``
+    naming ``traction_limit``: Coulomb friction takes none (mu is its limit)."""
+    if traction_limit is None:
+        return None
+    mu_s = positive(traction_limit, "traction_limit")
+    if friction == "coulomb":
+        raise ValueError(
+            "traction_limit: Coulomb friction is already limited by mu N_i on every wheel "
+            "(eq. 24); the limit applies to the viscous and no-slip models"
+        )
+    return mu_s
+
+
+def _validate(cells, N, V, cm, vel, omega, mu, friction, motor, limit=None):
     P = cell_positions(cells)
     n = len(P)
     fr = friction_model(friction)
+    lim = traction_limit_coefficient(limit, fr)
     if N is None:
-        if fr != "no-slip":
-            raise ValueError("N: normal forces are required for the sliding friction models")
+        if fr != "no-slip" or lim is not None:
+            raise ValueError(
+                "N: normal forces are required for the sliding friction models and the "
+                "traction limit"
+            )
         Nn = None
     else:
         try:
@@ -174,10 +203,12 @@ def _validate(cells, N, V, cm, vel, omega, mu, friction, motor):
     w = number(omega, "omega")
     m = friction_coefficient(mu) if fr != "no-slip" else 0.0
     law = motor_law(motor) if fr == "no-slip" else None
-    return P, Nn, Vv, c, v, w, m, fr, law
+    return P, Nn, Vv, c, v, w, m, fr, law, lim
 
 
-def cell_forces(cells, N, V, cm, vel, omega, mu, friction="viscous", motor=None) -> np.ndarray:
+def cell_forces(
+    cells, N, V, cm, vel, omega, mu, friction="viscous", motor=None, traction_limit=None
+) -> np.ndarray:
     """Traction each cell applies to the object, (n, 2) newtons (eq. 14 / 24 / 27).
 
     Parameters
@@ -188,22 +219,25 @@ def cell_forces(cells, N, V, cm, vel, omega, mu, friction="viscous", motor=None)
         vel : (2,) CM velocity; omega : rotation speed (rad/s, CCW); mu : friction
         coefficient (s/m for viscous, dimensionless for Coulomb; unused for no-slip);
         friction : "viscous" | "coulomb" | "no-slip"; motor : motor constants
-        (:class:`NoSlipMotor`) for no-slip.
+        (:class:`NoSlipMotor`) for no-slip; traction_limit : mu_s, the largest force per
+        wheel in units of its normal force (viscous, no-slip; None: no limit).
 
     The reaction on the wheels is the negative of this.
     """
-    args = _validate(cells, N, V, cm, vel, omega, mu, friction, motor)
+    args = _validate(cells, N, V, cm, vel, omega, mu, friction, motor, traction_limit)
     return traction(*args)
 
 
-def wrench(cells, N, V, cm, vel, omega, mu, friction="viscous", motor=None):
+def wrench(cells, N, V, cm, vel, omega, mu, friction="viscous", motor=None, traction_limit=None):
     """Net force (2,) and torque about the CM of all cells: the per-cell reference sum.
 
     ``f = sum_i f_i``, ``tau = sum_i (X_i - X_cm) x f_i`` with ``f_i`` of
     :func:`cell_forces` (eq. 14 / 24 / 27; eq. 16 and 21 before simplification).
     """
-    P, Nn, Vv, c, v, w, m, fr, law = _validate(cells, N, V, cm, vel, omega, mu, friction, motor)
-    f = traction(P, Nn, Vv, c, v, w, m, fr, law)
+    P, Nn, Vv, c, v, w, m, fr, law, lim = _validate(
+        cells, N, V, cm, vel, omega, mu, friction, motor, traction_limit
+    )
+    f = traction(P, Nn, Vv, c, v, w, m, fr, law, lim)
     r = P - c
     tau = float((r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]).sum())
     return f.sum(axis=0), tau

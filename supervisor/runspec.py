@@ -45,6 +45,7 @@ class RunSpec:
     poses: np.ndarray = _field(default_factory=lambda: np.zeros((0, 3)))
     mu: float = 5.0
     friction: str = "viscous"
+    traction_limit: float | None = None  # mu_s, or None: the paper's unlimited traction
     dt: float = 1e-3
     actuators: str = "emulated"  # | "ideal"
     # control
@@ -120,6 +121,7 @@ class RunSpec:
             poses=np.asarray(scenario.initial_poses(), dtype=float).reshape(-1, 3),
             mu=float(plant.mu),
             friction=str(plant.friction),
+            traction_limit=_optional_float(_get(plant, "traction_limit")),
             dt=float(plant.dt),
             actuators=str(plant.actuators),
             mode=str(control.mode),
@@ -183,7 +185,12 @@ def plant_for(spec: RunSpec):
         mu=spec.mu,
         friction=spec.friction,
         dt=spec.dt,
+        traction_limit=spec.traction_limit,
     )
+
+
+def _optional_float(v) -> float | None:
+    return None if v is None else float(v)
 
 
 def _pose3(p) -> tuple[float, float, float]:

@@ -44,6 +44,7 @@ __all__ = [
     "elliptic_k_problem",
     "end_problem",
     "field_problem",
+    "traction_limit_problem",
 ]
 
 Rule = Callable[..., Iterable[Problem]]
@@ -91,6 +92,16 @@ def elliptic_k_problem(k: Sequence[float], mode: str | None, field: str | None) 
     if not bad:
         return None
     return f"{', '.join(bad)} N/m: both must be < 0 for a stable equilibrium (eq. 38)"
+
+
+def traction_limit_problem(limit: float | None, friction: str | None) -> str | None:
+    """A traction limit applies to the viscous and no-slip models (Coulomb's is mu)."""
+    if limit is not None and friction == "coulomb":
+        return (
+            "coulomb friction is already limited by mu N_i on every wheel (eq. 24); "
+            "traction_limit applies to friction = 'viscous' or 'no-slip'"
+        )
+    return None
 
 
 def end_problem(end: float | None, start: float | None) -> str | None:

@@ -12,9 +12,11 @@ from __future__ import annotations
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, Strict, field_validator, model_validator
+from pydantic import Field, Strict, ValidationInfo, field_validator, model_validator
 
 from supervisor.scenario import _convert
+from supervisor.scenario._errors import refuse
+from supervisor.scenario._rules import traction_limit_problem
 from supervisor.scenario._types import Index, NonNegFloat, NonNegInt, PosFloat, PosInt, Section
 
 __all__ = ["CellSection", "NetworkSection", "PlantSection", "RunSection", "SensingSection"]
@@ -49,6 +51,18 @@ class PlantSection(Section):
         description="emulated: firmware, PI wheel loops, motors and network; ideal: wheels "
         "exactly at the field's speeds, no firmware, no network",
     )
+    traction_limit: PosFloat | None = Field(
+        None,
+        description="dry-contact limit mu_s (dimensionless): no wheel pushes harder than "
+        "mu_s N_i along its axis (viscous, no-slip: the no-slip wheel slips there); "
+        "default none, the paper's unlimited traction",
+    )
+
+    @field_validator("traction_limit")
+    @classmethod
+    def _limit_for_friction(cls, v: float | None, info: ValidationInfo) -> float | None:
+        refuse(traction_limit_problem(v, info.data.get("friction")))
+        return v
 
 
 class SensingSection(Section):
