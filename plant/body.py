@@ -61,7 +61,8 @@ class Body:
     Certificates: ``anchor`` (:class:`plant.certificates.Anchor`), ``lift``
     (:class:`plant.certificates.LiftCertificate`). Sliding mode: ``switches`` (the last two
     :class:`plant.switching.Switch`), ``chatter_until`` (step index until which the
-    object is stepped the §3.5 way), ``n_chatter_steps`` (how often that began).
+    object is stepped the §3.5 way), ``n_chatter_steps`` (how often that began). Step size:
+    ``n_sub`` (sub-steps per step, :mod:`plant.step_size`).
 
     Last step: ``substeps`` (list of :class:`Substep`). Bulk: ``bulk_ops``
     (:class:`plant.bulk.BulkOperators` of the current constants).
@@ -82,6 +83,7 @@ class Body:
         "lift",
         "n_changes",
         "n_chatter_steps",
+        "n_sub",
         "obj",
         "outline",
         "reach",
@@ -119,6 +121,7 @@ class Body:
         self.switches: list = []  # switching.Switch
         self.chatter_until = 0
         self.n_chatter_steps = 0
+        self.n_sub = 1  # RK4 sub-steps per step (plant.step_size)
         self.substeps: list[Substep] = []
         self.bulk_ops = None  # bulk.BulkOperators
 

@@ -292,7 +292,7 @@ def advance_body(
                     rec[j0:] = b.s
                     nsup[j0:] = 0
             return nsup
-        fast = integ.viscous and base + done >= b.chatter_until
+        fast = integ.viscous and base + done >= b.chatter_until and b.n_sub == 1
         m = min(size, n - done) if fast else 0
         j = 0
         if m >= 2:

@@ -82,12 +82,14 @@ class Integrator:
         if limit is not None:
             self.step_fn = limited_step
 
-    def new_body(self, obj: RigidObject, state) -> Body:
+    def new_body(self, obj: RigidObject, state, n_sub: int = 1) -> Body:
         """The integrator state of ``obj`` at ``state`` (6,), on its support set (or
-        stopped at t = 0 if its supports cannot carry it)."""
+        stopped at t = 0 if its supports cannot carry it), stepped in ``n_sub`` sub-steps
+        per step (:func:`plant.step_size.check_step`)."""
         # candidate cells lie within (rho + margin) * sqrt(2) of the CM
         reach = 1.5 * (obj.outline.radius + self.margin)
         b = Body(obj, state, reach, SupportSets(self.layout, obj.outline, obj.weight, self.hull))
+        b.n_sub = n_sub
         if not self.resolve(b):
             b.stop_time = 0.0
         return b
@@ -153,10 +155,25 @@ class Integrator:
             )
         return b.consts
 
-    def step(self, b: Body, V: np.ndarray, k: int) -> None:
+    def step(self, b: Body, V: np.ndarray, k: int, h=None, t0=None) -> None:
         """Advance the moving body ``b`` by dt from step index ``k`` (time ``k dt``) with
-        wheel speeds V, appending its substeps to ``b.substeps``."""
-        h_left = self.dt
+        wheel speeds V, appending its substeps to ``b.substeps``: one step, or ``b.n_sub``
+        equal sub-steps (``h``, starting at time ``t0``) when the object is too stiff for
+        one (:mod:`plant.step_size`)."""
+        if h is None:
+            if b.n_sub != 1:
+                n = b.n_sub
+                hs = self.dt / n
+                base = k * self.dt
+                for i in range(n):
+                    if b.status != "moving":
+                        return
+                    self.step(b, V, k, hs, base + i * hs)
+                return
+            h = self.dt
+        if t0 is None:
+            t0 = k * self.dt
+        h_left = h
         s0 = b.s
         rk4 = self.step_fn
         if k < b.chatter_until:
@@ -170,7 +187,7 @@ class Integrator:
             if changed(b, s1, self.layout, self.margin):
                 old = b.sset
                 if not self.resolve(b):
-                    b.stop_time = k * self.dt + h_left
+                    b.stop_time = t0 + h_left
                     return
                 note_switch(b, old, k)
             return
@@ -193,7 +210,7 @@ class Integrator:
             old = b.sset
             b.s = s0
             if not self.resolve(b):
-                b.stop_time = k * self.dt + elapsed
+                b.stop_time = t0 + elapsed
                 return
             if b.sset is old or h_left <= 0.0 or note_switch(b, old, k):
                 break

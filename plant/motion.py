@@ -33,10 +33,11 @@ theta. The package's modules, in the order a step uses them:
 - :mod:`plant.bulk` -- :meth:`Plant.advance`'s whole runs of steps at once;
 - :mod:`plant.cell_forces` -- the step-averaged traction per cell.
 
-Stability: RK4 needs ``lambda dt < 2.78`` on the damping rate
-``lambda = max(mu g, mu W rho^2 / J)`` (rho: largest CM-to-vertex distance); Plant
-raises ``ValueError`` naming ``dt`` if ``lambda dt > 2.5``. For no-slip friction the rate
-is ``n b^N / m``; keep ``n b^N dt / m`` well below 2.78.
+Step size (:mod:`plant.step_size`): each object's stiffness rate (viscous damping
+``max(mu g, mu W rho^2 / J)``, the no-slip motor coupling ``n b^N / m``, ``n b^N rho^2 /
+J``) decides how many equal RK4 sub-steps a step takes (one, unless ``rate dt > 2.5``);
+Plant raises ``ValueError`` naming ``dt``, the limit and why if that would exceed
+``MAX_SUBSTEPS``. Coulomb friction's kick is implicit and needs none.
 
 Stops: an object stops (``status`` becomes ``"left_array"`` or ``"tipped_off"``,
 ``stop_reason`` says why, ``stop_time`` when) when its supports cannot carry it:
@@ -60,7 +61,8 @@ from .cell_forces import CellForces
 from .constants_of_motion import ConstantsOfMotion
 from .integrator import Integrator
 from .layout import ArrayLayout
-from .shapes import GRAVITY, RigidObject
+from .shapes import RigidObject
+from .step_size import check_step
 from .traction import (
     NoSlipMotor,
     friction_coefficient,
@@ -146,21 +148,15 @@ class Plant:
             raise ValueError(f"dt: must be a number, got {dt!r}") from None
         if not np.isfinite(self.dt) or self.dt <= 0:
             raise ValueError(f"dt: must be positive and finite, got {dt!r}")
-        if self.friction == "viscous":
-            for o in objects:
-                rho2 = o.outline.radius_sq
-                lam = max(self.mu * GRAVITY, self.mu * o.weight * rho2 / o.J)
-                if lam * self.dt > 2.5:
-                    raise ValueError(
-                        f"dt: {self.dt:g} s is too large for RK4 stability with mu={self.mu:g} "
-                        f"(damping rate {lam:.3g} 1/s for {o.name!r}; need dt < {2.5 / lam:.3g})"
-                    )
+        n_sub = [
+            check_step(o, self.friction, self.mu, self.dt, law, layout.spacing) for o in objects
+        ]
         self.layout = layout
         self.objects = objects
         self._n_steps = 0
         self._integrator = Integrator(layout, self.dt, self.friction, self.mu, law, limit)
         self._bodies = [
-            self._integrator.new_body(o, (*P[i], *Vel[i])) for i, o in enumerate(objects)
+            self._integrator.new_body(o, (*P[i], *Vel[i]), n_sub[i]) for i, o in enumerate(objects)
         ]
         self._cell_forces = CellForces(layout.n_cells, self.friction, self.mu, self.dt, law, limit)
         self._workspace = Workspace()  # advance()'s arrays

@@ -219,6 +219,8 @@ def _line_search(w, d, v, A, b, c) -> float:
     g = A @ w - b
     q = A @ d
     dd = float(d @ d)
+    if not dd > 0.0:  # a step below the floating-point range: nowhere to go
+        return 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         tb = -g / q
     # sign of each term just after t = 0

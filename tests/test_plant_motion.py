@@ -195,7 +195,7 @@ def test_callable_field_matches_array():
 
 def test_validation():
     with pytest.raises(ValueError, match="dt"):
-        Plant(MDMS, [BOX], [(0.3, 0.12, 0)], 50.0, dt=0.01)
+        Plant(MDMS, [BOX], [(0.3, 0.12, 0)], 500.0, dt=0.01)  # > MAX_SUBSTEPS sub-steps
     with pytest.raises(ValueError, match="poses"):
         Plant(MDMS, [BOX], [(0.3, 0.12)], MU)
     with pytest.raises(ValueError, match="friction"):

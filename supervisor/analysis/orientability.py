@@ -95,6 +95,8 @@ __all__ = [
 ]
 
 _ANGLE_TOL = 1e-12  # rad: candidate angles closer than this are one angle
+_BAND_MIN = 1e-6  # rad: a zero-torque band narrower than this is a point (it holds no box)
+_DEGENERATE_EPS = 1e-9  # cell spacings: the hair by which a degenerate size is grown
 _C_TOL = 1e-9  # cell spacings^2: |c| below this is zero torque
 _HALF_PI = 0.5 * math.pi
 
@@ -202,6 +204,12 @@ class OrientabilityResult:
         all_transitions: every transition on the circle, sorted by angle in
             [-pi/2, pi/2).
         equilibria: every equilibrium on the circle.
+        degenerate: None, or why the verdict rests on a degenerate case (lattice cells
+            exactly on an edge of the aligned box: an infinitesimal rotation changes the
+            supports). Such a size is analysed as the plant treats it -- a cell on an
+            edge is under the object (:mod:`plant.outline`'s closed boundary rule), the
+            limit of a box larger by a hair -- and ``degenerate_smaller`` gives the
+            verdict ``(locally, globally)`` of a box smaller by a hair.
     """
 
     width: float
@@ -217,6 +225,10 @@ class OrientabilityResult:
     all_transitions: list[Transition]
     equilibria: list[Equilibrium]
     _cells: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    #: why the size is degenerate (cells exactly on an edge of the aligned box), else None
+    degenerate: str | None = None
+    #: (locally, globally) stable for the box smaller by a hair (degenerate sizes only)
+    degenerate_smaller: tuple[bool, bool] | None = None
 
     # ---- derived quantities -------------------------------------------------
 
@@ -285,10 +297,13 @@ class OrientabilityResult:
 
     @property
     def globally_stable(self) -> bool:
+        """Locally stable, and no orientation band other than the aligned one can hold the
+        box: every other equilibrium is an unstable point (a sign change ``- -> +`` of the
+        torque), never a zero-torque band (which holds a box released inside it)."""
         if not self.locally_stable or not self.supported:
             return False
         main = self.aligned_equilibrium
-        return all(e.kind == "unstable" for e in self.equilibria if e is not main)
+        return all(_is_unstable_point(e) for e in self.equilibria if e is not main)
 
     def interval_index(self, theta: float) -> int:
         """Index of the support interval containing ``theta`` (rad, mod pi)."""
@@ -378,6 +393,16 @@ class OrientabilityResult:
             "secondary_equilibria": [e.to_dict() for e in self.secondary_equilibria],
             "equilibria": [e.to_dict() for e in self.equilibria],
             "transitions": [t.to_dict() for t in self.transitions],
+            "degenerate": None
+            if self.degenerate is None
+            else {
+                "why": self.degenerate,
+                "rule": "a cell on an edge is under the object (the plant's boundary rule)",
+                "smaller_by_a_hair": {
+                    "locally_stable": self.degenerate_smaller[0],
+                    "globally_stable": self.degenerate_smaller[1],
+                },
+            },
             "angle_units": "rad",
             "length_units": "cell spacings",
         }
@@ -401,6 +426,14 @@ class OrientabilityResult:
             )
         lines.append(f"  locally stable:  {'yes' if self.locally_stable else 'no'}")
         lines.append(f"  globally stable: {'yes' if self.globally_stable else 'no'}")
+        if self.degenerate is not None:
+            sl, sg = self.degenerate_smaller
+            lines.append(
+                f"  degenerate: {self.degenerate}; the verdict follows the plant's rule (a "
+                "cell on an edge is under the object); a box smaller by a hair would be "
+                f"{'locally stable' if sl else 'locally unstable'}, "
+                f"{'globally stable' if sg else 'not globally stable'}"
+            )
         if not self.supported:
             lines.append("  warning: some orientations have supports that cannot carry the object")
         lines.append("  transitions (CCW, 0..90 deg):")
@@ -460,6 +493,10 @@ class OrientabilityResult:
 
 
 # --------------------------------------------------------------------------- core
+
+
+def _is_unstable_point(e: Equilibrium) -> bool:
+    return e.kind == "unstable" and e.hi - e.lo < _BAND_MIN
 
 
 def _wrap(theta: float) -> float:
@@ -605,14 +642,17 @@ def _equilibria(boundaries: np.ndarray, signs: list[int | None]) -> list[Equilib
         lo = _boundary(boundaries, run_lo_idx)
         hi = _boundary(boundaries, run_hi_idx)
         empty = run_lo_idx == run_hi_idx
+        point = empty or hi - lo < _BAND_MIN  # too narrow to hold a box released in it
         if sb is None or sa is None:
             kind = None if empty else "undefined"
         elif sb > 0 and sa < 0:
             kind = "stable"
-        elif sb < 0 and sa > 0:
-            kind = "unstable"
+        elif point:
+            kind = "unstable" if sb < 0 and sa > 0 else None
         else:
-            kind = None if empty else "neutral"
+            # a zero-torque band with the torque pushing away on one side or both: a box
+            # released inside it stays there (it is not unstable: it holds the box)
+            kind = "neutral"
         if kind is not None:
             shift = 0.0
             if lo >= boundaries[0] + math.pi - _ANGLE_TOL:
@@ -700,6 +740,31 @@ def orientability(
         ValueError: naming the bad argument.
     """
     w, h, (ox, oy), kx, ky, s = _validate(width, height, offset, k_sxx, k_syy, spacing)
+    why = _degenerate(w, h, ox, oy)
+    if why is None:
+        return _result(w, h, ox, oy, kx, ky, s)
+    eps = _DEGENERATE_EPS
+    grown = _result(w + eps, h + eps, ox, oy, kx, ky, s)
+    smaller = stability_flags(w - eps, h - eps, (ox, oy))
+    return replace(grown, width=w, height=h, degenerate=why, degenerate_smaller=smaller)
+
+
+def _degenerate(w: float, h: float, ox: float, oy: float) -> str | None:
+    """Why the aligned box (theta = 0 or 90 deg) has lattice cells exactly on an edge, or
+    None."""
+    p = _lattice(w, h, ox, oy)
+    x, y = np.abs(p[:, 0]), np.abs(p[:, 1])
+    tol = 1e-12 * max(w, h)
+    for deg, a, b in ((0, w, h), (90, h, w)):
+        on_x = (np.abs(x - 0.5 * a) <= tol) & (y <= 0.5 * b + tol)
+        on_y = (np.abs(y - 0.5 * b) <= tol) & (x <= 0.5 * a + tol)
+        if on_x.any() or on_y.any():
+            return f"{int((on_x | on_y).sum())} cells lie exactly on the edges at {deg} deg"
+    return None
+
+
+def _result(w, h, ox, oy, kx, ky, s) -> OrientabilityResult:
+    """The analysis of a ``w x h`` box at offset ``(ox, oy)`` (validated arguments)."""
     p, bnd, C, c = _analyse_core(w, h, ox, oy)
     m = len(c)
     transitions: list[Transition] = []
@@ -746,6 +811,8 @@ def orientability(
 def stability_flags(width: float, height: float, offset=(0.0, 0.0)) -> tuple[bool, bool]:
     """``(locally_stable, globally_stable)`` without building the full result (for maps)."""
     w, h, (ox, oy), _, _, _ = _validate(width, height, offset, -1.0, -2.0, 1.0)
+    if _degenerate(w, h, ox, oy) is not None:  # as the plant: cells on an edge carry
+        w, h = w + _DEGENERATE_EPS, h + _DEGENERATE_EPS
     _, bnd, _, c = _analyse_core(w, h, ox, oy)
     eqs = _equilibria(bnd, _signs(c, -1.0))
     main = next((e for e in eqs if e.contains(0.0, _ANGLE_TOL)), None)
@@ -753,7 +820,7 @@ def stability_flags(width: float, height: float, offset=(0.0, 0.0)) -> tuple[boo
     glob = (
         local
         and bool(np.all(np.isfinite(c)))
-        and all(e.kind == "unstable" for e in eqs if e is not main)
+        and all(_is_unstable_point(e) for e in eqs if e is not main)
     )
     return local, glob
 

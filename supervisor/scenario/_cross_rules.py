@@ -175,6 +175,50 @@ def tick_not_shorter_than_step(plant, cell) -> Iterator[Problem]:
         )
 
 
+def step_size_safe(array, plant, objects) -> Iterator[Problem]:
+    """Each object's equations are stable at plant.dt: RK4 with at most MAX_SUBSTEPS
+    sub-steps per step (``plant.step_size``: damping, no-slip motor coupling)."""
+    from plant import NoSlipMotor
+    from plant.step_size import check_step
+    from plant.traction import motor_law
+
+    law = motor_law(NoSlipMotor()) if plant.friction == "no-slip" else None
+    try:
+        spacing = float(_convert.layout_of(array).spacing)
+    except ValueError:
+        return  # reported by objects_carried
+    for i, o in objects:
+        try:
+            obj = _convert.rigid_object(o)
+            check_step(obj, plant.friction, plant.mu, plant.dt, law, spacing)
+        except ValueError as exc:
+            msg = str(exc).removeprefix("dt: ")
+            yield ("plant", "dt"), f"{msg} (object[{i}])"
+            return
+
+
+def wheels_within_half_a_cell(array, plant, objects, control) -> Iterator[Problem]:
+    """No wheel speed the run can command carries an object more than half a spacing in
+    one plant step (the support sets of eq. 13 are followed step by step)."""
+    try:
+        layout = _convert.layout_of(array)
+    except ValueError:
+        return
+    spacing = float(layout.spacing)
+    fast = _fastest_wheel(layout, plant, objects, control)
+    if fast is None:
+        return
+    v, why, hint = fast
+    if v * plant.dt > 0.5 * spacing:
+        yield (
+            ("plant", "dt"),
+            f"{plant.dt:g} s is too long for wheels at up to {v:.3g} m/s ({why}): an object "
+            f"would move {v * plant.dt / spacing:.3g} spacings in one step, the plant follows "
+            f"its supports at most half a spacing per step; use dt <= {0.5 * spacing / v:.3g} s"
+            f"{hint}",
+        )
+
+
 CROSS_RULES: Table = (
     (
         objects_over_array,
@@ -189,8 +233,67 @@ CROSS_RULES: Table = (
         control_not_faster_than_step,
         camera_not_faster_than_step,
         tick_not_shorter_than_step,
+        step_size_safe,
+        wheels_within_half_a_cell,
     ),
 )
+
+
+def _fastest_wheel(layout, plant, objects, control):
+    """``(speed m/s, where it comes from, a hint)``: the fastest wheel speed the run can
+    command, or None if it cannot be bounded here. Emulated wheels: the motors' no-load
+    speed at full duty. Ideal wheels: the open-loop field itself, or the closed loop's
+    commands that scale with ``1 / (mu W)`` (eq. 53's ``F / (mu W)`` at the largest
+    position error on the array, eq. 59's ``tau / (mu W r)`` at half a spacing from the
+    CM; ``control.v_max`` caps them). The kinematic rotational field (eq. 65) does not
+    depend on the mass and its command is bounded by the wrapped angle error: a gain too
+    high for the sampled loop is the circle criterion's matter, not the step's."""
+    if plant.actuators == "emulated":
+        from plant.motor import MotorParams
+
+        return MotorParams().speed_per_duty, "the motors' no-load speed", ""
+    if control.mode == "open-loop":
+        from supervisor.openloop import open_loop_field
+
+        if not objects:
+            return None
+        xmin, ymin, xmax, ymax = layout.bounds
+        c = (
+            tuple(control.target[:2])
+            if control.target is not None
+            else (0.5 * (xmin + xmax), 0.5 * (ymin + ymax))
+        )
+        params = {"k": tuple(control.k), "speed": control.speed}
+        if control.velocity is not None:
+            params["velocity"] = tuple(control.velocity)
+        try:
+            V = open_loop_field(
+                layout,
+                _convert.rigid_object(objects[0][1]),
+                control.field,
+                mu=plant.mu,
+                equilibrium=c,
+                axis_y=c[1],
+                centre=c,
+                **params,
+            )
+        except ValueError:
+            return None
+        return float(np.hypot(V[:, 0], V[:, 1]).max()), f"the {control.field} field", ""
+    if control.mode != "closed-loop":
+        return None
+    if control.v_max is not None:
+        return float(control.v_max), "control.v_max", ""
+    xmin, ymin, xmax, ymax = layout.bounds
+    D = float(np.hypot(xmax - xmin, ymax - ymin))
+    g = control.gains
+    worst = 0.0
+    for _, o in objects:
+        mw = plant.mu * _convert.rigid_object(o).weight
+        rot = g.ktheta * np.pi / (mw * 0.5 * float(layout.spacing))
+        worst = max(worst, g.kf * D / mw + (rot if control.field == "computed" else 0.0))
+    hint = "; or set control.v_max, or gains that suit the objects' masses"
+    return worst, "the closed loop's commands at the largest error on the array", hint
 
 
 def _cell_set(array) -> set[tuple[int, int]]:
