@@ -70,10 +70,11 @@ def wrapped(theta):
 
 
 def test_orientable_object_settles_aligned():
-    """3.1 x 2.1 (globally stable): from off-centre and turned by 34 degrees it ends in
-    the aligned equilibrium predicted by the analysis (tolerance 1e-3 rad)."""
+    """3.1 x 2.1 (the paper's global positive rotation property): from off-centre and
+    turned by 34 degrees it ends in the aligned equilibrium predicted by the analysis
+    (tolerance 1e-3 rad)."""
     r = orientability(3.1, 2.1)
-    assert r.globally_stable
+    assert r.paper_globally_stable and r.settle(0.6) is r.aligned_equilibrium
     aligned = r.aligned_equilibrium
     tr = simulate_open_loop(
         LAYOUT,

@@ -30,7 +30,12 @@ DEG = math.pi / 180
 def test_paper_orientable_object_3_1_by_2_1():
     """§3.6/Fig. 18: 3.1 x 2.1 is orientable: first transition B at the closed-form angle."""
     r = orientability(3.1, 2.1)
-    assert r.locally_stable and r.globally_stable
+    assert r.locally_stable and r.paper_globally_stable
+    # ... but not globally stable in the strict sense: the perpendicular band (the aligned
+    # band turned by 90 deg, zero torque by symmetry) holds a box released in it
+    (band,) = r.holding_bands
+    assert band.contains(math.pi / 2) and band.kind == "unstable" and not r.globally_stable
+    assert 0.9 < r.aligned_fraction < 1.0
     assert r.first_transition_type == "B"
     # cell (1, -1) leaves through the bottom edge: sqrt(2) sin(theta + 45 deg) = H/2
     expected = math.asin(1.05 / math.sqrt(2)) - math.pi / 4
@@ -43,7 +48,7 @@ def test_paper_orientable_object_3_1_by_2_1():
 def test_paper_unorientable_object_2_6_by_2_1():
     """§3.6/Fig. 19: 2.6 x 2.1 is not orientable: it has a secondary equilibrium range."""
     r = orientability(2.6, 2.1)
-    assert not r.globally_stable
+    assert not r.globally_stable and not r.paper_globally_stable
     assert r.locally_stable  # the first change (B) is stabilising, as for 3.1 x 2.1
     # the secondary range opens when cell (1, 1) leaves through the right edge (D) and
     # closes when it comes back through the top edge (A): sqrt(2) cos(theta - 45) = W/2
@@ -173,7 +178,7 @@ def test_symmetric_case_is_eq45_and_global_definition(w, h):
     ]
     paper_global = all(r.sum_xy[k] > 1e-9 for k in inner)
     paper_local = r.sum_xy[r.interval_index(r.transitions[0].angle + 1e-9)] > 1e-9
-    assert r.globally_stable == paper_global
+    assert r.paper_globally_stable == paper_global
     assert r.locally_stable == paper_local
     # antisymmetry of the torque under theta -> -theta (mirror-symmetric lattice)
     for theta in np.linspace(0.01, 1.5, 37):
@@ -212,6 +217,96 @@ def test_settle_prediction_follows_the_torque():
     assert r.settle(80 * DEG) in r.secondary_equilibria
     assert r.settle(10 * DEG) is r.aligned_equilibrium
     assert r.settle(45 * DEG).contains(45 * DEG)
+
+
+# --------------------------------------------------------------------------- issue 11
+
+
+L11 = plant.ArrayLayout.grid(11, 11, 0.12)
+
+
+def _release(w, h, off, theta0, T=20.0):
+    """Final orientation of a w x h box (cell spacings) released at rest at the elliptic
+    field's equilibrium (offset ``off`` from the centre cell of an 11 x 11 array) at
+    ``theta0``: the plant's open-loop run (viscous, k = (-20, -40) N/m)."""
+    from supervisor.openloop import simulate_open_loop
+
+    obj = plant.RigidObject("b", plant.Shape.rectangle(w * 0.12, h * 0.12), 1.0)
+    e = (0.6 + off[0] * 0.12, 0.6 + off[1] * 0.12)
+    tr = simulate_open_loop(
+        L11, obj, (*e, theta0), "elliptic", duration=T, mu=5.0, k=(-20.0, -40.0), equilibrium=e
+    )
+    assert tr.status == ["moving"]
+    return float(tr.final[0, 2])
+
+
+@pytest.mark.parametrize(
+    ("w", "h", "off"), [(2.6, 2.1, (0.5, 0.0)), (3.1, 2.1, (0.0, 0.0)), (3.4, 2.5, (0.5, 0.0))]
+)
+def test_verdicts_hold_in_the_plant(w, h, off):
+    """Released at rest at sampled angles, the plant's box ends where settle() says: in the
+    aligned band, or in a band that holds it; 'globally stable' only if none does."""
+    r = orientability(w, h, off)
+    for deg in (-70, -35, -10, 10, 25, 40, 55, 70, 85, 89):
+        t0 = deg * DEG
+        end = r.settle(t0)
+        t1 = _release(w, h, off, t0)
+        assert end is not None and end.contains(t1, 1e-6), (deg, math.degrees(t1), end)
+        if end is not r.aligned_equilibrium:
+            assert not r.globally_stable and end.holds
+
+
+def test_issue_2_6_by_2_1_at_offset_half_is_not_globally_stable(capsys):
+    """Issue 11: 'globally stable' with zero torque from 46.66 to 133.34 deg -- a box
+    released at 60 or 80 deg stays there."""
+    r = orientability(2.6, 2.1, (0.5, 0.0))
+    assert r.locally_stable and not r.globally_stable
+    (band,) = r.holding_bands
+    assert math.degrees(band.lo) == pytest.approx(46.656, abs=1e-3)
+    assert math.degrees(band.hi) == pytest.approx(133.344, abs=1e-3)
+    for deg in (60, 80):
+        assert math.degrees(_release(2.6, 2.1, (0.5, 0.0), deg * DEG)) == pytest.approx(deg)
+    assert cli.main(["analyse", "orientability", "--width", "2.6", "--height", "2.1"]) == 0
+    assert (
+        cli.main(
+            [
+                "analyse",
+                "orientability",
+                "--width",
+                "2.6",
+                "--height",
+                "2.1",
+                "--offset",
+                "0.5",
+                "0",
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out.split("Orientability")[-1]
+    assert "globally stable: no -- a box released at rest in [46.66, 133.34] deg" in out
+
+
+@pytest.mark.parametrize("w", [4.0, 6.0])
+def test_whole_number_sizes_are_classified_as_the_plant_treats_them(w, capsys):
+    """4 x 2.1 and 6 x 2.1: cells exactly on the edges at 0 deg. Analysed as the plant's
+    closed boundary rule has it (the limit of a box larger by a hair), flagged degenerate;
+    the same verdict and first transition as the box larger by 1e-6, none of the isolated
+    artefacts the exact coincidence used to produce."""
+    r = orientability(w, 2.1)
+    near = orientability(w + 1e-6, 2.1)
+    assert r.degenerate is not None and "exactly on the edges" in r.degenerate
+    assert near.degenerate is None and orientability(w - 1e-6, 2.1).degenerate is None
+    assert (r.locally_stable, r.globally_stable) == (near.locally_stable, near.globally_stable)
+    assert r.first_transition_type == near.first_transition_type == "D"
+    assert [e.kind for e in r.equilibria] == [e.kind for e in near.equilibria]
+    assert r.degenerate_smaller == (False, False)
+    assert r.to_dict()["degenerate"]["smaller_by_a_hair"]["locally_stable"] is False
+    assert "degenerate:" in str(r) and orientability(3.1, 2.1).degenerate is None
+    # the plant agrees: released slightly off aligned, the box turns away from 0 into the
+    # secondary band settle() names
+    end = _release(w, 2.1, (0.0, 0.0), 0.01)
+    assert end > 0.015 and r.settle(0.01).contains(end, 1e-6) and r.settle(0.01).kind == "stable"
 
 
 # --------------------------------------------------------------------------- output / CLI
@@ -282,7 +377,7 @@ def test_stability_map_cli_writes_csv_and_png(tmp_path, capsys):
     for row in rows:
         r = orientability(float(row["width"]), float(row["height"]))
         assert int(row["locally_stable"]) == r.locally_stable
-        assert int(row["globally_stable"]) == r.globally_stable
+        assert int(row["globally_stable"]) == r.paper_globally_stable  # the map: §3.3.2
     assert (out / smap.PNG_NAME).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
     assert cli.main(["analyse", "stability-map", "--step", "0", "--out", str(out)]) == 2

@@ -65,11 +65,25 @@ next to unsupported intervals.
 * *locally stable* -- the aligned orientation ``theta = 0`` lies in a stable
   equilibrium.  With zero offset this is the paper's local positive rotation
   property (``sum x_i y_i > 0`` just after the first change, §3.3.2).
-* *globally stable* -- locally stable and every other equilibrium is unstable,
-  so every orientation is driven to ``theta = 0`` (mod pi).  With zero offset
-  this is exactly the paper's global positive rotation property
-  (``sum x_i y_i > 0`` from just after the first change after 0 until just
-  before the last change before 90 degrees).
+* *globally stable* -- locally stable and no other orientation can hold the box:
+  every other equilibrium is an unstable *point*. A zero-torque band of positive
+  width holds a box released in it at rest even when the torque pushes away on
+  both of its sides (it is "unstable" only at its edges), so it rules global
+  stability out -- the plant confirms it (tests/test_orientability.py releases
+  boxes at sampled angles). On a mirror-symmetric lattice the perpendicular
+  orientation always has such a band, so few boxes are globally stable;
+* *the paper's global positive rotation property* -- locally stable and every
+  other equilibrium repelling, bands included: with zero offset exactly
+  ``sum x_i y_i > 0`` from just after the first change after 0 until just before
+  the last change before 90 degrees (§3.3.2), which leaves the perpendicular
+  band out (``paper_globally_stable``; the map of Fig. 13 shows it).
+
+*Degenerate sizes.* When lattice cells lie exactly on an edge of the aligned box
+(whole-number sizes at zero offset), an infinitesimal rotation changes the
+supports and the aligned support set has measure zero. Such a size is analysed as
+the plant treats it: a cell on an edge is under the object (the closed boundary
+rule of :mod:`plant.outline`), i.e. the limit of a box larger by a hair; the
+result says so (``degenerate``) and gives the verdict of a box smaller by a hair.
 
 With a non-zero offset the aligned rectangle may already feel a torque
 (``c(0) = -x_bar y_bar`` on a rectangular block of cells), in which case
@@ -164,6 +178,13 @@ class Equilibrium:
     def angle(self) -> float:
         return _wrap(0.5 * (self.lo + self.hi))
 
+    @property
+    def holds(self) -> bool:
+        """Does it hold a box released in it at rest? Every equilibrium but an unstable
+        point: a zero-torque band keeps the box wherever it is released inside it, even
+        when the torque pushes away on both of its sides."""
+        return not (self.kind == "unstable" and self.hi - self.lo < _BAND_MIN)
+
     def contains(self, theta: float, tol: float = 1e-9) -> bool:
         """Whether ``theta`` (rad, taken mod pi) lies in ``[lo - tol, hi + tol]``."""
         d = _wrap(theta - self.lo)  # in [-pi/2, pi/2)
@@ -183,6 +204,7 @@ class Equilibrium:
             "lo": self.lo,
             "hi": self.hi,
             "angle": self.angle,
+            "holds": self.holds,
             "lo_deg": math.degrees(self.lo),
             "hi_deg": math.degrees(self.hi),
             "angle_deg": math.degrees(self.angle),
@@ -298,12 +320,42 @@ class OrientabilityResult:
     @property
     def globally_stable(self) -> bool:
         """Locally stable, and no orientation band other than the aligned one can hold the
-        box: every other equilibrium is an unstable point (a sign change ``- -> +`` of the
-        torque), never a zero-torque band (which holds a box released inside it)."""
+        box (:attr:`holding_bands` is empty): every other equilibrium is an unstable point
+        (a sign change ``- -> +`` of the torque), never a zero-torque band, which keeps a
+        box released inside it at rest (checked against the plant by
+        tests/test_orientability.py)."""
+        return self.locally_stable and self.supported and not self.holding_bands
+
+    @property
+    def holding_bands(self) -> list[Equilibrium]:
+        """Equilibria other than the aligned one that hold a box released in them."""
+        main = self.aligned_equilibrium
+        return [e for e in self.equilibria if e is not main and e.holds]
+
+    @property
+    def paper_globally_stable(self) -> bool:
+        """The paper's global positive rotation property (§3.3.2), generalised to offsets:
+        locally stable and every other equilibrium repelling (``- -> +``) -- zero-torque
+        bands that repel on both sides included, such as the perpendicular band of a box
+        on a mirror-symmetric lattice, which the paper's interval 'from just after the
+        first change after 0 until just before the last change before 90 degrees'
+        leaves out. It is what Fig. 13's map shows; :attr:`globally_stable` is stricter."""
         if not self.locally_stable or not self.supported:
             return False
         main = self.aligned_equilibrium
-        return all(_is_unstable_point(e) for e in self.equilibria if e is not main)
+        return all(e.kind == "unstable" for e in self.equilibria if e is not main)
+
+    @property
+    def aligned_fraction(self) -> float:
+        """Share of the orientations (mod pi) from which a box released at rest at the
+        translational equilibrium ends in the aligned band (:meth:`settle`)."""
+        main = self.aligned_equilibrium
+        if main is None:
+            return 0.0
+        widths = np.diff(self.boundaries)
+        mids = 0.5 * (self.boundaries[:-1] + self.boundaries[1:])
+        ok = [self.settle(float(t)) is main for t in mids]
+        return float(widths[ok].sum() / math.pi)
 
     def interval_index(self, theta: float) -> int:
         """Index of the support interval containing ``theta`` (rad, mod pi)."""
@@ -387,6 +439,9 @@ class OrientabilityResult:
             "first_transition_angle_deg": None if ft is None else math.degrees(ft.angle),
             "locally_stable": self.locally_stable,
             "globally_stable": self.globally_stable,
+            "paper_globally_stable": self.paper_globally_stable,
+            "aligned_fraction": self.aligned_fraction,
+            "holding_bands": [e.to_dict() for e in self.holding_bands],
             "supported": self.supported,
             "torque_at_zero": _json_float(self.torque_at(0.0)),
             "stable_orientations": [e.to_dict() for e in self.stable_orientations],
@@ -425,7 +480,22 @@ class OrientabilityResult:
                 f"{math.degrees(ft.angle):.4f} deg"
             )
         lines.append(f"  locally stable:  {'yes' if self.locally_stable else 'no'}")
-        lines.append(f"  globally stable: {'yes' if self.globally_stable else 'no'}")
+        hold = self.holding_bands
+        if self.globally_stable or not self.locally_stable:
+            lines.append(f"  globally stable: {'yes' if self.globally_stable else 'no'}")
+        else:
+            bands = ", ".join(
+                f"[{math.degrees(e.lo):.2f}, {math.degrees(e.hi):.2f}] deg" for e in hold
+            )
+            lines.append(
+                f"  globally stable: no -- a box released at rest in {bands} stays there "
+                f"(zero torque); {100 * self.aligned_fraction:.1f} % of the orientations "
+                "end aligned"
+            )
+        lines.append(
+            "  global positive rotation property (paper §3.3.2): "
+            f"{'yes' if self.paper_globally_stable else 'no'}"
+        )
         if self.degenerate is not None:
             sl, sg = self.degenerate_smaller
             lines.append(
@@ -493,10 +563,6 @@ class OrientabilityResult:
 
 
 # --------------------------------------------------------------------------- core
-
-
-def _is_unstable_point(e: Equilibrium) -> bool:
-    return e.kind == "unstable" and e.hi - e.lo < _BAND_MIN
 
 
 def _wrap(theta: float) -> float:
@@ -647,12 +713,12 @@ def _equilibria(boundaries: np.ndarray, signs: list[int | None]) -> list[Equilib
             kind = None if empty else "undefined"
         elif sb > 0 and sa < 0:
             kind = "stable"
-        elif point:
-            kind = "unstable" if sb < 0 and sa > 0 else None
+        elif sb < 0 and sa > 0:
+            # repelling on both sides; a band of zero torque still holds a box released
+            # inside it (Equilibrium.holds)
+            kind = "unstable"
         else:
-            # a zero-torque band with the torque pushing away on one side or both: a box
-            # released inside it stays there (it is not unstable: it holds the box)
-            kind = "neutral"
+            kind = None if point else "neutral"
         if kind is not None:
             shift = 0.0
             if lo >= boundaries[0] + math.pi - _ANGLE_TOL:
@@ -817,11 +883,7 @@ def stability_flags(width: float, height: float, offset=(0.0, 0.0)) -> tuple[boo
     eqs = _equilibria(bnd, _signs(c, -1.0))
     main = next((e for e in eqs if e.contains(0.0, _ANGLE_TOL)), None)
     local = main is not None and main.kind == "stable"
-    glob = (
-        local
-        and bool(np.all(np.isfinite(c)))
-        and all(_is_unstable_point(e) for e in eqs if e is not main)
-    )
+    glob = local and bool(np.all(np.isfinite(c))) and not any(e.holds for e in eqs if e is not main)
     return local, glob
 
 

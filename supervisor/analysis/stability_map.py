@@ -11,8 +11,11 @@ is classified
 * ``0`` -- locally unstable (the black regions of Fig. 13),
 * ``1`` -- locally stable only (secondary equilibria exist: the object may get
   stuck away from theta = 0, like the 2.6 x 2.1 object of §3.6),
-* ``2`` -- globally stable (the global positive rotation property, like the
-  3.1 x 2.1 object of §3.6),
+* ``2`` -- globally stable in the paper's sense (the global positive rotation
+  property of §3.3.2, like the 3.1 x 2.1 object of §3.6:
+  :attr:`~supervisor.analysis.orientability.OrientabilityResult.paper_globally_stable`;
+  ``mdms analyse orientability`` also names the zero-torque bands, such as the
+  perpendicular one, that hold a box released in them),
 * ``-1`` -- some orientation's supports cannot carry the object.
 
 The analysis of one rectangle is a few batched numpy operations over its
@@ -46,7 +49,8 @@ class StabilityMap:
     """Result of :func:`stability_map`.
 
     ``widths`` (nw,), ``heights`` (nh,) in cell spacings; the ``(nh, nw)``
-    arrays ``locally_stable``, ``globally_stable``, ``supported`` (bool),
+    arrays ``locally_stable``, ``globally_stable`` (the paper's global positive rotation
+    property, ``OrientabilityResult.paper_globally_stable``), ``supported`` (bool),
     ``first_transition_type`` (str, ``""`` if none) and
     ``first_transition_angle`` (rad, nan if none); ``category`` as in the
     module docstring.
@@ -236,7 +240,7 @@ def stability_map(
         for j, w in enumerate(ws):
             r = orientability(w, h, offset)
             loc[i, j] = r.locally_stable
-            glo[i, j] = r.globally_stable
+            glo[i, j] = r.paper_globally_stable
             sup[i, j] = r.supported
             ft = r.first_transition
             if ft is not None:
