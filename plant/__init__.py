@@ -24,12 +24,16 @@ Theory of operation
   :mod:`plant.certificates`, :mod:`plant.switching`, :mod:`plant.integrator`,
   :mod:`plant.bulk` and :mod:`plant.cell_forces` (one job each; see
   :mod:`plant.motion`).
+- :mod:`plant.contacts` — objects touching each other and fixed walls
+  (:class:`Wall`): contact points, restitution and friction impulses, no overlap
+  beyond ``CONTACT_TOL``.
 - :mod:`plant.motor` — wheel and DC-motor dynamics, presence sensing
   (:class:`MotorParams`, :class:`WheelBank`, :func:`presence`; owned by the firmware
   package, re-exported here).
 """
 
 from .constants_of_motion import ConstantsOfMotion
+from .contacts import CONTACT_TOL, Wall
 from .layout import ArrayLayout
 from .motion import Plant, Trajectory, simulate
 from .motor import MotorParams, WheelBank, presence
@@ -40,6 +44,7 @@ from .supports import supports
 from .traction import FRICTION_MODELS, NoSlipMotor, cell_forces, wrench
 
 __all__ = [
+    "CONTACT_TOL",
     "FRICTION_MODELS",
     "GRAVITY",
     "SUPPORT_TOL",
@@ -52,6 +57,7 @@ __all__ = [
     "Shape",
     "TipOffError",
     "Trajectory",
+    "Wall",
     "WheelBank",
     "cell_forces",
     "normal_forces",

@@ -15,6 +15,10 @@ Rules
 - Viscous friction only: Coulomb and no-slip friction, and objects in a sliding mode
   along a support boundary, are stepped one step at a time. With a traction limit, only
   the steps a bound proves below it (:func:`below_limit`) are taken in bulk.
+- Objects that can touch (several objects, or walls) are advanced in blocks the contact
+  certificate proves apart (:func:`advance_in_contact`), and in lockstep single steps with
+  the contacts resolved (:func:`lockstep`) where they come within a spacing of each other
+  or of a wall; a plant with one object and no walls never gets there.
 - Runs start at ``CHUNK_MIN`` steps after a possible switch and double up to
   ``CHUNK_MAX``; every call of :meth:`plant.Plant.advance` starts a new run, so call it
   with long runs of steps.
@@ -40,13 +44,13 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from .body import Substep
+from .body import Body, Substep
 from .certificates import first_unsafe
 from .dynamics import LiftedConstants
 from .shapes import GRAVITY
 
 if TYPE_CHECKING:
-    from .body import Body
+    from .contacts import Contacts
     from .integrator import Integrator
 
 __all__ = [
@@ -55,9 +59,11 @@ __all__ = [
     "BulkOperators",
     "Workspace",
     "advance_body",
+    "advance_in_contact",
     "chunk",
     "chunk_operators",
     "linear_recurrence",
+    "lockstep",
 ]
 
 CHUNK_MIN = 512
@@ -343,6 +349,101 @@ def below_limit(b: Body, Z: np.ndarray, j: int, integ: Integrator) -> int:
     worst *= 1.0 + 2.0 * integ.dt * lim.mu * GRAVITY
     ok = lim.mu * worst < lim.mu_s * (1.0 - 1e-9)
     return j if ok.all() else int(np.argmin(ok))
+
+
+def lockstep(integ: Integrator, bodies, contacts: Contacts, V: np.ndarray, k: int) -> None:
+    """One step of every moving body at step index k, then the contacts at its end
+    (:meth:`plant.contacts.Contacts.resolve`), unless the certificate
+    (:meth:`plant.contacts.Contacts.touching`) shows every pair apart."""
+    step = integ.step
+    for b in bodies:
+        b.substeps = []
+        if b.status == "moving":
+            step(b, V, k)
+    if contacts.touching(bodies):
+        contacts.resolve(bodies, lambda b: integ.recheck(b, k))
+
+
+_SNAP_FIELDS = tuple(f for f in Body.__slots__ if f not in ("obj", "outline", "sets", "W"))
+
+
+def _snapshot(b: Body) -> tuple:
+    return tuple(list(getattr(b, f)) if f == "switches" else getattr(b, f) for f in _SNAP_FIELDS)
+
+
+def _restore(b: Body, snap: tuple) -> None:
+    for f, v in zip(_SNAP_FIELDS, snap, strict=True):
+        setattr(b, f, v)
+
+
+def advance_in_contact(
+    integ: Integrator, bodies, contacts: Contacts, V, base: int, n: int, r: int, rec_s, rec_n, ws
+) -> None:
+    """:meth:`plant.Plant.advance` for objects that can touch: each body advances on its own
+    (:func:`advance_body`: the bulk path) in blocks that the contact certificate
+    (:meth:`plant.contacts.Contacts.first_near` on the block's CM tracks: bounding circles
+    and walls at least a spacing apart) proves contact-free; a block that comes close is
+    rolled back to its last certified step, and from there the bodies take lockstep single
+    steps (:func:`lockstep`) with the contacts resolved at every step end, until they are
+    apart again. Records as :func:`advance_body` (``rec_s`` (R, k, 6), ``rec_n`` (R, k))."""
+    pad = float(integ.layout.spacing)
+    done = 0
+    size = CHUNK_MIN
+
+    def record(step_done: int, states, nsups) -> None:
+        if r and step_done % r == 0:
+            rec_s[step_done // r - 1] = states
+            rec_n[step_done // r - 1] = nsups
+
+    while done < n:
+        if contacts.near(bodies, pad):
+            lockstep(integ, bodies, contacts, V, base + done)
+            done += 1
+            record(
+                done,
+                [b.s for b in bodies],
+                [len(b.sset.active) if b.sset is not None else 0 for b in bodies],
+            )
+            size = CHUNK_MIN
+            continue
+        m = min(size, n - done)
+        snaps = [_snapshot(b) for b in bodies]
+        tracks = [np.empty((m, 6)) for _ in bodies]
+        nsups = [
+            advance_body(integ, b, V, base + done, m, 1, tracks[i], ws)
+            for i, b in enumerate(bodies)
+        ]
+        alive = [b.status == "moving" for b in bodies]
+        j = contacts.first_near(tracks, alive, 0.5 * pad)  # steps done+1 .. done+j are apart
+        whole = j >= m
+        if not whole:
+            for b, snap in zip(bodies, snaps, strict=True):
+                _restore(b, snap)
+            if j == 0:
+                lockstep(integ, bodies, contacts, V, base + done)
+                done += 1
+                record(
+                    done,
+                    [b.s for b in bodies],
+                    [len(b.sset.active) if b.sset is not None else 0 for b in bodies],
+                )
+                size = CHUNK_MIN
+                continue
+            m = j
+            tracks = [np.empty((m, 6)) for _ in bodies]
+            nsups = [
+                advance_body(integ, b, V, base + done, m, 1, tracks[i], ws)
+                for i, b in enumerate(bodies)
+            ]
+        if r:
+            idx = np.arange(done + 1, done + m + 1)
+            sel = np.flatnonzero(idx % r == 0)
+            if sel.size:
+                rows = idx[sel] // r - 1
+                rec_s[rows] = np.stack([t[sel] for t in tracks], axis=1)
+                rec_n[rows] = np.stack([ns[sel] for ns in nsups], axis=1)
+        done += m
+        size = min(2 * size, CHUNK_MAX) if whole else CHUNK_MIN
 
 
 def _commit(b: Body, Z: np.ndarray, done: int, j: int, r: int, rec, nsup) -> None:

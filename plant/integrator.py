@@ -111,6 +111,19 @@ class Integrator:
             b.V_A = None
         return True
 
+    def recheck(self, b: Body, k: int) -> None:
+        """The body's supports at its state after a contact moved it at the end of step
+        index ``k``; an object its supports can no longer carry stops there. A change
+        counts for the sliding-mode rule (:func:`plant.switching.note_switch`): a contact
+        that holds an edge on a support boundary must not locate a switch every step."""
+        if b.status != "moving" or not changed(b, b.s, self.layout, self.margin):
+            return
+        old = b.sset
+        if not self.resolve(b):
+            b.stop_time = (k + 1) * self.dt
+            return
+        note_switch(b, old, k)
+
     def set_velocities(self, b: Body, V: np.ndarray) -> None:
         """Pack the constants and the dynamics for the wheel speeds ``V`` (n_cells, 2) on
         the body's support set, unless they are those of the last call."""

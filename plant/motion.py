@@ -6,7 +6,9 @@ Rules
   owns one :class:`plant.body.Body` per object, and delegates a step to
   :mod:`plant.integrator`, a run of steps to :mod:`plant.bulk` and the cell forces to
   :mod:`plant.cell_forces`. It holds no physics of its own.
-- Time is ``k dt`` after k steps; objects do not interact (no collisions).
+- Time is ``k dt`` after k steps. Objects collide with each other and with fixed walls
+  (:mod:`plant.contacts`, resolved at the end of every step); a plant with one object
+  and no walls has no contact code on its path at all.
 - :func:`simulate` runs whole trajectories with a constant field (one
   :meth:`Plant.advance`) or a field callback (one :meth:`Plant.step` per step).
 
@@ -55,10 +57,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._checks import number
 from .body import Body
-from .bulk import Workspace, advance_body
+from .bulk import Workspace, advance_body, advance_in_contact, lockstep
 from .cell_forces import CellForces
 from .constants_of_motion import ConstantsOfMotion
+from .contacts import Contacts, Wall
 from .integrator import Integrator
 from .layout import ArrayLayout
 from .shapes import RigidObject
@@ -92,6 +96,9 @@ class Plant:
     velocities : (k, 3) initial ``(vx, vy, omega)``, default 0
     traction_limit : mu_s, or None (default: no limit): no wheel pushes harder than
         ``mu_s N_i`` along its axis (viscous and no-slip; :mod:`plant.traction_limit`)
+    walls : fixed walls (:class:`plant.Wall`), default none
+    restitution, contact_friction : e and mu_c of object-object contacts (and of wall
+        contacts whose wall gives none), :mod:`plant.contacts`
 
     ``step(V)`` advances all objects by ``dt`` with wheel surface velocities ``V``
     ((n_cells, 2), world axes; no-slip: reference speeds), held constant over the step.
@@ -108,6 +115,9 @@ class Plant:
         motor=None,
         velocities=None,
         traction_limit=None,
+        walls=(),
+        restitution: float = 0.3,
+        contact_friction: float = 0.3,
     ) -> None:
         if not isinstance(layout, ArrayLayout):
             raise ValueError(f"layout: must be a plant.ArrayLayout, got {type(layout).__name__}")
@@ -160,6 +170,18 @@ class Plant:
         ]
         self._cell_forces = CellForces(layout.n_cells, self.friction, self.mu, self.dt, law, limit)
         self._workspace = Workspace()  # advance()'s arrays
+        walls = list(walls or ())
+        if not all(isinstance(w, Wall) for w in walls):
+            raise ValueError("walls: must be a list of plant.Wall")
+        e = number(restitution, "restitution")
+        mu_c = number(contact_friction, "contact_friction")
+        if not 0.0 <= e <= 1.0:
+            raise ValueError(f"restitution: must be in [0, 1], got {restitution!r}")
+        if mu_c < 0.0:
+            raise ValueError(f"contact_friction: must be >= 0, got {contact_friction!r}")
+        self.walls = walls
+        # contacts only where something can touch: one object and no walls costs nothing
+        self._contacts = Contacts(objects, walls, e, mu_c) if len(objects) > 1 or walls else None
 
     # ------------------------------------------------------------------ public state
     @property
@@ -259,11 +281,14 @@ class Plant:
         if V.shape != (self.layout.n_cells, 2):
             raise ValueError(f"V: must have shape ({self.layout.n_cells}, 2), got {V.shape}")
         k = self._n_steps
-        step = self._integrator.step
-        for b in self._bodies:
-            b.substeps = []
-            if b.status == "moving":
-                step(b, V, k)
+        if self._contacts is not None:
+            lockstep(self._integrator, self._bodies, self._contacts, V, k)
+        else:
+            step = self._integrator.step
+            for b in self._bodies:
+                b.substeps = []
+                if b.status == "moving":
+                    step(b, V, k)
         self._n_steps = k + 1
         self._cell_forces.valid = False
 
@@ -310,11 +335,17 @@ class Plant:
         if not np.all(np.isfinite(V)):
             raise ValueError("V: wheel velocities must be finite")
         base = self._n_steps
-        for i, b in enumerate(self._bodies):
-            rec = None if rec_s is None else rec_s[:, i]
-            nsup = advance_body(self._integrator, b, V, base, n, r, rec, self._workspace)
-            if rec_n is not None:
-                rec_n[:, i] = nsup
+        if self._contacts is not None:
+            advance_in_contact(
+                self._integrator, self._bodies, self._contacts, V, base, n, r, rec_s, rec_n,
+                self._workspace,
+            )  # fmt: skip
+        else:
+            for i, b in enumerate(self._bodies):
+                rec = None if rec_s is None else rec_s[:, i]
+                nsup = advance_body(self._integrator, b, V, base, n, r, rec, self._workspace)
+                if rec_n is not None:
+                    rec_n[:, i] = nsup
         self._n_steps = base + n
         self._cell_forces.valid = False
         return (rec_s, rec_n) if r else None
@@ -362,6 +393,9 @@ def simulate(
     velocities=None,
     record_every: int = 1,
     traction_limit=None,
+    walls=(),
+    restitution: float = 0.3,
+    contact_friction: float = 0.3,
 ) -> Trajectory:
     """Simulate whole runs (paper §3.5).
 
@@ -370,7 +404,10 @@ def simulate(
     called at the start of every step with the (k, 6) state. ``record_every`` keeps
     every n-th step in the trajectory (the last state is always kept).
     """
-    plant = Plant(layout, objects, poses, mu, friction, dt, motor, velocities, traction_limit)
+    plant = Plant(
+        layout, objects, poses, mu, friction, dt, motor, velocities, traction_limit,
+        walls, restitution, contact_friction,
+    )  # fmt: skip
     try:
         T = float(duration)
     except (TypeError, ValueError):

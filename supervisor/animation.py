@@ -24,7 +24,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from supervisor import atomic
-from supervisor.plots import COLOURS, object_outline
+from supervisor.plots import COLOURS, draw_walls, object_outline
 from supervisor.result import RunResult
 
 __all__ = ["frame_indices", "save_animation", "write_animation"]
@@ -54,6 +54,7 @@ class _Scene:
         self.wt = np.asarray(result.wheel_t, dtype=float).reshape(-1)
         self.wv = np.asarray(result.wheel_v, dtype=float)
         ax.plot(pos[:, 0], pos[:, 1], "x", color="0.35", ms=4, mew=1.0)
+        draw_walls(ax, result)
         self.quiver = None
         vmax = 0.0
         if self.wv.ndim == 3 and len(self.wv) and len(self.wt):
@@ -76,7 +77,8 @@ class _Scene:
             self.edges.append(edge)
             if j < len(r.targets) and r.targets[j] is not None:
                 tg = np.asarray(r.targets[j], dtype=float).reshape(-1, 3)
-                ax.plot(tg[-1, 0], tg[-1, 1], "+", color="k", ms=12, mew=2)
+                if len(tg):  # an open-loop object may have no target
+                    ax.plot(tg[-1, 0], tg[-1, 1], "+", color="k", ms=12, mew=2)
         ax.set_aspect("equal")
         lo = pos.min(axis=0) - spacing
         hi = pos.max(axis=0) + spacing

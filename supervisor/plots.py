@@ -27,11 +27,13 @@ from supervisor import atomic
 from supervisor.result import RunResult
 
 __all__ = [
+    "draw_walls",
     "object_outline",
     "plot_overhead",
     "plot_timeseries",
     "save_plots",
     "snapshot_index",
+    "wall_polygons",
 ]
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
@@ -49,6 +51,18 @@ def object_outline(obj: Any, pose) -> np.ndarray:
     v = np.asarray(obj.shape.vertices, dtype=float) - np.asarray(getattr(obj, "cm", (0, 0)))
     c, s = np.cos(pose[2]), np.sin(pose[2])
     return v @ np.array([[c, s], [-s, c]]) + np.asarray(pose[:2], dtype=float)
+
+
+def wall_polygons(result: RunResult) -> list[np.ndarray]:
+    """The run's fixed walls (``[[wall]]``) as (m, 2) world polygons (convex pieces)."""
+    return [np.asarray(w, dtype=float) for w in (result.extra or {}).get("walls", [])]
+
+
+def draw_walls(ax: Any, result: RunResult) -> None:
+    """Fill the run's walls in grey (under the objects)."""
+    for n, w in enumerate(wall_polygons(result)):
+        ax.fill(w[:, 0], w[:, 1], color="0.45", alpha=0.85, lw=0, zorder=1,
+                label="walls" if n == 0 else None)  # fmt: skip
 
 
 def snapshot_index(result: RunResult) -> int | None:
@@ -90,6 +104,7 @@ def plot_overhead(
     pos = np.asarray(layout.positions, dtype=float)
     spacing = float(getattr(layout, "spacing", 1.0))
     ax.plot(pos[:, 0], pos[:, 1], "x", color="0.35", ms=5, mew=1.0, label="cells", zorder=2)
+    draw_walls(ax, result)
 
     wv = np.asarray(result.wheel_v, dtype=float)
     k = snapshot if snapshot is not None else snapshot_index(result)

@@ -335,6 +335,8 @@ class RunState:
         }
         if self.controller is not None:
             extra["waypoints_reached_s"] = [list(oc.reached_at) for oc in self.controller.objects]
+        if spec.walls:  # the fixed walls' pieces, world frame (plots, animation, summary)
+            extra["walls"] = [np.asarray(w.vertices).tolist() for w in spec.walls]
         extra.update(self.extra)
         targets = [list(g) if len(g) != 1 else g[0] for g in spec.waypoints]
         return RunResult(

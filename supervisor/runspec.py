@@ -46,6 +46,9 @@ class RunSpec:
     mu: float = 5.0
     friction: str = "viscous"
     traction_limit: float | None = None  # mu_s, or None: the paper's unlimited traction
+    walls: list[Any] = _field(default_factory=list)  # plant.Wall pieces
+    restitution: float = 0.3  # contacts between objects (plant.contacts)
+    contact_friction: float = 0.3
     dt: float = 1e-3
     actuators: str = "emulated"  # | "ideal"
     # control
@@ -122,6 +125,9 @@ class RunSpec:
             mu=float(plant.mu),
             friction=str(plant.friction),
             traction_limit=_optional_float(_get(plant, "traction_limit")),
+            walls=list(scenario.wall_pieces()) if hasattr(scenario, "wall_pieces") else [],
+            restitution=float(_get(plant, "restitution", 0.3)),
+            contact_friction=float(_get(plant, "contact_friction", 0.3)),
             dt=float(plant.dt),
             actuators=str(plant.actuators),
             mode=str(control.mode),
@@ -186,6 +192,9 @@ def plant_for(spec: RunSpec):
         friction=spec.friction,
         dt=spec.dt,
         traction_limit=spec.traction_limit,
+        walls=list(spec.walls),
+        restitution=spec.restitution,
+        contact_friction=spec.contact_friction,
     )
 
 

@@ -153,19 +153,26 @@ def test_left_array_and_tip_off():
     assert p.status == ["left_array"] and p.stop_time == [0.0]
 
 
-def test_two_objects_are_independent():
+def test_two_objects_far_apart_are_independent():
+    """Objects interact only by contact (plant.contacts): two boxes a field keeps apart move
+    as each would alone (to rounding: the bulk path's blocks are cut by the contact
+    certificate), step by step bit for bit."""
     L = ArrayLayout.grid(10, 14, 0.1)
-    c = np.array([0.65, 0.45])
-    V = (L.positions - c) @ np.diag([-2.0, -4.0]).T
+    V = np.zeros((L.n_cells, 2))
+    V[:, 1] = -2.0 * (L.positions[:, 1] - 0.45)  # towards y = 0.45 only
     a = RigidObject("a", Shape.rectangle(0.3, 0.22), 1.0)
     b = RigidObject(
         "b", Shape.polygon([[0, 0], [0.3, 0], [0.3, 0.1], [0.1, 0.1], [0.1, 0.3], [0, 0.3]]), 0.7
     )
-    both = simulate(L, [a, b], [(0.3, 0.3, 0.1), (1.0, 0.6, -0.4)], V, 0.5, MU)
-    one = simulate(L, [a], [(0.3, 0.3, 0.1)], V, 0.5, MU)
-    two = simulate(L, [b], [(1.0, 0.6, -0.4)], V, 0.5, MU)
-    assert np.array_equal(both.states[:, 0], one.states[:, 0])
-    assert np.array_equal(both.states[:, 1], two.states[:, 0])
+    poses = [(0.3, 0.3, 0.1), (1.0, 0.6, -0.4)]
+    both = simulate(L, [a, b], poses, V, 0.5, MU)
+    one = simulate(L, [a], poses[:1], V, 0.5, MU)
+    two = simulate(L, [b], poses[1:], V, 0.5, MU)
+    assert np.abs(both.states[:, 0] - one.states[:, 0]).max() < 1e-12
+    assert np.abs(both.states[:, 1] - two.states[:, 0]).max() < 1e-12
+    step = simulate(L, [a, b], poses, lambda t, s: V, 0.5, MU)
+    alone = simulate(L, [a], poses[:1], lambda t, s: V, 0.5, MU)
+    assert np.array_equal(step.states[:, 0], alone.states[:, 0])
 
 
 def test_cell_forces_balance_momentum():

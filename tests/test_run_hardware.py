@@ -92,19 +92,20 @@ def test_cell_forces_after_a_support_switch_are_momentum_consistent():
 
 
 def test_cell_forces_of_two_objects_on_shared_cells_add_up():
-    # objects do not interact, so two objects on one plant == two one-object plants
-    lay = plant.ArrayLayout.grid(6, 8, 0.12)
-    a = plant.RigidObject("a", plant.Shape.rectangle(0.372, 0.252), 1.0)
+    """A cell under two objects (their edges meet over it) supports each by its share: each
+    object's own normal forces (eq. 13), the cell's wheels feel the sum (plant.contacts).
+    Two boxes side by side, touching along the cell column x = 0.48, carried together by a
+    uniform field (no relative motion: no contact impulse) == two one-object plants."""
+    lay = plant.ArrayLayout.grid(6, 10, 0.12)
+    a = plant.RigidObject("a", plant.Shape.rectangle(0.36, 0.252), 1.0)
     b = plant.RigidObject("b", plant.Shape.rectangle(0.30, 0.30), 1.5)
-    pa, pb = (0.40, 0.30, 0.2), (0.47, 0.33, -0.4)  # overlapping: shared supports
+    pa, pb = (0.30, 0.30, 0.0), (0.63, 0.30, 0.0)  # edges at x = 0.48: shared supports
     both = plant.Plant(lay, [a, b], [pa, pb], mu=MU, dt=DT)
     one = plant.Plant(lay, [a], [pa], mu=MU, dt=DT)
     two = plant.Plant(lay, [b], [pb], mu=MU, dt=DT)
     assert np.intersect1d(both.supports[0], both.supports[1]).size >= 2
-    rng = np.random.default_rng(9)
-    base = rng.normal(0.0, 0.1, (lay.n_cells, 2))
-    for i in range(300):
-        V = base * math.cos(0.02 * i) + (0.15, 0.05)  # a drift: support switches
+    V = np.tile([0.15, 0.05], (lay.n_cells, 1))
+    for _ in range(300):
         for p in (both, one, two):
             p.step(V)
         expect = one.cell_forces + two.cell_forces

@@ -124,6 +124,34 @@ def check_two_boxes_paths(sc, res):
         assert dpos <= 0.02 and dth <= 0.05
 
 
+def check_sorting_two_boxes(sc, res):
+    assert res.stop_reason == "duration" and res.sim_time_s == pytest.approx(12.0)
+    final = {o.name: res.states[-1, j] for j, o in enumerate(sc.objects)}
+    large, small = final["large"], final["small"]
+    # the large box rests against the gate's posts, the small one against the end fence
+    assert large[0] + 0.25 == pytest.approx(0.98, abs=1e-4) and small[0] + 0.13 == pytest.approx(
+        1.72, abs=1e-4
+    )
+    assert abs(large[1] - 0.33) < 2e-3 and abs(small[1] - 0.34) < 2e-3
+    for s in (large, small):
+        assert np.hypot(s[3], s[4]) < 1e-3 and abs(s[2]) < 1e-3
+
+
+def max_overlap(sc, res) -> float:
+    """The deepest overlap of two objects, or of an object and a wall, over the trace."""
+    from plant.contacts import convex_hull, polygon_overlap
+
+    objs = sc.rigid_objects()
+    walls = [w.vertices for w in sc.wall_pieces()]
+    worst = 0.0
+    for state in res.states:
+        hulls = [convex_hull(o.world_vertices(state[j, :3])) for j, o in enumerate(objs)]
+        for a, ha in enumerate(hulls):
+            for hb in hulls[a + 1 :] + walls:
+                worst = max(worst, polygon_overlap(ha, hb))
+    return worst
+
+
 CHECKS = {  # name: (check, duration override or None for the file's own)
     "mdms18_closed_loop": (check_mdms18_closed_loop, None),
     "closed_loop_computed": (check_closed_loop_computed, None),
@@ -133,6 +161,7 @@ CHECKS = {  # name: (check, duration override or None for the file's own)
     "open_loop_squeeze": (check_open_loop_squeeze, None),
     "localisation_faults": (check_localisation_faults, None),
     "two_boxes_paths": (check_two_boxes_paths, None),
+    "sorting_two_boxes": (check_sorting_two_boxes, None),
 }
 
 
@@ -148,6 +177,10 @@ def test_shipped_scenario_reaches_its_expected_outcome(name):
     check, duration = CHECKS[name]
     sc, res = run(name, duration)
     check(sc, res)
+    if len(sc.objects) > 1 or sc.walls:  # rigid polygons never overlap (plant.contacts)
+        import plant
+
+        assert max_overlap(sc, res) <= plant.CONTACT_TOL
 
 
 def test_computed_field_path_is_curved_kinematic_straight():

@@ -29,6 +29,7 @@ from supervisor.scenario import (
     Scenario,
     ScenarioError,
     SensingSection,
+    WallSpec,
     load_scenario,
     loads_scenario,
     scenario_reference,
@@ -57,6 +58,7 @@ SECTIONS = (
     SensingSection,
     NetworkSection,
     FaultSpec,
+    WallSpec,
     CellSection,
 )
 
@@ -160,20 +162,21 @@ def test_goals_precedence():
 [[object]]
 name = "b"
 size = [0.3, 0.2]
-pose = [0.24, 0.2, 0.0]
+pose = [0.74, 0.2, 0.0]
 waypoints = [[0.3, 0.2, 0.0], [0.36, 0.24, 0.5]]
 """
     )
     text = text.replace("pose = [0.24, 0.18, 0.0]", 'pose = [0.24, 0.18, 0.0]\nname = "a"')
+    text = text.replace("cols = 5", "cols = 9")  # room for two boxes side by side
     sc = loads_scenario(text)
     assert sc.goals() == [[(0.30, 0.20, 0.0)], [(0.3, 0.2, 0.0), (0.36, 0.24, 0.5)]]
     assert sc.targets() == [(0.30, 0.20, 0.0), (0.36, 0.24, 0.5)]
-    np.testing.assert_allclose(sc.initial_poses(), [[0.24, 0.18, 0.0], [0.24, 0.2, 0.0]])
+    np.testing.assert_allclose(sc.initial_poses(), [[0.24, 0.18, 0.0], [0.74, 0.2, 0.0]])
 
 
 def test_default_object_names_for_several_objects():
-    text = MINIMAL + "\n[[object]]\nsize = [0.3, 0.2]\npose = [0.3, 0.2, 0.0]\n"
-    sc = loads_scenario(text)
+    text = MINIMAL + "\n[[object]]\nsize = [0.3, 0.2]\npose = [0.74, 0.2, 0.0]\n"
+    sc = loads_scenario(text.replace("cols = 5", "cols = 9"))
     assert [o.name for o in sc.objects] == ["box0", "box1"]
 
 

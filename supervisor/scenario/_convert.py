@@ -10,6 +10,7 @@ support check) ``plant``. The :class:`~supervisor.scenario.Scenario` methods
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 from typing import Any
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from supervisor.scenario._errors import ScenarioError
 
-__all__ = ["fault_records", "firmware_class", "layout_of", "rigid_object"]
+__all__ = ["fault_records", "firmware_class", "layout_of", "rigid_object", "wall_pieces"]
 
 
 def layout_of(array) -> Any:
@@ -49,6 +50,22 @@ def rigid_object(obj) -> Any:
     if obj.inertia is not None:
         kwargs["J"] = obj.inertia
     return plant.RigidObject(**kwargs)
+
+
+def wall_pieces(wall) -> list:
+    """The ``plant.Wall`` pieces of a ``[[wall]]`` table (module docstring of ``_walls``):
+    its convex polygon, or one ``thickness``-wide rectangle per segment."""
+    import plant
+    from plant.contacts import convex_hull
+
+    pts = np.asarray(wall.points, dtype=float).reshape(-1, 2)
+    kw = {"restitution": wall.restitution, "friction": wall.friction, "name": wall.name}
+    if wall.closed and len(convex_hull(pts)) == len(pts):
+        return [plant.Wall(pts, **kw)]
+    seg = list(itertools.pairwise(pts))
+    if wall.closed:
+        seg.append((pts[-1], pts[0]))
+    return [plant.Wall.segment(p, q, wall.thickness, **kw) for p, q in seg]
 
 
 def fault_records(faults: Iterable[Any]) -> list:

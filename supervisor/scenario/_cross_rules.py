@@ -219,6 +219,44 @@ def wheels_within_half_a_cell(array, plant, objects, control) -> Iterator[Proble
         )
 
 
+def nothing_overlaps_at_the_start(array, objects, walls) -> Iterator[Problem]:
+    """At their initial poses no two objects, and no object and wall, overlap by more than
+    plant.CONTACT_TOL (rigid polygons: the contacts keep them apart from there on)."""
+    import plant
+    from plant.contacts import convex_hull, polygon_overlap
+
+    del array  # the rule needs the objects over the array (checked before it)
+    placed = []
+    for i, o in objects:
+        try:
+            obj = _convert.rigid_object(o)
+        except ValueError:
+            continue
+        placed.append((i, o, convex_hull(obj.world_vertices(o.pose))))
+    pieces = [(j, w, p) for j, w in walls for p in _convert.wall_pieces(w)]
+    for n, (i, o, hi) in enumerate(placed):
+        for i2, _o2, h2 in placed[n + 1 :]:
+            d = polygon_overlap(hi, h2)
+            if d > plant.CONTACT_TOL:
+                yield (
+                    ("object", i2, "pose"),
+                    f"overlaps object[{i}] {o.name!r} by {d:.3g} m at the start",
+                )
+        for j, w, piece in pieces:
+            d = polygon_overlap(hi, piece.vertices)
+            if d > plant.CONTACT_TOL:
+                yield ("object", i, "pose"), f"overlaps wall[{j}] {w.name!r} by {d:.3g} m"
+
+
+def wall_names_unique(walls) -> Iterator[Problem]:
+    """No two walls share a name (unless both keep the default)."""
+    seen: dict[str, int] = {}
+    for j, w in walls:
+        if w.name in seen and w.name != "wall":
+            yield ("wall", j, "name"), f"{w.name!r} is already the name of wall[{seen[w.name]}]"
+        seen.setdefault(w.name, j)
+
+
 CROSS_RULES: Table = (
     (
         objects_over_array,
@@ -235,6 +273,8 @@ CROSS_RULES: Table = (
         tick_not_shorter_than_step,
         step_size_safe,
         wheels_within_half_a_cell,
+        nothing_overlaps_at_the_start,
+        wall_names_unique,
     ),
 )
 

@@ -36,6 +36,7 @@ from supervisor.scenario._objects import ObjectSpec, default_object_names
 from supervisor.scenario._rules import check
 from supervisor.scenario._scenario import Scenario
 from supervisor.scenario._types import is_model
+from supervisor.scenario._walls import WallSpec
 
 __all__ = [
     "DEFAULT_SCENARIO",
@@ -78,7 +79,12 @@ def _partial_cross_problems(data: dict[str, Any]) -> list[str]:
         for i, raw in enumerate(data["faults"]):
             with contextlib.suppress(ValidationError):
                 faults.append((i, FaultSpec.model_validate(raw)))
-    problems = check(CROSS_RULES, objects=objects, faults=faults, **got)
+    walls: list[tuple[int, WallSpec]] = []
+    if isinstance(data.get("wall"), list):
+        for i, raw in enumerate(data["wall"]):
+            with contextlib.suppress(ValidationError):
+                walls.append((i, WallSpec.model_validate(raw)))
+    problems = check(CROSS_RULES, objects=objects, faults=faults, walls=walls, **got)
     return [f"{format_loc(loc)}: {msg}" for loc, msg in problems]
 
 

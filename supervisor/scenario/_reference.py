@@ -29,6 +29,7 @@ from supervisor.scenario._sections import (
     SensingSection,
 )
 from supervisor.scenario._types import Choices, is_model, unwrap
+from supervisor.scenario._walls import WallSpec
 
 __all__ = ["scenario_reference"]
 
@@ -128,6 +129,7 @@ _SECTIONS = (
     ("[sensing]", SensingSection),
     ("[network]", NetworkSection),
     ("[[faults]]", FaultSpec),
+    ("[[wall]]", WallSpec),
     ("[cell]", CellSection),
 )
 

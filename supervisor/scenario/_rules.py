@@ -39,6 +39,7 @@ __all__ = [
     "CONTROL_RULES",
     "FAULT_RULES",
     "OBJECT_RULES",
+    "WALL_RULES",
     "Table",
     "check",
     "elliptic_k_problem",
@@ -310,6 +311,34 @@ def uniform_has_velocity(control) -> Iterator[Problem]:
 
 
 CONTROL_RULES: Table = ((uniform_has_velocity,),)
+
+
+# ---------------------------------------------------------------------------------------------
+# [[wall]]
+
+
+def wall_points_enough(wall) -> Iterator[Problem]:
+    """A fence has at least 2 points, an obstacle at least 3, none repeated in a row."""
+    need = 3 if wall.closed else 2
+    if len(wall.points) < need:
+        what = "an obstacle (closed = true)" if wall.closed else "a fence"
+        yield ("points",), f"{what} needs at least {need} points, got {len(wall.points)}"
+        return
+    pts = np.asarray(wall.points, dtype=float)
+    steps = np.hypot(*np.diff(pts, axis=0).T)
+    if (steps <= 0.0).any():
+        yield ("points",), f"point {int(np.argmax(steps <= 0.0)) + 1} repeats the one before"
+
+
+def wall_polygon_simple(wall) -> Iterator[Problem]:
+    """An obstacle's polygon has no crossing edges and a non-zero area."""
+    if wall.closed and len(wall.points) >= 3:
+        msg = _polygon_problem(np.asarray(wall.points, dtype=float))
+        if msg:
+            yield ("points",), msg
+
+
+WALL_RULES: Table = ((wall_points_enough,), (wall_polygon_simple,))
 
 
 def p_where_needed(fault) -> Iterator[Problem]:

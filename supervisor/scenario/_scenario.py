@@ -32,6 +32,7 @@ from supervisor.scenario._sections import (
     SensingSection,
 )
 from supervisor.scenario._types import Name, Section
+from supervisor.scenario._walls import WallSpec
 
 __all__ = ["Scenario"]
 
@@ -57,6 +58,12 @@ class Scenario(Section):
     sensing: SensingSection = Field(default_factory=SensingSection, description="[sensing]")
     network: NetworkSection = Field(default_factory=NetworkSection, description="[network]")
     faults: list[FaultSpec] = Field(default_factory=list, description="[[faults]] tables")
+    walls: list[WallSpec] = Field(
+        default_factory=list,
+        validation_alias="wall",
+        serialization_alias="wall",
+        description="[[wall]] tables",
+    )
     cell: CellSection = Field(default_factory=CellSection, description="[cell]")
 
     @model_validator(mode="before")
@@ -78,6 +85,7 @@ class Scenario(Section):
                 network=self.network,
                 faults=list(enumerate(self.faults)),
                 cell=self.cell,
+                walls=list(enumerate(self.walls)),
             )
         )
         return self
@@ -155,6 +163,10 @@ class Scenario(Section):
     def rigid_objects(self) -> list:
         """The ``[[object]]`` tables as ``plant.RigidObject`` instances, in order."""
         return [_convert.rigid_object(o) for o in self.objects]
+
+    def wall_pieces(self) -> list:
+        """The ``[[wall]]`` tables as ``plant.Wall`` pieces (convex), in order."""
+        return [w for spec in self.walls for w in _convert.wall_pieces(spec)]
 
     def faults_records(self) -> list:
         """The ``[[faults]]`` tables as ``cellnet.Fault`` records, one to one, in order."""

@@ -51,6 +51,14 @@ class PlantSection(Section):
         description="emulated: firmware, PI wheel loops, motors and network; ideal: wheels "
         "exactly at the field's speeds, no firmware, no network",
     )
+    restitution: Annotated[float, Strict(), Field(ge=0.0, le=1.0)] = Field(
+        0.3,
+        description="restitution e of contacts between objects (and with walls that give "
+        "none): 0 plastic, 1 elastic",
+    )
+    contact_friction: Annotated[float, Strict(), Field(ge=0.0)] = Field(
+        0.3, description="Coulomb friction mu_c at contacts between objects (and with walls)"
+    )
     traction_limit: PosFloat | None = Field(
         None,
         description="dry-contact limit mu_s (dimensionless): no wheel pushes harder than "

@@ -1,0 +1,146 @@
+"""Contacts (plant.contacts): equal boxes head-on exchange velocities at e = 1 and move on
+together at e = 0, momentum is conserved in free contact, a box driven against a fence
+stops at it, and rigid polygons never overlap beyond CONTACT_TOL."""
+
+import numpy as np
+import pytest
+
+from plant import CONTACT_TOL, ArrayLayout, Plant, RigidObject, Shape, Wall
+from plant.contacts import contact_points, convex_hull, polygon_overlap
+
+L = ArrayLayout.grid(6, 14, 0.12)
+A = RigidObject("a", Shape.rectangle(0.3, 0.25), 1.0)
+B = RigidObject("b", Shape.rectangle(0.3, 0.25), 1.0)
+STOPPED = np.zeros((L.n_cells, 2))
+
+
+def _hull(obj, pose):
+    return convex_hull(obj.world_vertices(pose))
+
+
+def _head_on(e):
+    """A at 0.3 m/s into B at rest, aligned faces; friction on the array almost nil."""
+    p = Plant(
+        L, [A, B], [(0.3, 0.3, 0.0), (0.66, 0.3, 0.0)], 1e-9,
+        velocities=[(0.3, 0.0, 0.0), (0.0, 0.0, 0.0)], restitution=e, contact_friction=0.0,
+    )  # fmt: skip
+    before = None
+    for _ in range(400):
+        s0 = p.state
+        p.step(STOPPED)
+        if before is None and abs(p.state[1, 3]) > 0:
+            before = s0
+            break
+    return before, p.state
+
+
+def test_equal_boxes_head_on_exchange_velocities_at_e1():
+    before, after = _head_on(1.0)
+    assert before[0, 3] == pytest.approx(0.3, rel=1e-6)
+    assert after[0, 3:] == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
+    assert after[1, 3] == pytest.approx(before[0, 3], rel=1e-9)  # (mu = 1e-9 s/m drag)
+    assert after[1, 4:] == pytest.approx([0.0, 0.0], abs=1e-12)
+
+
+def test_equal_boxes_head_on_move_on_together_at_e0():
+    before, after = _head_on(0.0)
+    assert after[0, 3] == pytest.approx(0.5 * before[0, 3], rel=1e-9)
+    assert after[1, 3] == pytest.approx(after[0, 3], rel=1e-12)
+    p = Plant(
+        L, [A, B], [(0.3, 0.3, 0.0), (0.602, 0.3, 0.0)], 5.0,
+        velocities=[(0.3, 0.0, 0.0), (0.0, 0.0, 0.0)], restitution=0.0,
+    )  # fmt: skip
+    for _ in range(600):
+        p.step(STOPPED)
+    assert p.state[1, 0] > 0.6025  # B was pushed
+    # together to the end, in contact (equal masses, equal viscous drag)
+    assert p.state[1, 0] - p.state[0, 0] == pytest.approx(0.3, abs=2 * CONTACT_TOL)
+    assert p.state[1, 3] == pytest.approx(p.state[0, 3], abs=1e-9)
+
+
+@pytest.mark.parametrize("e", [0.0, 0.5, 1.0])
+def test_momentum_conserved_in_free_contact(e):
+    """Oblique, off-centre contacts with friction: the contact changes the total momentum
+    by nothing (only the wheels do, to 1e-9 N s) and the angular momentum by no more than
+    the projection of the step's overlap."""
+    c = RigidObject("c", Shape.polygon([[0, 0], [0.3, 0], [0.35, 0.2], [0.05, 0.25]]), 1.7)
+    p = Plant(
+        L, [A, c], [(0.3, 0.3, 0.2), (0.75, 0.36, -0.4)], 1e-9,
+        velocities=[(0.25, 0.02, 0.5), (-0.1, -0.03, -0.3)], restitution=e, contact_friction=0.4,
+    )  # fmt: skip
+    m = np.array([A.mass, c.mass])
+    J = np.array([A.J, c.J])
+    touched = 0
+    for _ in range(1500):
+        s0 = p.state
+        p.step(STOPPED)
+        s1 = p.state
+        F = p.cell_forces.sum(axis=0) * p.dt  # what the wheels gave
+        dP = (m[:, None] * (s1[:, 3:5] - s0[:, 3:5])).sum(axis=0)
+        assert dP == pytest.approx(F, abs=1e-9)
+        if np.abs(s1[:, 3:] - s0[:, 3:]).max() > 1e-6:
+            touched += 1
+            L0 = (m * (s0[:, 0] * s0[:, 4] - s0[:, 1] * s0[:, 3]) + J * s0[:, 5]).sum()
+            L1 = (m * (s1[:, 0] * s1[:, 4] - s1[:, 1] * s1[:, 3]) + J * s1[:, 5]).sum()
+            # (the step's overlap is projected out along the normal: a translation of
+            # depth <= v dt changes the angular momentum about the origin by ~p * depth)
+            assert pytest.approx(L0, abs=1e-6) == L1
+        assert polygon_overlap(_hull(A, s1[0, :3]), _hull(c, s1[1, :3])) <= CONTACT_TOL
+    assert touched >= 1
+
+
+def test_energy_never_grows_in_a_contact():
+    for e in (0.0, 0.3, 1.0):
+        p = Plant(
+            L, [A, B], [(0.3, 0.3, 0.1), (0.7, 0.33, -0.2)], 1e-9,
+            velocities=[(0.3, 0.05, 0.4), (-0.1, 0.0, 0.0)], restitution=e, contact_friction=0.5,
+        )  # fmt: skip
+        ke = lambda s: 0.5 * (  # noqa: E731
+            A.mass * (s[0, 3] ** 2 + s[0, 4] ** 2) + A.J * s[0, 5] ** 2
+            + B.mass * (s[1, 3] ** 2 + s[1, 4] ** 2) + B.J * s[1, 5] ** 2
+        )  # fmt: skip
+        prev = ke(p.state)
+        for _ in range(800):
+            p.step(STOPPED)
+            now = ke(p.state)
+            assert now <= prev * (1 + 1e-9) + 1e-15
+            prev = now
+
+
+def test_box_driven_against_a_fence_stops_at_it():
+    fence = Wall.segment((0.9, -0.1), (0.9, 0.7), thickness=0.02)
+    V = np.tile([0.1, 0.0], (L.n_cells, 1))
+    p = Plant(L, [A], [(0.3, 0.3, 0.0)], 5.0, walls=[fence], restitution=0.5)
+    for _ in range(8000):
+        p.step(V)
+        assert polygon_overlap(_hull(A, p.state[0, :3]), fence.vertices) <= CONTACT_TOL
+    x, _, th, vx, vy, w = p.state[0]
+    assert x + 0.15 == pytest.approx(0.89, abs=CONTACT_TOL)  # front face on the fence face
+    assert abs(vx) < 1e-9 and abs(vy) < 1e-9 and abs(w) < 1e-9 and abs(th) < 1e-9
+    # the bulk path agrees (advance: certified blocks, then lockstep steps near the fence)
+    q = Plant(L, [A], [(0.3, 0.3, 0.0)], 5.0, walls=[fence], restitution=0.5)
+    q.advance(V, 8000)
+    assert np.abs(q.state - p.state).max() < 1e-9
+
+
+def test_far_apart_objects_keep_the_bulk_path():
+    """Two boxes that never come near: advance gives what it gives without contacts."""
+    V = (L.positions - [0.8, 0.36]) @ np.diag([0.0, -1.0]).T  # towards y = 0.36 only
+    kw = {"velocities": [(0.01, 0.0, 0.1), (0.0, 0.01, -0.1)]}
+    poses = [(0.25, 0.3, 0.1), (1.35, 0.35, -0.2)]
+    both = Plant(L, [A, B], poses, 5.0, **kw)
+    rec = both.advance(V, 3000, record_every=10)
+    one = Plant(L, [A], poses[:1], 5.0, velocities=kw["velocities"][:1])
+    r1 = one.advance(V, 3000, record_every=10)
+    assert np.abs(rec[0][:, 0] - r1[0][:, 0]).max() < 1e-12
+
+
+def test_contact_points_face_and_corner():
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    face = contact_points(sq, sq + np.array([0.999, 0.2]))
+    assert len(face) == 2 and all(c.depth == pytest.approx(1e-3) for c in face)
+    assert all(np.allclose(c.normal, [-1, 0]) for c in face)
+    rot = np.array([[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]])
+    corner = contact_points(sq, (sq - 0.5) @ rot.T + [1.6, 0.5])
+    assert len(corner) == 1
+    assert contact_points(sq, sq + np.array([1.1, 0.0])) == []
