@@ -395,15 +395,18 @@ def advance_in_contact(
             rec_s[step_done // r - 1] = states
             rec_n[step_done // r - 1] = nsups
 
+    def one_step() -> None:  # a lockstep single step near a contact, recorded
+        lockstep(integ, bodies, contacts, V, base + done)
+        record(
+            done + 1,
+            [b.s for b in bodies],
+            [len(b.sset.active) if b.sset is not None else 0 for b in bodies],
+        )
+
     while done < n:
         if contacts.near(bodies, pad):
-            lockstep(integ, bodies, contacts, V, base + done)
+            one_step()
             done += 1
-            record(
-                done,
-                [b.s for b in bodies],
-                [len(b.sset.active) if b.sset is not None else 0 for b in bodies],
-            )
             size = CHUNK_MIN
             continue
         m = min(size, n - done)
@@ -420,13 +423,8 @@ def advance_in_contact(
             for b, snap in zip(bodies, snaps, strict=True):
                 _restore(b, snap)
             if j == 0:
-                lockstep(integ, bodies, contacts, V, base + done)
+                one_step()
                 done += 1
-                record(
-                    done,
-                    [b.s for b in bodies],
-                    [len(b.sset.active) if b.sset is not None else 0 for b in bodies],
-                )
                 size = CHUNK_MIN
                 continue
             m = j

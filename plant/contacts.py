@@ -54,6 +54,8 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from .shapes import convex_hull
+
 if TYPE_CHECKING:
     from .body import Body
 
@@ -161,26 +163,6 @@ def _inside_depth(P: np.ndarray, V: np.ndarray):
     inside = (np.count_nonzero(straddle & (px < xint), axis=1) % 2) == 1
     dmin = dist[np.arange(len(P)), j]
     return np.where(inside, dmin, -dmin), out[j]
-
-
-def convex_hull(P: np.ndarray) -> np.ndarray:
-    """The convex hull of the points P (k, 2), counter-clockwise (monotone chain)."""
-    pts = sorted({(float(x), float(y)) for x, y in P})
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower: list = []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    upper: list = []
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
 
 
 def _point_distance(V, x: float, y: float) -> float:

@@ -31,7 +31,7 @@ from . import _checks as checks
 from .frames import to_world
 from .outline import Outline
 
-__all__ = ["GRAVITY", "RigidObject", "Shape"]
+__all__ = ["GRAVITY", "RigidObject", "Shape", "convex_hull"]
 
 GRAVITY = 9.81
 """Gravitational acceleration used for object weights, m/s^2."""
@@ -65,6 +65,28 @@ def _segments_intersect(p1, p2, q1, q2, eps: float) -> bool:
         or on_seg(p1, p2, q1, d3)
         or on_seg(p1, p2, q2, d4)
     )
+
+
+def convex_hull(P) -> np.ndarray:
+    """The convex hull of the points P (k, 2), counter-clockwise (monotone chain; collinear
+    points dropped): the hull of the array (:mod:`plant.support_sets`) and an object's
+    collision outline (:mod:`plant.contacts`)."""
+    pts = sorted({(float(x), float(y)) for x, y in P})
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
 
 
 class Shape:

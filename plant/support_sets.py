@@ -38,6 +38,7 @@ from .constants_of_motion import SupportGeometry
 from .layout import ArrayLayout
 from .normal_forces import TipOffError, solve_normal_forces
 from .outline import Outline
+from .shapes import convex_hull
 from .supports import supports_at
 
 __all__ = ["CACHE_MAX", "CHECK_TOL", "ArrayHull", "ObjectStopped", "SupportSet", "SupportSets"]
@@ -131,24 +132,9 @@ class ArrayHull:
 
 def _hull_halfplanes(points: np.ndarray):
     """Inward unit normals and offsets of the convex hull edges (None if degenerate)."""
-    pts = sorted({(float(p[0]), float(p[1])) for p in points})
-    if len(pts) < 3:
+    if len({(float(p[0]), float(p[1])) for p in points}) < 3:
         return None
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower: list = []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    upper: list = []
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    hull = np.array(lower[:-1] + upper[:-1])  # counter-clockwise
+    hull = convex_hull(points)  # counter-clockwise
     if len(hull) < 3:
         return None
     e = np.roll(hull, -1, axis=0) - hull
