@@ -16,19 +16,24 @@ Theory of operation
   :func:`cell_forces`).
 - :mod:`plant.constants_of_motion` — the lifted constants of motion of eq. 18 and 23
   (:class:`ConstantsOfMotion`); :mod:`plant.dynamics` — the lifted right-hand side and
-  the RK4 step.
+  the RK4 step; :mod:`plant.stick_slip` — Coulomb friction with stiction per wheel axis
+  (the implicit friction kick and its velocity-Verlet step).
 - :mod:`plant.motion` — the public integrator (:class:`Plant`, :func:`simulate`,
   :class:`Trajectory`), recomputing constants only when the supports change (§3.5);
   behind it :mod:`plant.body` (per-object state), :mod:`plant.support_sets`,
   :mod:`plant.certificates`, :mod:`plant.switching`, :mod:`plant.integrator`,
   :mod:`plant.bulk` and :mod:`plant.cell_forces` (one job each; see
   :mod:`plant.motion`).
+- :mod:`plant.contacts` — objects touching each other and fixed walls
+  (:class:`Wall`): contact points, restitution and friction impulses, no overlap
+  beyond ``CONTACT_TOL``.
 - :mod:`plant.motor` — wheel and DC-motor dynamics, presence sensing
   (:class:`MotorParams`, :class:`WheelBank`, :func:`presence`; owned by the firmware
   package, re-exported here).
 """
 
 from .constants_of_motion import ConstantsOfMotion
+from .contacts import CONTACT_TOL, Wall
 from .layout import ArrayLayout
 from .motion import Plant, Trajectory, simulate
 from .motor import MotorParams, WheelBank, presence
@@ -39,6 +44,7 @@ from .supports import supports
 from .traction import FRICTION_MODELS, NoSlipMotor, cell_forces, wrench
 
 __all__ = [
+    "CONTACT_TOL",
     "FRICTION_MODELS",
     "GRAVITY",
     "SUPPORT_TOL",
@@ -51,6 +57,7 @@ __all__ = [
     "Shape",
     "TipOffError",
     "Trajectory",
+    "Wall",
     "WheelBank",
     "cell_forces",
     "normal_forces",

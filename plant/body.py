@@ -33,7 +33,7 @@ class Substep(NamedTuple):
     a step before or after a support switch)."""
 
     sset: SupportSet  # the support set
-    coeffs: LiftedConstants  # its constants for the step's wheel speeds
+    coeffs: LiftedConstants  # its constants for the step's wheel speeds (Coulomb: StickSlip)
     V_A: np.ndarray  # wheel speeds of the carrying cells
     start: tuple  # state at the start of the stretch
     h: float  # its length, s
@@ -53,14 +53,16 @@ class Body:
     ``n_changes`` (support-set changes so far).
 
     Wheel speeds: ``V_A`` / ``V_key`` (the carrying cells' wheel speeds and their bytes),
-    ``coeffs`` (:class:`plant.dynamics.LiftedConstants`, None when they must be packed
-    again), ``acc`` (the right-hand side), ``consts`` (the public
+    ``coeffs`` (:class:`plant.dynamics.LiftedConstants`; for Coulomb friction the
+    :class:`plant.stick_slip.StickSlip` data; None when they must be packed again),
+    ``acc`` (the right-hand side; Coulomb: the same StickSlip), ``consts`` (the public
     :class:`plant.ConstantsOfMotion`, built on demand).
 
     Certificates: ``anchor`` (:class:`plant.certificates.Anchor`), ``lift``
     (:class:`plant.certificates.LiftCertificate`). Sliding mode: ``switches`` (the last two
     :class:`plant.switching.Switch`), ``chatter_until`` (step index until which the
-    object is stepped the §3.5 way), ``n_chatter_steps`` (how often that began).
+    object is stepped the §3.5 way), ``n_chatter_steps`` (how often that began). Step size:
+    ``n_sub`` (sub-steps per step, :mod:`plant.step_size`).
 
     Last step: ``substeps`` (list of :class:`Substep`). Bulk: ``bulk_ops``
     (:class:`plant.bulk.BulkOperators` of the current constants).
@@ -81,6 +83,7 @@ class Body:
         "lift",
         "n_changes",
         "n_chatter_steps",
+        "n_sub",
         "obj",
         "outline",
         "reach",
@@ -118,6 +121,7 @@ class Body:
         self.switches: list = []  # switching.Switch
         self.chatter_until = 0
         self.n_chatter_steps = 0
+        self.n_sub = 1  # RK4 sub-steps per step (plant.step_size)
         self.substeps: list[Substep] = []
         self.bulk_ops = None  # bulk.BulkOperators
 

@@ -10,6 +10,11 @@ Rules
   the new support set found (:class:`plant.support_sets.SupportSets`) and the rest of
   the step integrated; several switches per step are handled in turn (at most
   ``MAX_SWITCHES_PER_STEP``).
+- The one-step map is the model's (:func:`plant.dynamics.step_map`): classical RK4 for the
+  viscous and no-slip models, the stick-slip step of :mod:`plant.stick_slip` for Coulomb
+  friction, RK4 checked against the traction limit
+  (:func:`plant.traction_limit.limited_step`) when there is one; everything else
+  (support checks, switch location) is the same for all.
 - An object in a sliding mode along a support boundary (:func:`plant.switching.note_switch`)
   is stepped the paper's way: a whole step, then the support check.
 - An object whose supports cannot carry it stops (:mod:`plant.support_sets`' stop rule)
@@ -35,11 +40,13 @@ import numpy as np
 from .body import Body, Substep
 from .certificates import changed
 from .constants_of_motion import ConstantsOfMotion, ViscousMap
-from .dynamics import right_hand_side, rk4
+from .dynamics import right_hand_side, step_map
+from .dynamics import rk4 as RK4
 from .layout import ArrayLayout
 from .shapes import RigidObject
 from .support_sets import ArrayHull, ObjectStopped, SupportSets
 from .switching import locate_switch, note_switch
+from .traction_limit import LimitedStep, limited_step
 
 __all__ = ["MAX_SWITCHES_PER_STEP", "Integrator"]
 
@@ -49,14 +56,18 @@ _tuple_new = tuple.__new__
 
 
 class Integrator:
-    """Steps objects on one array: ``Integrator(layout, dt, friction, mu, law)`` with
+    """Steps objects on one array: ``Integrator(layout, dt, friction, mu, law, limit)`` with
     ``friction`` a name of ``FRICTION_MODELS``, ``law`` the no-slip motor law
-    (:func:`plant.traction.motor_law`) or None. Holds no per-object state: that is in
-    each :class:`plant.body.Body`."""
+    (:func:`plant.traction.motor_law`) or None, ``limit`` a
+    :class:`plant.traction_limit.TractionLimit` or None. Holds no per-object state: that is
+    in each :class:`plant.body.Body`."""
 
-    __slots__ = ("dt", "friction", "hull", "law", "layout", "margin", "mu", "viscous")
+    __slots__ = ("dt", "friction", "hull", "law", "layout", "limit", "margin", "mu", "step_fn")
+    __slots__ += ("viscous",)
 
-    def __init__(self, layout: ArrayLayout, dt: float, friction: str, mu: float, law) -> None:
+    def __init__(
+        self, layout: ArrayLayout, dt: float, friction: str, mu: float, law, limit=None
+    ) -> None:
         self.layout = layout
         self.dt = dt
         self.friction = friction
@@ -65,13 +76,20 @@ class Integrator:
         self.law = law
         self.margin = 0.5 * layout.spacing  # the certificates' box margin
         self.hull = ArrayHull(layout)  # built on first use
+        self.step_fn = step_map(friction)  # RK4, or the stick-slip step (Coulomb)
+        # the traction limit (plant.traction_limit.TractionLimit) or None
+        self.limit = limit
+        if limit is not None:
+            self.step_fn = limited_step
 
-    def new_body(self, obj: RigidObject, state) -> Body:
+    def new_body(self, obj: RigidObject, state, n_sub: int = 1) -> Body:
         """The integrator state of ``obj`` at ``state`` (6,), on its support set (or
-        stopped at t = 0 if its supports cannot carry it)."""
+        stopped at t = 0 if its supports cannot carry it), stepped in ``n_sub`` sub-steps
+        per step (:func:`plant.step_size.check_step`)."""
         # candidate cells lie within (rho + margin) * sqrt(2) of the CM
         reach = 1.5 * (obj.outline.radius + self.margin)
         b = Body(obj, state, reach, SupportSets(self.layout, obj.outline, obj.weight, self.hull))
+        b.n_sub = n_sub
         if not self.resolve(b):
             b.stop_time = 0.0
         return b
@@ -93,6 +111,19 @@ class Integrator:
             b.V_A = None
         return True
 
+    def recheck(self, b: Body, k: int) -> None:
+        """The body's supports at its state after a contact moved it at the end of step
+        index ``k``; an object its supports can no longer carry stops there. A change
+        counts for the sliding-mode rule (:func:`plant.switching.note_switch`): a contact
+        that holds an edge on a support boundary must not locate a switch every step."""
+        if b.status != "moving" or not changed(b, b.s, self.layout, self.margin):
+            return
+        old = b.sset
+        if not self.resolve(b):
+            b.stop_time = (k + 1) * self.dt
+            return
+        note_switch(b, old, k)
+
     def set_velocities(self, b: Body, V: np.ndarray) -> None:
         """Pack the constants and the dynamics for the wheel speeds ``V`` (n_cells, 2) on
         the body's support set, unless they are those of the last call."""
@@ -110,15 +141,24 @@ class Integrator:
         else:
             if not np.all(np.isfinite(V_A)):
                 raise ValueError("V: wheel velocities must be finite")
-            b.consts = ConstantsOfMotion.from_geometry(
-                ss.geom, V_A, b.W, self.mu, self.friction, self.law
-            )
-            coeffs = b.coeffs = b.consts.lifted
+            if self.friction == "coulomb":
+                b.consts = None  # built on demand by constants() (eq. 25/26)
+                coeffs = None
+            else:
+                b.consts = ConstantsOfMotion.from_geometry(
+                    ss.geom, V_A, b.W, self.mu, self.friction, self.law
+                )
+                coeffs = b.consts.lifted
         b.V_A = V_A
         b.V_key = key
         b.acc = right_hand_side(
             self.friction, coeffs, ss.geom, V_A, self.mu * b.W, b.inv_m, b.inv_J
         )
+        if coeffs is None:  # Coulomb: the stick-slip data are the step's constants
+            coeffs = b.acc
+        elif self.limit is not None:  # checked against the limit at every step
+            b.acc = LimitedStep(b.acc, ss.geom, V_A, b.W, b.inv_m, b.inv_J, self.limit)
+        b.coeffs = coeffs
 
     def constants(self, b: Body) -> ConstantsOfMotion | None:
         """The public constants of motion of the body's last step (None if stopped)."""
@@ -128,11 +168,27 @@ class Integrator:
             )
         return b.consts
 
-    def step(self, b: Body, V: np.ndarray, k: int) -> None:
+    def step(self, b: Body, V: np.ndarray, k: int, h=None, t0=None) -> None:
         """Advance the moving body ``b`` by dt from step index ``k`` (time ``k dt``) with
-        wheel speeds V, appending its substeps to ``b.substeps``."""
-        h_left = self.dt
+        wheel speeds V, appending its substeps to ``b.substeps``: one step, or ``b.n_sub``
+        equal sub-steps (``h``, starting at time ``t0``) when the object is too stiff for
+        one (:mod:`plant.step_size`)."""
+        if h is None:
+            if b.n_sub != 1:
+                n = b.n_sub
+                hs = self.dt / n
+                base = k * self.dt
+                for i in range(n):
+                    if b.status != "moving":
+                        return
+                    self.step(b, V, k, hs, base + i * hs)
+                return
+            h = self.dt
+        if t0 is None:
+            t0 = k * self.dt
+        h_left = h
         s0 = b.s
+        rk4 = self.step_fn
         if k < b.chatter_until:
             # Sliding along a support boundary: locating every switch would be Zeno.
             # Fall back to the paper's scheme (§3.5): integrate the whole step, then
@@ -144,7 +200,7 @@ class Integrator:
             if changed(b, s1, self.layout, self.margin):
                 old = b.sset
                 if not self.resolve(b):
-                    b.stop_time = k * self.dt + h_left
+                    b.stop_time = t0 + h_left
                     return
                 note_switch(b, old, k)
             return
@@ -157,7 +213,9 @@ class Integrator:
                 b.substeps.append(_tuple_new(Substep, (b.sset, b.coeffs, b.V_A, s0, h_left, st)))
                 b.s = s1
                 return
-            hi, s_hi = locate_switch(b, s0, s1, h_left, self.dt, self.layout)
+            hi, s_hi = locate_switch(
+                b, s0, s1, h_left, self.dt, self.layout, None if rk4 is RK4 else rk4
+            )
             b.substeps.append(Substep(b.sset, b.coeffs, b.V_A, s0, hi, None))
             s0 = s_hi
             elapsed += hi
@@ -165,7 +223,7 @@ class Integrator:
             old = b.sset
             b.s = s0
             if not self.resolve(b):
-                b.stop_time = k * self.dt + elapsed
+                b.stop_time = t0 + elapsed
                 return
             if b.sset is old or h_left <= 0.0 or note_switch(b, old, k):
                 break

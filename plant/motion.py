@@ -6,7 +6,9 @@ Rules
   owns one :class:`plant.body.Body` per object, and delegates a step to
   :mod:`plant.integrator`, a run of steps to :mod:`plant.bulk` and the cell forces to
   :mod:`plant.cell_forces`. It holds no physics of its own.
-- Time is ``k dt`` after k steps; objects do not interact (no collisions).
+- Time is ``k dt`` after k steps. Objects collide with each other and with fixed walls
+  (:mod:`plant.contacts`, resolved at the end of every step); a plant with one object
+  and no walls has no contact code on its path at all.
 - :func:`simulate` runs whole trajectories with a constant field (one
   :meth:`Plant.advance`) or a field callback (one :meth:`Plant.step` per step).
 
@@ -25,6 +27,7 @@ theta. The package's modules, in the order a step uses them:
   (eq. 13 with lift-off), and when an object stops;
 - :mod:`plant.constants_of_motion` -- the constants for the current wheel speeds;
 - :mod:`plant.dynamics` -- the lifted right-hand side and the RK4 step;
+  :mod:`plant.stick_slip` -- Coulomb friction's step (stick-slip kicks);
 - :mod:`plant.certificates` -- the support check at the end of a step (and of a run);
 - :mod:`plant.switching` -- where inside the step the supports changed, and the
   sliding-mode rule;
@@ -32,10 +35,11 @@ theta. The package's modules, in the order a step uses them:
 - :mod:`plant.bulk` -- :meth:`Plant.advance`'s whole runs of steps at once;
 - :mod:`plant.cell_forces` -- the step-averaged traction per cell.
 
-Stability: RK4 needs ``lambda dt < 2.78`` on the damping rate
-``lambda = max(mu g, mu W rho^2 / J)`` (rho: largest CM-to-vertex distance); Plant
-raises ``ValueError`` naming ``dt`` if ``lambda dt > 2.5``. For no-slip friction the rate
-is ``n b^N / m``; keep ``n b^N dt / m`` well below 2.78.
+Step size (:mod:`plant.step_size`): each object's stiffness rate (viscous damping
+``max(mu g, mu W rho^2 / J)``, the no-slip motor coupling ``n b^N / m``, ``n b^N rho^2 /
+J``) decides how many equal RK4 sub-steps a step takes (one, unless ``rate dt > 2.5``);
+Plant raises ``ValueError`` naming ``dt``, the limit and why if that would exceed
+``MAX_SUBSTEPS``. Coulomb friction's kick is implicit and needs none.
 
 Stops: an object stops (``status`` becomes ``"left_array"`` or ``"tipped_off"``,
 ``stop_reason`` says why, ``stop_time`` when) when its supports cannot carry it:
@@ -53,14 +57,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._checks import number
 from .body import Body
-from .bulk import Workspace, advance_body
+from .bulk import Workspace, advance_body, advance_in_contact, lockstep
 from .cell_forces import CellForces
 from .constants_of_motion import ConstantsOfMotion
+from .contacts import Contacts, Wall
 from .integrator import Integrator
 from .layout import ArrayLayout
-from .shapes import GRAVITY, RigidObject
-from .traction import NoSlipMotor, friction_coefficient, friction_model, motor_law
+from .shapes import RigidObject
+from .step_size import check_step
+from .traction import (
+    NoSlipMotor,
+    friction_coefficient,
+    friction_model,
+    motor_law,
+    traction_limit_coefficient,
+)
+from .traction_limit import TractionLimit
 
 __all__ = ["Plant", "Trajectory", "simulate"]
 
@@ -80,6 +94,11 @@ class Plant:
     motor : motor constants for no-slip (eq. 27), :class:`plant.NoSlipMotor` (its
         defaults if None)
     velocities : (k, 3) initial ``(vx, vy, omega)``, default 0
+    traction_limit : mu_s, or None (default: no limit): no wheel pushes harder than
+        ``mu_s N_i`` along its axis (viscous and no-slip; :mod:`plant.traction_limit`)
+    walls : fixed walls (:class:`plant.Wall`), default none
+    restitution, contact_friction : e and mu_c of object-object contacts (and of wall
+        contacts whose wall gives none), :mod:`plant.contacts`
 
     ``step(V)`` advances all objects by ``dt`` with wheel surface velocities ``V``
     ((n_cells, 2), world axes; no-slip: reference speeds), held constant over the step.
@@ -95,6 +114,10 @@ class Plant:
         dt: float = 1e-3,
         motor=None,
         velocities=None,
+        traction_limit=None,
+        walls=(),
+        restitution: float = 0.3,
+        contact_friction: float = 0.3,
     ) -> None:
         if not isinstance(layout, ArrayLayout):
             raise ValueError(f"layout: must be a plant.ArrayLayout, got {type(layout).__name__}")
@@ -126,30 +149,39 @@ class Plant:
             motor = NoSlipMotor()  # documented defaults (plant.NoSlipMotor)
         self.motor = motor
         law = motor_law(motor) if self.friction == "no-slip" else None
+        mu_s = traction_limit_coefficient(traction_limit, self.friction)
+        self.traction_limit = mu_s
+        limit = None if mu_s is None else TractionLimit(mu_s, self.friction, self.mu, law)
         try:
             self.dt = float(dt)
         except (TypeError, ValueError):
             raise ValueError(f"dt: must be a number, got {dt!r}") from None
         if not np.isfinite(self.dt) or self.dt <= 0:
             raise ValueError(f"dt: must be positive and finite, got {dt!r}")
-        if self.friction == "viscous":
-            for o in objects:
-                rho2 = o.outline.radius_sq
-                lam = max(self.mu * GRAVITY, self.mu * o.weight * rho2 / o.J)
-                if lam * self.dt > 2.5:
-                    raise ValueError(
-                        f"dt: {self.dt:g} s is too large for RK4 stability with mu={self.mu:g} "
-                        f"(damping rate {lam:.3g} 1/s for {o.name!r}; need dt < {2.5 / lam:.3g})"
-                    )
+        n_sub = [
+            check_step(o, self.friction, self.mu, self.dt, law, layout.spacing) for o in objects
+        ]
         self.layout = layout
         self.objects = objects
         self._n_steps = 0
-        self._integrator = Integrator(layout, self.dt, self.friction, self.mu, law)
+        self._integrator = Integrator(layout, self.dt, self.friction, self.mu, law, limit)
         self._bodies = [
-            self._integrator.new_body(o, (*P[i], *Vel[i])) for i, o in enumerate(objects)
+            self._integrator.new_body(o, (*P[i], *Vel[i]), n_sub[i]) for i, o in enumerate(objects)
         ]
-        self._cell_forces = CellForces(layout.n_cells, self.friction, self.mu, self.dt, law)
+        self._cell_forces = CellForces(layout.n_cells, self.friction, self.mu, self.dt, law, limit)
         self._workspace = Workspace()  # advance()'s arrays
+        walls = list(walls or ())
+        if not all(isinstance(w, Wall) for w in walls):
+            raise ValueError("walls: must be a list of plant.Wall")
+        e = number(restitution, "restitution")
+        mu_c = number(contact_friction, "contact_friction")
+        if not 0.0 <= e <= 1.0:
+            raise ValueError(f"restitution: must be in [0, 1], got {restitution!r}")
+        if mu_c < 0.0:
+            raise ValueError(f"contact_friction: must be >= 0, got {contact_friction!r}")
+        self.walls = walls
+        # contacts only where something can touch: one object and no walls costs nothing
+        self._contacts = Contacts(objects, walls, e, mu_c) if len(objects) > 1 or walls else None
 
     # ------------------------------------------------------------------ public state
     @property
@@ -249,11 +281,14 @@ class Plant:
         if V.shape != (self.layout.n_cells, 2):
             raise ValueError(f"V: must have shape ({self.layout.n_cells}, 2), got {V.shape}")
         k = self._n_steps
-        step = self._integrator.step
-        for b in self._bodies:
-            b.substeps = []
-            if b.status == "moving":
-                step(b, V, k)
+        if self._contacts is not None:
+            lockstep(self._integrator, self._bodies, self._contacts, V, k)
+        else:
+            step = self._integrator.step
+            for b in self._bodies:
+                b.substeps = []
+                if b.status == "moving":
+                    step(b, V, k)
         self._n_steps = k + 1
         self._cell_forces.valid = False
 
@@ -300,11 +335,17 @@ class Plant:
         if not np.all(np.isfinite(V)):
             raise ValueError("V: wheel velocities must be finite")
         base = self._n_steps
-        for i, b in enumerate(self._bodies):
-            rec = None if rec_s is None else rec_s[:, i]
-            nsup = advance_body(self._integrator, b, V, base, n, r, rec, self._workspace)
-            if rec_n is not None:
-                rec_n[:, i] = nsup
+        if self._contacts is not None:
+            advance_in_contact(
+                self._integrator, self._bodies, self._contacts, V, base, n, r, rec_s, rec_n,
+                self._workspace,
+            )  # fmt: skip
+        else:
+            for i, b in enumerate(self._bodies):
+                rec = None if rec_s is None else rec_s[:, i]
+                nsup = advance_body(self._integrator, b, V, base, n, r, rec, self._workspace)
+                if rec_n is not None:
+                    rec_n[:, i] = nsup
         self._n_steps = base + n
         self._cell_forces.valid = False
         return (rec_s, rec_n) if r else None
@@ -351,6 +392,10 @@ def simulate(
     motor=None,
     velocities=None,
     record_every: int = 1,
+    traction_limit=None,
+    walls=(),
+    restitution: float = 0.3,
+    contact_friction: float = 0.3,
 ) -> Trajectory:
     """Simulate whole runs (paper §3.5).
 
@@ -359,7 +404,10 @@ def simulate(
     called at the start of every step with the (k, 6) state. ``record_every`` keeps
     every n-th step in the trajectory (the last state is always kept).
     """
-    plant = Plant(layout, objects, poses, mu, friction, dt, motor, velocities)
+    plant = Plant(
+        layout, objects, poses, mu, friction, dt, motor, velocities, traction_limit,
+        walls, restitution, contact_friction,
+    )  # fmt: skip
     try:
         T = float(duration)
     except (TypeError, ValueError):

@@ -45,6 +45,10 @@ class RunSpec:
     poses: np.ndarray = _field(default_factory=lambda: np.zeros((0, 3)))
     mu: float = 5.0
     friction: str = "viscous"
+    traction_limit: float | None = None  # mu_s, or None: the paper's unlimited traction
+    walls: list[Any] = _field(default_factory=list)  # plant.Wall pieces
+    restitution: float = 0.3  # contacts between objects (plant.contacts)
+    contact_friction: float = 0.3
     dt: float = 1e-3
     actuators: str = "emulated"  # | "ideal"
     # control
@@ -120,6 +124,10 @@ class RunSpec:
             poses=np.asarray(scenario.initial_poses(), dtype=float).reshape(-1, 3),
             mu=float(plant.mu),
             friction=str(plant.friction),
+            traction_limit=_optional_float(_get(plant, "traction_limit")),
+            walls=list(scenario.wall_pieces()) if hasattr(scenario, "wall_pieces") else [],
+            restitution=float(_get(plant, "restitution", 0.3)),
+            contact_friction=float(_get(plant, "contact_friction", 0.3)),
             dt=float(plant.dt),
             actuators=str(plant.actuators),
             mode=str(control.mode),
@@ -183,7 +191,15 @@ def plant_for(spec: RunSpec):
         mu=spec.mu,
         friction=spec.friction,
         dt=spec.dt,
+        traction_limit=spec.traction_limit,
+        walls=list(spec.walls),
+        restitution=spec.restitution,
+        contact_friction=spec.contact_friction,
     )
+
+
+def _optional_float(v) -> float | None:
+    return None if v is None else float(v)
 
 
 def _pose3(p) -> tuple[float, float, float]:

@@ -65,11 +65,25 @@ next to unsupported intervals.
 * *locally stable* -- the aligned orientation ``theta = 0`` lies in a stable
   equilibrium.  With zero offset this is the paper's local positive rotation
   property (``sum x_i y_i > 0`` just after the first change, §3.3.2).
-* *globally stable* -- locally stable and every other equilibrium is unstable,
-  so every orientation is driven to ``theta = 0`` (mod pi).  With zero offset
-  this is exactly the paper's global positive rotation property
-  (``sum x_i y_i > 0`` from just after the first change after 0 until just
-  before the last change before 90 degrees).
+* *globally stable* -- locally stable and no other orientation can hold the box:
+  every other equilibrium is an unstable *point*. A zero-torque band of positive
+  width holds a box released in it at rest even when the torque pushes away on
+  both of its sides (it is "unstable" only at its edges), so it rules global
+  stability out -- the plant confirms it (tests/test_orientability.py releases
+  boxes at sampled angles). On a mirror-symmetric lattice the perpendicular
+  orientation always has such a band, so few boxes are globally stable;
+* *the paper's global positive rotation property* -- locally stable and every
+  other equilibrium repelling, bands included: with zero offset exactly
+  ``sum x_i y_i > 0`` from just after the first change after 0 until just before
+  the last change before 90 degrees (§3.3.2), which leaves the perpendicular
+  band out (``paper_globally_stable``; the map of Fig. 13 shows it).
+
+*Degenerate sizes.* When lattice cells lie exactly on an edge of the aligned box
+(whole-number sizes at zero offset), an infinitesimal rotation changes the
+supports and the aligned support set has measure zero. Such a size is analysed as
+the plant treats it: a cell on an edge is under the object (the closed boundary
+rule of :mod:`plant.outline`), i.e. the limit of a box larger by a hair; the
+result says so (``degenerate``) and gives the verdict of a box smaller by a hair.
 
 With a non-zero offset the aligned rectangle may already feel a torque
 (``c(0) = -x_bar y_bar`` on a rectangular block of cells), in which case
@@ -95,6 +109,8 @@ __all__ = [
 ]
 
 _ANGLE_TOL = 1e-12  # rad: candidate angles closer than this are one angle
+_BAND_MIN = 1e-6  # rad: a zero-torque band narrower than this is a point (it holds no box)
+_DEGENERATE_EPS = 1e-9  # cell spacings: the hair by which a degenerate size is grown
 _C_TOL = 1e-9  # cell spacings^2: |c| below this is zero torque
 _HALF_PI = 0.5 * math.pi
 
@@ -162,6 +178,13 @@ class Equilibrium:
     def angle(self) -> float:
         return _wrap(0.5 * (self.lo + self.hi))
 
+    @property
+    def holds(self) -> bool:
+        """Does it hold a box released in it at rest? Every equilibrium but an unstable
+        point: a zero-torque band keeps the box wherever it is released inside it, even
+        when the torque pushes away on both of its sides."""
+        return not (self.kind == "unstable" and self.hi - self.lo < _BAND_MIN)
+
     def contains(self, theta: float, tol: float = 1e-9) -> bool:
         """Whether ``theta`` (rad, taken mod pi) lies in ``[lo - tol, hi + tol]``."""
         d = _wrap(theta - self.lo)  # in [-pi/2, pi/2)
@@ -181,6 +204,7 @@ class Equilibrium:
             "lo": self.lo,
             "hi": self.hi,
             "angle": self.angle,
+            "holds": self.holds,
             "lo_deg": math.degrees(self.lo),
             "hi_deg": math.degrees(self.hi),
             "angle_deg": math.degrees(self.angle),
@@ -202,6 +226,12 @@ class OrientabilityResult:
         all_transitions: every transition on the circle, sorted by angle in
             [-pi/2, pi/2).
         equilibria: every equilibrium on the circle.
+        degenerate: None, or why the verdict rests on a degenerate case (lattice cells
+            exactly on an edge of the aligned box: an infinitesimal rotation changes the
+            supports). Such a size is analysed as the plant treats it -- a cell on an
+            edge is under the object (:mod:`plant.outline`'s closed boundary rule), the
+            limit of a box larger by a hair -- and ``degenerate_smaller`` gives the
+            verdict ``(locally, globally)`` of a box smaller by a hair.
     """
 
     width: float
@@ -217,6 +247,10 @@ class OrientabilityResult:
     all_transitions: list[Transition]
     equilibria: list[Equilibrium]
     _cells: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    #: why the size is degenerate (cells exactly on an edge of the aligned box), else None
+    degenerate: str | None = None
+    #: (locally, globally) stable for the box smaller by a hair (degenerate sizes only)
+    degenerate_smaller: tuple[bool, bool] | None = None
 
     # ---- derived quantities -------------------------------------------------
 
@@ -285,10 +319,43 @@ class OrientabilityResult:
 
     @property
     def globally_stable(self) -> bool:
+        """Locally stable, and no orientation band other than the aligned one can hold the
+        box (:attr:`holding_bands` is empty): every other equilibrium is an unstable point
+        (a sign change ``- -> +`` of the torque), never a zero-torque band, which keeps a
+        box released inside it at rest (checked against the plant by
+        tests/test_orientability.py)."""
+        return self.locally_stable and self.supported and not self.holding_bands
+
+    @property
+    def holding_bands(self) -> list[Equilibrium]:
+        """Equilibria other than the aligned one that hold a box released in them."""
+        main = self.aligned_equilibrium
+        return [e for e in self.equilibria if e is not main and e.holds]
+
+    @property
+    def paper_globally_stable(self) -> bool:
+        """The paper's global positive rotation property (§3.3.2), generalised to offsets:
+        locally stable and every other equilibrium repelling (``- -> +``) -- zero-torque
+        bands that repel on both sides included, such as the perpendicular band of a box
+        on a mirror-symmetric lattice, which the paper's interval 'from just after the
+        first change after 0 until just before the last change before 90 degrees'
+        leaves out. It is what Fig. 13's map shows; :attr:`globally_stable` is stricter."""
         if not self.locally_stable or not self.supported:
             return False
         main = self.aligned_equilibrium
         return all(e.kind == "unstable" for e in self.equilibria if e is not main)
+
+    @property
+    def aligned_fraction(self) -> float:
+        """Share of the orientations (mod pi) from which a box released at rest at the
+        translational equilibrium ends in the aligned band (:meth:`settle`)."""
+        main = self.aligned_equilibrium
+        if main is None:
+            return 0.0
+        widths = np.diff(self.boundaries)
+        mids = 0.5 * (self.boundaries[:-1] + self.boundaries[1:])
+        ok = [self.settle(float(t)) is main for t in mids]
+        return float(widths[ok].sum() / math.pi)
 
     def interval_index(self, theta: float) -> int:
         """Index of the support interval containing ``theta`` (rad, mod pi)."""
@@ -372,12 +439,25 @@ class OrientabilityResult:
             "first_transition_angle_deg": None if ft is None else math.degrees(ft.angle),
             "locally_stable": self.locally_stable,
             "globally_stable": self.globally_stable,
+            "paper_globally_stable": self.paper_globally_stable,
+            "aligned_fraction": self.aligned_fraction,
+            "holding_bands": [e.to_dict() for e in self.holding_bands],
             "supported": self.supported,
             "torque_at_zero": _json_float(self.torque_at(0.0)),
             "stable_orientations": [e.to_dict() for e in self.stable_orientations],
             "secondary_equilibria": [e.to_dict() for e in self.secondary_equilibria],
             "equilibria": [e.to_dict() for e in self.equilibria],
             "transitions": [t.to_dict() for t in self.transitions],
+            "degenerate": None
+            if self.degenerate is None
+            else {
+                "why": self.degenerate,
+                "rule": "a cell on an edge is under the object (the plant's boundary rule)",
+                "smaller_by_a_hair": {
+                    "locally_stable": self.degenerate_smaller[0],
+                    "globally_stable": self.degenerate_smaller[1],
+                },
+            },
             "angle_units": "rad",
             "length_units": "cell spacings",
         }
@@ -400,7 +480,30 @@ class OrientabilityResult:
                 f"{math.degrees(ft.angle):.4f} deg"
             )
         lines.append(f"  locally stable:  {'yes' if self.locally_stable else 'no'}")
-        lines.append(f"  globally stable: {'yes' if self.globally_stable else 'no'}")
+        hold = self.holding_bands
+        if self.globally_stable or not self.locally_stable:
+            lines.append(f"  globally stable: {'yes' if self.globally_stable else 'no'}")
+        else:
+            bands = ", ".join(
+                f"[{math.degrees(e.lo):.2f}, {math.degrees(e.hi):.2f}] deg" for e in hold
+            )
+            lines.append(
+                f"  globally stable: no -- a box released at rest in {bands} stays there "
+                f"(zero torque); {100 * self.aligned_fraction:.1f} % of the orientations "
+                "end aligned"
+            )
+        lines.append(
+            "  global positive rotation property (paper §3.3.2): "
+            f"{'yes' if self.paper_globally_stable else 'no'}"
+        )
+        if self.degenerate is not None:
+            sl, sg = self.degenerate_smaller
+            lines.append(
+                f"  degenerate: {self.degenerate}; the verdict follows the plant's rule (a "
+                "cell on an edge is under the object); a box smaller by a hair would be "
+                f"{'locally stable' if sl else 'locally unstable'}, "
+                f"{'globally stable' if sg else 'not globally stable'}"
+            )
         if not self.supported:
             lines.append("  warning: some orientations have supports that cannot carry the object")
         lines.append("  transitions (CCW, 0..90 deg):")
@@ -605,14 +708,17 @@ def _equilibria(boundaries: np.ndarray, signs: list[int | None]) -> list[Equilib
         lo = _boundary(boundaries, run_lo_idx)
         hi = _boundary(boundaries, run_hi_idx)
         empty = run_lo_idx == run_hi_idx
+        point = empty or hi - lo < _BAND_MIN  # too narrow to hold a box released in it
         if sb is None or sa is None:
             kind = None if empty else "undefined"
         elif sb > 0 and sa < 0:
             kind = "stable"
         elif sb < 0 and sa > 0:
+            # repelling on both sides; a band of zero torque still holds a box released
+            # inside it (Equilibrium.holds)
             kind = "unstable"
         else:
-            kind = None if empty else "neutral"
+            kind = None if point else "neutral"
         if kind is not None:
             shift = 0.0
             if lo >= boundaries[0] + math.pi - _ANGLE_TOL:
@@ -700,6 +806,31 @@ def orientability(
         ValueError: naming the bad argument.
     """
     w, h, (ox, oy), kx, ky, s = _validate(width, height, offset, k_sxx, k_syy, spacing)
+    why = _degenerate(w, h, ox, oy)
+    if why is None:
+        return _result(w, h, ox, oy, kx, ky, s)
+    eps = _DEGENERATE_EPS
+    grown = _result(w + eps, h + eps, ox, oy, kx, ky, s)
+    smaller = stability_flags(w - eps, h - eps, (ox, oy))
+    return replace(grown, width=w, height=h, degenerate=why, degenerate_smaller=smaller)
+
+
+def _degenerate(w: float, h: float, ox: float, oy: float) -> str | None:
+    """Why the aligned box (theta = 0 or 90 deg) has lattice cells exactly on an edge, or
+    None."""
+    p = _lattice(w, h, ox, oy)
+    x, y = np.abs(p[:, 0]), np.abs(p[:, 1])
+    tol = 1e-12 * max(w, h)
+    for deg, a, b in ((0, w, h), (90, h, w)):
+        on_x = (np.abs(x - 0.5 * a) <= tol) & (y <= 0.5 * b + tol)
+        on_y = (np.abs(y - 0.5 * b) <= tol) & (x <= 0.5 * a + tol)
+        if on_x.any() or on_y.any():
+            return f"{int((on_x | on_y).sum())} cells lie exactly on the edges at {deg} deg"
+    return None
+
+
+def _result(w, h, ox, oy, kx, ky, s) -> OrientabilityResult:
+    """The analysis of a ``w x h`` box at offset ``(ox, oy)`` (validated arguments)."""
     p, bnd, C, c = _analyse_core(w, h, ox, oy)
     m = len(c)
     transitions: list[Transition] = []
@@ -746,15 +877,13 @@ def orientability(
 def stability_flags(width: float, height: float, offset=(0.0, 0.0)) -> tuple[bool, bool]:
     """``(locally_stable, globally_stable)`` without building the full result (for maps)."""
     w, h, (ox, oy), _, _, _ = _validate(width, height, offset, -1.0, -2.0, 1.0)
+    if _degenerate(w, h, ox, oy) is not None:  # as the plant: cells on an edge carry
+        w, h = w + _DEGENERATE_EPS, h + _DEGENERATE_EPS
     _, bnd, _, c = _analyse_core(w, h, ox, oy)
     eqs = _equilibria(bnd, _signs(c, -1.0))
     main = next((e for e in eqs if e.contains(0.0, _ANGLE_TOL)), None)
     local = main is not None and main.kind == "stable"
-    glob = (
-        local
-        and bool(np.all(np.isfinite(c)))
-        and all(e.kind == "unstable" for e in eqs if e is not main)
-    )
+    glob = local and bool(np.all(np.isfinite(c))) and not any(e.holds for e in eqs if e is not main)
     return local, glob
 
 
