@@ -12,10 +12,15 @@ caches), :mod:`cellnet.endpoints` (a cell's and the supervisor's network interfa
 receiving side, flooding and convergecast) and :mod:`cellnet.network` (assembles a
 network from a topology; counters). Each module's docstring states its rules and its
 theory of operation.
+
+The names of the modules that need trio (the endpoints and the network) are re-exported
+lazily (PEP 562), so that ``import cellnet.faults`` or ``cellnet.messages`` — what a
+scenario's validation needs — does not import trio.
 """
 
+import importlib
+
 from .codec import SCHEMA_VERSION, decode, encode
-from .endpoints import CellEndpoint, Delivery, SupervisorEndpoint
 from .errors import FrameError, MessageError
 from .fate import Fate
 from .faults import DELAY_DISTRIBUTIONS, FAULT_KINDS, Cut, Fault, LinkFaults, corrupt_wire
@@ -47,7 +52,6 @@ from .messages import (
     Upcast,
     UserMessage,
 )
-from .network import Network
 from .streams import rng
 from .topology import Link, Topology, array_direction, own_port
 
@@ -104,3 +108,19 @@ __all__ = [
     "rng",
     "unframe",
 ]
+
+#: re-exported on first use: these modules import trio
+_LAZY = {
+    "CellEndpoint": ".endpoints",
+    "Delivery": ".endpoints",
+    "SupervisorEndpoint": ".endpoints",
+    "Network": ".network",
+}
+
+
+def __getattr__(name: str):
+    try:
+        module = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    return getattr(importlib.import_module(module, __name__), name)

@@ -1,7 +1,7 @@
 """What became of a frame: the :class:`Fate` of one transmission.
 
 Every frame copy that enters a link direction ends in exactly one fate, and each fate has
-a counter of the same meaning (``Network.counters``; the names are DESIGN.md's, those of a
+a counter of the same meaning (``Network.counters``; the names are docs/architecture.md's, those of a
 ``frames.csv`` row). ``Network(log=True)`` records the fate of every copy in
 ``Network.delivery_log`` at its arrival time, in the network's event order.
 """

@@ -37,7 +37,7 @@ Kinds (parameters):
 Decisions are taken when a frame starts transmission, from one random stream per
 (fault number, link direction) — ``rng(seed, f"fault:{i}:{direction name}")`` — and a
 stream is only drawn from for frames inside its fault's window, so adding a fault or a link
-never shifts another stream (DESIGN.md, Determinism). :class:`LinkFaults` is that
+never shifts another stream (docs/architecture.md, Determinism). :class:`LinkFaults` is that
 decision-maker for one link direction; it knows nothing of trio or of the event queue.
 """
 

@@ -24,11 +24,13 @@ import math
 from collections import deque
 from collections.abc import Iterable
 from heapq import heappush
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .events import EventQueue
 from .faults import LinkFaults, corrupt_wire
 from .messages import Message
+
+if TYPE_CHECKING:  # the queue module imports trio; links are sans-io
+    from .events import EventQueue
 
 __all__ = [
     "ALL_COUNTER_NAMES",
@@ -39,7 +41,7 @@ __all__ = [
     "stop_senders",
 ]
 
-#: the DESIGN.md counters, per link direction and in total
+#: the docs/architecture.md counters, per link direction and in total
 COUNTER_NAMES = (
     "sent",
     "delivered",

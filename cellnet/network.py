@@ -263,7 +263,7 @@ class Network:
 
     @property
     def counters(self) -> dict[str, int]:
-        """Totals over all link directions (the seven DESIGN.md names first, then extras)."""
+        """Totals over all link directions (the seven docs/architecture.md names first, then extras)."""
         q = self._queue
         q.advance(q.now())
         tot = dict.fromkeys(ALL_COUNTER_NAMES, 0)

@@ -4,7 +4,7 @@ Rules: everything that decides which cells are linked, through which of their ow
 and the stable names of links and link directions lives here.
 
 Theory of operation: cells sit on a square lattice at grid indices (row, col); array
-direction N is +y (row + 1), E is +x (col + 1), S is row - 1, W is col - 1 (DESIGN.md:
+direction N is +y (row + 1), E is +x (col + 1), S is row - 1, W is col - 1 (docs/architecture.md:
 x along columns, y along rows). A cell may be mounted turned by k quarter turns CCW
 (``rotations[i] = k`` in 0..3); its ports carry its OWN labels, so own port P faces array
 direction ``(P - k) % 4`` and array direction d is own port ``(d + k) % 4`` (a CCW turn

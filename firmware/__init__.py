@@ -8,7 +8,12 @@
 - :mod:`firmware.api` — the pluggable firmware interface; :mod:`firmware.builtin` the
   built-in firmware and the supervisor's side of its protocols; :mod:`firmware.task` —
   the shared RTI tick and the cell tasks.
+
+The names of :mod:`firmware.task` (the only module that needs trio) are re-exported
+lazily (PEP 562): the sans-io logic and the field laws import without trio.
 """
+
+import importlib
 
 from . import fields
 from .api import DEFAULT_FIRMWARE, CellConfig, CellContext, CellFirmware, load_firmware
@@ -48,14 +53,6 @@ from .localisation import (
 )
 from .pi import FixedPI, FloatPI, WheelPI
 from .relay import ResultRelay
-from .task import (
-    CellRuntime,
-    SharedTick,
-    crash_schedule,
-    make_runtimes,
-    run_cell,
-    start_cells,
-)
 
 __all__ = [
     "DEFAULT_FIRMWARE",
@@ -106,3 +103,17 @@ __all__ = [
     "uniform_at",
     "uniform_open",
 ]
+
+#: re-exported on first use: firmware.task imports trio
+_LAZY = dict.fromkeys(
+    ("CellRuntime", "SharedTick", "crash_schedule", "make_runtimes", "run_cell", "start_cells"),
+    ".task",
+)
+
+
+def __getattr__(name: str):
+    try:
+        module = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    return getattr(importlib.import_module(module, __name__), name)

@@ -14,7 +14,7 @@ All cells share one :class:`HalBank`, whose backing store is one row per cell in
 register memory (flat ``array('h')`` buffers with numpy views on the same bytes, see
 :class:`HalBank`), so that 10,000 cells cost a few vector copies per tick and a cell's
 register access is a plain Python int read or write. Every register is
-*double buffered* (DESIGN.md, Time):
+*double buffered* (docs/architecture.md, Time):
 
 * plant → firmware: the orchestrator writes the sampled hardware into the *pending* input
   buffers (:meth:`HalBank.write_inputs`); :meth:`HalBank.latch` copies them to the *latched*

@@ -491,7 +491,7 @@ class LocalisationTracker:
         return sorted(self.expected.difference(self.results))
 
     def summary(self, true_coords=None, true_headings=None) -> dict:
-        """DESIGN.md ``localisation`` block: cells_total, cells_correct, converged_at_s
+        """docs/architecture.md ``localisation`` block: cells_total, cells_correct, converged_at_s
         (+ unlocalised, conflicts). ``true_coords`` maps cell -> (row, col) (sequence or
         dict); ``true_headings`` likewise (default all 0)."""
         correct = 0

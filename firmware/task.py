@@ -8,7 +8,7 @@ Theory of operation
 Every cell's microcontroller runs its RTI handler every ``rti_period``. A periodic
 ``trio.sleep`` in each of N cell tasks would cost N timer-heap operations per tick; instead
 every cell task parks on one :class:`SharedTick` and a single ticker (the orchestrator, or
-:meth:`SharedTick.run`) fires it at the tick boundary (DESIGN.md, Time; bench/cells_bench.py
+:meth:`SharedTick.run`) fires it at the tick boundary (docs/architecture.md, Time; bench/cells_bench.py
 measures the floor this gives).
 Firing swaps in a fresh set of parked tasks and reschedules the old one, so every waiting
 cell wakes exactly once per tick; :meth:`SharedTick.join` lets the ticker wait until every

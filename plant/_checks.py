@@ -1,6 +1,6 @@
 """Argument checks shared by the plant modules: one clear ``ValueError`` naming the argument.
 
-Every public plant function validates what it is given with these (DESIGN.md: bad input gets a
+Every public plant function validates what it is given with these (docs/architecture.md: bad input gets a
 message that names what is wrong and where); the hot paths of the integrator call none of them.
 """
 

@@ -17,7 +17,7 @@ output depends only on simulated time, never on trio's scheduling:
 
 :class:`IdealSensor` has the same interface and returns the true poses of the last
 :meth:`observe` at once: "the supervisor sees the true pose at every plant step with no
-latency" (DESIGN.md, ``[sensing] source = "ideal"``).
+latency" (docs/architecture.md, ``[sensing] source = "ideal"``).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The ``mdms`` command line.
 
 Theory of operation: ``argparse`` builds one sub-parser per command of the
-DESIGN.md contract; each command's handler lives in the module that owns
+docs/architecture.md contract; each command's handler lives in the module that owns
 the work and is imported only when that command runs, so ``mdms validate``
 does not pay for matplotlib. A handler returns the exit code. Bad input
 (:class:`supervisor.errors.UserError`, or a ``ValueError`` raised by argument

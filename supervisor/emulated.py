@@ -46,7 +46,7 @@ from supervisor.runspec import RunSpec
 __all__ = ["CELL_EXECUTORS", "ArrayTimer", "EmulatedArray"]
 
 #: ``"tasks"``: one trio task per cell, all woken by one :class:`firmware.task.SharedTick`
-#: (DESIGN.md, Time; trio's scheduler picks their order, the results do not depend on it);
+#: (docs/architecture.md, Time; trio's scheduler picks their order, the results do not depend on it);
 #: ``"direct"``: the world task calls every cell's ``CellRuntime.step`` itself, in cell order.
 CELL_EXECUTORS = ("tasks", "direct")
 

@@ -2,7 +2,7 @@
 
 Theory of operation
 -------------------
-One emulation is one ``trio.run`` (DESIGN.md, Time). By default the clock is virtual —
+One emulation is one ``trio.run`` (docs/architecture.md, Time). By default the clock is virtual —
 ``trio.testing.MockClock(autojump_threshold=0)`` — so the run goes as fast as the CPU allows;
 ``realtime=True`` uses trio's wall clock and paces simulated time against it.
 

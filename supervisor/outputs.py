@@ -1,7 +1,7 @@
 """Writing a run's output directory: ``trace.csv``, ``summary.json``, plots and animation.
 
 Theory of operation: :func:`write_outputs` takes the :class:`~supervisor.result.RunResult`
-the orchestrator produced and renders the files of the DESIGN.md contract:
+the orchestrator produced and renders the files of the docs/architecture.md contract:
 
 - ``trace.csv`` — header ``t,object,x,y,theta,vx,vy,omega,n_supports`` then one row per
   object per trace sample (samples in time order, objects in scenario order). SI units,
@@ -52,7 +52,7 @@ __all__ = [
 TRACE_HEADER = ("t", "object", "x", "y", "theta", "vx", "vy", "omega", "n_supports")
 TIME_FORMAT = "{:.6f}"  # s, microsecond resolution
 STATE_FORMAT = "{:.9f}"  # m, rad, m/s, rad/s: nanometre / nanoradian resolution
-NETWORK_KEYS = COUNTER_NAMES  # the DESIGN.md counters, always present in summary.json
+NETWORK_KEYS = COUNTER_NAMES  # the docs/architecture.md counters, always present in summary.json
 
 
 def _check(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:

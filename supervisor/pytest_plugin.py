@@ -99,7 +99,7 @@ class ArrayHandle:
 
     @property
     def counters(self) -> dict[str, int]:
-        """Network counters (DESIGN.md names plus extras), totals over every link."""
+        """Network counters (docs/architecture.md names plus extras), totals over every link."""
         return self.array.counters
 
     @property

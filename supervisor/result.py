@@ -31,7 +31,7 @@ class RunResult:
     stop_reason: str  # "duration" | "at_target" | "left_array" | "tipped_off" | "interrupted"
     object_status: list[str] = field(default_factory=list)  # per object, plant status
     targets: list[Any] = field(default_factory=list)  # per object: (x, y, theta) or waypoints
-    network: dict[str, int] = field(default_factory=dict)  # DESIGN.md counters
+    network: dict[str, int] = field(default_factory=dict)  # docs/architecture.md counters
     localisation: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)  # merged into summary.json
 

@@ -230,7 +230,7 @@ def status_stop(plant) -> str | None:
 
 
 def stop_reason(plant, watch, t: float, state, i: int, n_steps: int, stop) -> str | None:
-    """Why the run stops after step ``i`` (DESIGN.md order of precedence), or None.
+    """Why the run stops after step ``i`` (docs/architecture.md order of precedence), or None.
 
     An object leaving the array or tipping off first (``plant`` None: not checked), then
     every object at its target (``watch`` is None in open loop), then the duration, then an

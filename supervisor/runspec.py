@@ -3,7 +3,7 @@
 Theory of operation: :class:`RunSpec` is a plain dataclass the orchestrator (and the pytest
 plugin) consume, so neither depends on the details of the pydantic scenario models in
 ``supervisor.scenario``. :func:`RunSpec.from_scenario` is the only place that reads a
-``Scenario``; it reads attributes defensively (``getattr`` with the DESIGN.md defaults), so a
+``Scenario``; it reads attributes defensively (``getattr`` with the docs/architecture.md defaults), so a
 schema that grows new keys keeps working. Per-object targets: an object's own ``waypoints``,
 else its own ``target``, else ``[control] target`` (the paper's single target, eq. 67).
 
@@ -77,7 +77,7 @@ class RunSpec:
     firmware: str | None = None  # "module:Class"
     rti_period: float | None = None
     # how the cells' ticks are run (supervisor.emulated): "tasks" = one trio task per cell
-    # woken by the shared tick (DESIGN.md, Time); "direct" = the world task runs every
+    # woken by the shared tick (docs/architecture.md, Time); "direct" = the world task runs every
     # cell's tick itself, in cell order (same results, no per-cell scheduling cost)
     cell_executor: str = "tasks"
     scenario: Any = None  # the source Scenario, if any

@@ -1,5 +1,5 @@
 """The behaviour lock: every golden case (tests/golden/cases.py) reproduces its committed
-trace digest byte for byte (DESIGN.md, Determinism). A change that moves a digest updates
+trace digest byte for byte (docs/architecture.md, Determinism). A change that moves a digest updates
 tests/golden/digests.json in the same commit and says why."""
 
 from __future__ import annotations

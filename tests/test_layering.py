@@ -1,4 +1,4 @@
-"""The layering of DESIGN.md, checked on the import statements of every module.
+"""The layering of docs/architecture.md, checked on the import statements of every module.
 
 supervisor ──► firmware ──► cellnet, supervisor ──► plant; plant imports none of the
 others and never trio; nothing imports supervisor. Checked on the AST, so an import
@@ -42,7 +42,7 @@ def modules():
 @pytest.mark.parametrize(("pkg", "path"), list(modules()))
 def test_imports_follow_the_layers(pkg: str, path: Path) -> None:
     bad = imported_roots(path) & FORBIDDEN[pkg]
-    assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)} against DESIGN.md layering"
+    assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)} against docs/architecture.md layering"
 
 
 def test_the_checker_sees_a_violation(tmp_path: Path) -> None:

@@ -1,4 +1,4 @@
-"""DESIGN.md, Determinism: same scenario + seed => byte-identical trace, whatever trio's
+"""docs/architecture.md, Determinism: same scenario + seed => byte-identical trace, whatever trio's
 scheduler does, whatever PYTHONHASHSEED is, run after run; another seed changes it.
 
 trio shuffles every batch of ready tasks with the module-level ``random.Random`` instance

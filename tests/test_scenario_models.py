@@ -112,7 +112,7 @@ def test_grid_layout_matches_plant_and_design_coordinates():
     idx = sc.array.cell_indices()
     np.testing.assert_array_equal(layout.indices, idx)
     np.testing.assert_allclose(layout.positions, sc.array.cell_positions())
-    # DESIGN.md: position = spacing * (col, row); holes are [row, col]
+    # docs/architecture.md: position = spacing * (col, row); holes are [row, col]
     assert len(idx) == 4 * 5 - 2
     assert not any((r, c) in {(0, 4), (2, 1)} for r, c in idx)
     i = int(np.flatnonzero((idx == (3, 2)).all(axis=1))[0])
@@ -455,3 +455,19 @@ def validate_text(text: str) -> list[str]:
     except ScenarioError as exc:
         return exc.problems
     return []
+
+
+def test_validating_any_shipped_scenario_imports_no_trio():
+    """Faults, open-loop fields and walls bring in cellnet's records and the field laws, but
+    neither trio nor matplotlib: validation stays cheap (cellnet and firmware re-export their
+    trio-bound names lazily)."""
+    code = (
+        "import sys; from supervisor.scenario import validate_file; "
+        "assert all(validate_file(p) == [] for p in sys.argv[1:]); "
+        "print(sorted(m for m in ('trio', 'matplotlib') if m in sys.modules))"
+    )
+    paths = [str(p) for p in sorted(SCENARIO_DIR.glob("*.toml"))]
+    out = subprocess.run(
+        [sys.executable, "-c", code, *paths], capture_output=True, text=True, check=True, cwd=ROOT
+    ).stdout
+    assert out.strip() == "[]"

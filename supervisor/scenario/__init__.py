@@ -1,4 +1,4 @@
-"""Scenario files: the TOML schema of DESIGN.md, validated, with every problem reported at once.
+"""Scenario files: the TOML schema of docs/architecture.md, validated, with every problem reported at once.
 
 A scenario is a TOML file with the sections ``[run]``, ``[array]``, ``[plant]``,
 ``[[object]]`` (one table per object), ``[control]``, ``[sensing]``, ``[network]``,
@@ -7,7 +7,7 @@ keys; every key carries its meaning and unit in its ``Field(description=...)``, 
 ``docs/reference.md`` is generated (:func:`scenario_reference`). Each problem is one line
 ``key.path[0].sub: what is wrong`` with the TOML key names (``object[0].size``,
 ``faults[1].end``), an unknown key or misspelt choice with the nearest valid name
-suggested. Geometry follows DESIGN.md: cell (row 0, col 0) at the origin, a cell's
+suggested. Geometry follows docs/architecture.md: cell (row 0, col 0) at the origin, a cell's
 position ``spacing * (col, row)``, ``holes`` and ``gateway`` as ``[row, col]``, angles in
 radians counter-clockwise from the x-axis, SI units.
 

@@ -4,7 +4,7 @@ Rules of this module: the keys of ``[array]`` and the cell geometry every other 
 the scenario reads (cell order, grid indices, positions, spacing, bounds) live here, numpy
 only, so validation never needs ``plant``. Cells are in row-major order over the grid with
 the holes skipped, or in the order of explicit ``positions``; a cell's position is
-``spacing * (col, row)`` (DESIGN.md). What makes an ``[array]`` valid is in ``_rules.py``
+``spacing * (col, row)`` (docs/architecture.md). What makes an ``[array]`` valid is in ``_rules.py``
 (:data:`~supervisor.scenario._rules.ARRAY_RULES`).
 """
 

@@ -2,7 +2,7 @@
 
 Rules of this module: everything that decides whether the sections of a scenario fit
 together lives here — the gateway is a cell, objects, targets and waypoints lie over the
-array (inside the bounding box of the cell positions, DESIGN.md geometry), each object is
+array (inside the bounding box of the cell positions, docs/architecture.md geometry), each object is
 carried at its initial pose (eq. 8-13), a closed-loop run has a goal for every object, and
 no rate is faster than the plant step. The rules have the form of ``_rules.py``; their
 parameters name the sections (``objects`` and ``faults`` are lists of ``(index, section)``

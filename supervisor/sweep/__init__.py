@@ -10,7 +10,7 @@ derived from the sweep seed and the run's key — :mod:`.engines` carries them t
 processes where :mod:`.runner` runs each one, :mod:`.journal` records every finished run
 the moment it returns, and :mod:`.tables`, :mod:`.stats` and :mod:`.plots` render the
 sweep's folder from the journal (:mod:`.driver` sequences all of this; :mod:`.cli` is the
-command). The determinism rule (DESIGN.md) holds for the whole sweep: ``runs.csv`` and
+command). The determinism rule (docs/architecture.md) holds for the whole sweep: ``runs.csv`` and
 ``aggregate.csv`` are byte-identical whatever the engine and the number of workers.
 
 Python API::

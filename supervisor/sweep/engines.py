@@ -12,7 +12,7 @@ of tasks as they complete, :meth:`cancel` drops whatever is still pending or run
 driver calls it on Ctrl-C and when the sweep is done), and :meth:`close` also shuts the
 engine down (the driver does so for an engine it made; one handed to
 :func:`supervisor.sweep.run` belongs to the caller, who may run several sweeps on it). One emulation runs per worker process at
-a time: each run is one ``trio.run`` in that process (DESIGN.md, Time).
+a time: each run is one ``trio.run`` in that process (docs/architecture.md, Time).
 
 **joblib** (default): ``joblib.Parallel(backend="loky", return_as="generator_unordered",
 batch_size=1)``. ``jobs`` workers (default ``joblib.cpu_count()``, which honours CPU

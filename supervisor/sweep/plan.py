@@ -20,7 +20,7 @@ point in each) — from a generator seeded by the sweep seed, then mapped onto e
 a range linearly or logarithmically (``integer`` rounds), a list of values by equal
 shares of [0, 1). A sweep without axes has one point (Monte Carlo over seeds).
 
-**Run key and seed** (DESIGN.md, Determinism). A run is a point and a seed index. Its
+**Run key and seed** (docs/architecture.md, Determinism). A run is a point and a seed index. Its
 *run key* is the canonical JSON of ``{"axes": [[key, value], ...], "seed_index": i}``; its
 scenario seed is::
 

@@ -5,7 +5,7 @@ Every shipped scenario under both cell executors ("tasks": one trio task per cel
 bench/run_bench.py (bench/grids.py) with short durations. The committed table is
 ``digests.json`` beside this file; ``python tests/golden/update.py`` regenerates it.
 
-Rule (DESIGN.md, Determinism): a commit that changes a digest updates the table in the
+Rule (docs/architecture.md, Determinism): a commit that changes a digest updates the table in the
 same commit and says why in its message.
 """
 
