@@ -42,7 +42,9 @@ def modules():
 @pytest.mark.parametrize(("pkg", "path"), list(modules()))
 def test_imports_follow_the_layers(pkg: str, path: Path) -> None:
     bad = imported_roots(path) & FORBIDDEN[pkg]
-    assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)} against docs/architecture.md layering"
+    assert not bad, (
+        f"{path.relative_to(ROOT)} imports {sorted(bad)} against docs/architecture.md layering"
+    )
 
 
 def test_the_checker_sees_a_violation(tmp_path: Path) -> None:
