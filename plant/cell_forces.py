@@ -28,8 +28,8 @@ the object's velocity at the cell (eq. 14), so its RK4-weighted mean over a subs
 
 with the stage moments ``m_q = sum_s w_s z_s q_s`` of ``q = 1``,
 ``q_x = v_x + omega (Y - o_y)``, ``q_y = v_y - omega (X - o_x)`` and ``q = omega``
-(:func:`stage_moments`): one (n_A, 3) @ (3, 4) product per substep instead of four
-per-cell evaluations of eq. 13-14. No-slip evaluates the traction law at the four
+(:func:`stage_moments`, :func:`viscous_cell_forces`): one (n_A, 3) x (3, 4) product per
+substep instead of four per-cell evaluations of eq. 13-14. No-slip evaluates the traction law at the four
 stages; Coulomb friction is the sum of the impulses of the step's two kicks
 (:mod:`plant.stick_slip`: sliding axes ``mu N_i`` against the slip, sticking axes their
 static share), divided by dt.
@@ -46,7 +46,7 @@ from .dynamics import right_hand_side, step_map
 from .traction import traction
 from .traction_limit import LimitedStep, limited_step, saturates
 
-__all__ = ["CellForces", "stage_moments"]
+__all__ = ["CellForces", "stage_moments", "viscous_cell_forces"]
 
 
 def stage_moments(stages, h: float, ox: float, oy: float, scale: float) -> np.ndarray:
@@ -70,7 +70,20 @@ def stage_moments(stages, h: float, ox: float, oy: float, scale: float) -> np.nd
         1.0, vx3 + w3 * Y3, vy3 - w3 * X3, w3,
         1.0, vx4 + w4 * Y4, vy4 - w4 * X4, w4,
     ]).reshape(4, 4)  # fmt: skip
-    return Z @ Q
+    # the sum over the four stages in stage order (np.add.accumulate: the compiled kernel's
+    # order, module plant.drive; a BLAS product may fuse or block)
+    return np.add.accumulate(Z[:, :, None] * Q, axis=1)[:, -1]
+
+
+def viscous_cell_forces(M: np.ndarray, m: np.ndarray, V_A: np.ndarray, perp: np.ndarray):
+    """The (n_A, 2) viscous forces of the carrying cells from the stage moments ``m`` (3, 4)
+    (module docstring): ``V_i (M_i . m_1) - M_i . (m_x, m_y) + perp_i (M_i . m_w)``, each
+    ``M_i . m`` summed over its three terms in order (the compiled kernel's order)."""
+    Mm = np.add.accumulate(M[:, :, None] * m, axis=1)[:, -1]
+    f = V_A * Mm[:, :1]
+    f -= Mm[:, 1:3]
+    f += perp * Mm[:, 3:]
+    return f
 
 
 class CellForces:
@@ -103,6 +116,24 @@ class CellForces:
         self.view = self._buf.view()
         self.view.setflags(write=False)
 
+    @property
+    def rows(self) -> tuple:
+        """The row sets (cell index arrays) the buffer holds forces in; every other row is
+        zero."""
+        return self._rows
+
+    @property
+    def buffer(self) -> np.ndarray:
+        """The (n_cells, 2) buffer itself, writable: :mod:`plant.drive`'s compiled kernel
+        writes the forces of its steps here and then calls :meth:`written`."""
+        return self._buf
+
+    def written(self, rows: tuple) -> None:
+        """The buffer now holds the forces of the last step in the row sets ``rows`` (the
+        rows :meth:`update` would have written, every other row zero): valid."""
+        self._rows = rows
+        self.valid = True
+
     def update(self, bodies: Iterable[Body]) -> None:
         """Step-averaged traction of every carrying cell over the bodies' last substeps."""
         cf = self._buf
@@ -133,10 +164,7 @@ class CellForces:
                 if viscous and not clipped:
                     scale = self.mu * b.W / self.dt
                     m = stage_moments(stages, h, coeffs.o_x, coeffs.o_y, scale)
-                    Mm = geom.M @ m
-                    f = V_A * Mm[:, :1]
-                    f -= Mm[:, 1:3]
-                    f += sset.perp * Mm[:, 3:]
+                    f = viscous_cell_forces(geom.M, m, V_A, sset.perp)
                 elif self.friction == "coulomb":
                     f = (stages[0] + stages[1]) * (1.0 / self.dt)  # the two kicks' impulses
                 else:

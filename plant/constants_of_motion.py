@@ -104,7 +104,8 @@ class ViscousMap:
     (positions relative to the origin), i.e. ``f_o, k_s`` (eq. 18) and ``tau_o, k_stau``
     (eq. 23) for the wheel speeds ``V`` (n, 2) of the carrying cells. Cached per support
     set, so new wheel speeds cost one (2 n) @ (2 n, 9) product (a closed-loop field
-    changes them at every step)."""
+    changes them at every step). The sum runs over the rows in order (module
+    :mod:`plant.drive`: every small product on the step path has one defined order)."""
 
     __slots__ = ("A", "c", "o_x", "o_y", "rot_0", "rot_x", "rot_y")
 
@@ -126,7 +127,9 @@ class ViscousMap:
     def constants(self, V: np.ndarray) -> LiftedConstants:
         """The lifted constants for the wheel speeds ``V`` (n, 2) of the carrying cells
         (``ValueError`` if they are not finite)."""
-        g = (V.reshape(-1) @ self.A).tolist()
+        # the sum over the 2 n rows in row order (np.add.accumulate: a defined order, the
+        # one the compiled kernel of plant.drive repeats; a BLAS product may fuse or block)
+        g = np.add.accumulate(V.reshape(-1)[:, None] * self.A, axis=0)[-1].tolist()
         if not math.isfinite(math.fsum(g)):
             raise ValueError("V: wheel velocities must be finite")
         c = self.c

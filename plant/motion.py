@@ -63,8 +63,10 @@ from .bulk import Workspace, advance_body, advance_in_contact, lockstep
 from .cell_forces import CellForces
 from .constants_of_motion import ConstantsOfMotion
 from .contacts import Contacts, Wall
+from .drive import COMPILED, KERNELS, Kernel
 from .integrator import Integrator
 from .layout import ArrayLayout
+from .motor import WheelSubset
 from .shapes import RigidObject
 from .step_size import check_step
 from .traction import (
@@ -182,6 +184,14 @@ class Plant:
         self.walls = walls
         # contacts only where something can touch: one object and no walls costs nothing
         self._contacts = Contacts(objects, walls, e, mu_c) if len(objects) > 1 or walls else None
+        #: "auto": :meth:`drive` uses the compiled kernel where it applies (plant.drive);
+        #: "python": always the reference
+        self.kernel = "auto"
+        self._kernel = None
+        # the kernel's common path: one object, no walls, viscous friction, no traction limit
+        alone = self._contacts is None and len(objects) == 1
+        if COMPILED is not None and alone and self.friction == "viscous" and limit is None:
+            self._kernel = Kernel(COMPILED, self._integrator, self._cell_forces)
 
     # ------------------------------------------------------------------ public state
     @property
@@ -291,6 +301,53 @@ class Plant:
                     step(b, V, k)
         self._n_steps = k + 1
         self._cell_forces.valid = False
+
+    def drive(self, wheels: WheelSubset, V: np.ndarray, n_steps: int, out=None) -> int:
+        """Advance up to ``n_steps`` steps together with the motors of ``wheels`` (a
+        :class:`plant.motor.WheelSubset`): at every step the motors under the last step's
+        cell forces (their reaction loads the wheels), then every object with the wheels'
+        new surface velocities. ``V`` ((n_cells, 2) float64, world axes) holds every
+        wheel's surface velocity: the subset's rows are rewritten at every step, the other
+        rows are held.
+
+        The same, bit for bit, as ``n_steps`` times ``wheels.step(self.cell_forces, dt, V);
+        self.step(V)`` (the coupled step of a full emulation), with the whole run of steps
+        in one compiled call where :mod:`plant.drive` applies (``kernel = "auto"``). Stops
+        after the step in which an object stopped (its ``status`` is no longer
+        ``"moving"``). ``out`` ((>= n_steps, k, 6) float64, or None): the states after each
+        step. Returns the number of steps taken."""
+        if not (isinstance(V, np.ndarray) and V.dtype == np.float64 and V.flags.c_contiguous):
+            raise ValueError("V: must be a C-contiguous float64 array")
+        if V.shape != (self.layout.n_cells, 2):
+            raise ValueError(f"V: must have shape ({self.layout.n_cells}, 2), got {V.shape}")
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+            raise ValueError(f"n_steps: must be a non-negative integer, got {n_steps!r}")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel: must be one of {', '.join(KERNELS)}, got {self.kernel!r}")
+        n = int(n_steps)
+        kern = self._kernel if self.kernel == "auto" else None
+        flat = None
+        if kern is not None:
+            if out is None:
+                out = np.empty((n, 1, 6))
+            flat = out.reshape(len(out), 6)
+        done = 0
+        dt = self.dt
+        while done < n:
+            if kern is not None:
+                j = kern.run(self._bodies[0], wheels, V, self._n_steps, n - done, flat[done:])
+                self._n_steps += j
+                done += j
+                if done == n:
+                    break
+            wheels.step(self.cell_forces, dt, V)
+            self.step(V)
+            if out is not None:
+                out[done] = [b.s for b in self._bodies]
+            done += 1
+            if not self.moving:
+                break
+        return done
 
     def advance(self, V, n_steps: int, record_every: int = 0):
         """Advance every moving object by ``n_steps * dt`` with constant wheel velocities V.

@@ -220,14 +220,21 @@ class WheelZOH:
         self._dt: float | None = None
         self._e = self._g = 0.0
 
-    def step(self, v: np.ndarray, travel: np.ndarray, force: np.ndarray, dt: float) -> np.ndarray:
-        """The surface speeds after ``dt`` (a new array); adds the surface travel over the
-        step to ``travel`` in place. ``v``, ``travel``, ``force``: (n, 2), cell frame."""
+    def coefficients(self, dt: float) -> tuple[float, float]:
+        """``(e^{-a dt}, (1 - e^{-a dt}) / a)`` for the step ``dt`` (kept for the last dt;
+        the compiled motor step of :mod:`plant.drive` takes them from here)."""
         if dt != self._dt:
             e = math.exp(-self.pole * dt)
             self._e = e
             self._g = (1.0 - e) / self.pole
             self._dt = dt
+        return self._e, self._g
+
+    def step(self, v: np.ndarray, travel: np.ndarray, force: np.ndarray, dt: float) -> np.ndarray:
+        """The surface speeds after ``dt`` (a new array); adds the surface travel over the
+        step to ``travel`` in place. ``v``, ``travel``, ``force``: (n, 2), cell frame."""
+        if dt != self._dt:
+            self.coefficients(dt)
         v_inf = force / self.damping
         dv = v - v_inf
         travel += v_inf * dt + dv * self._g
@@ -338,10 +345,13 @@ class WheelSubset:
     :class:`WheelZOH`, so the numbers are those of :meth:`WheelBank.step` on the same
     wheels. It skips that method's argument checks (the duty is clipped to [-1, 1] once,
     here; the load must be finite), which is what makes it cheap enough to call every plant
-    step.
+    step. :meth:`plant.Plant.drive` steps a subset together with the plant (compiled:
+    :mod:`plant.drive`), reading ``index`` (the cells as an int64 array), ``rot`` (their
+    mounting rotations, None if none is rotated), ``c``, ``v`` and ``travel``.
     """
 
-    __slots__ = ("R", "_sel", "bank", "c", "cells", "everything", "travel", "v", "zoh")
+    __slots__ = ("R", "_sel", "bank", "c", "cells", "everything", "index", "rot", "travel", "v")
+    __slots__ += ("zoh",)
 
     def __init__(self, bank: WheelBank, duty: np.ndarray, cells: np.ndarray | None = None) -> None:
         p = bank.params
@@ -353,8 +363,14 @@ class WheelSubset:
         self._sel = sel
         self.v = bank.velocity_local[sel].copy()
         self.travel = bank.travel[sel].copy()
+        self.index = (
+            np.arange(bank.n_cells, dtype=np.int64)
+            if cells is None
+            else np.ascontiguousarray(self.cells, dtype=np.int64)
+        )
         rot = bank.rotations
-        self.R = None if rot is None or not rot[sel].any() else rotation_matrices(rot[sel])
+        self.rot = None if rot is None or not rot[sel].any() else np.ascontiguousarray(rot[sel])
+        self.R = None if self.rot is None else rotation_matrices(self.rot)
         self.c = p.force_per_duty * np.clip(np.asarray(duty, dtype=float)[sel], -1.0, 1.0)
         self.zoh = bank.zoh
 
@@ -367,8 +383,8 @@ class WheelSubset:
         R = self.R
         if R is not None:
             f = np.einsum("nji,nj->ni", R, f)
-        self.v = self.zoh.step(self.v, self.travel, self.c - f, dt)
-        out_world[sel] = self.v if R is None else np.einsum("nij,nj->ni", R, self.v)
+        self.v = v = self.zoh.step(self.v, self.travel, self.c - f, dt)
+        out_world[sel] = v if R is None else np.einsum("nij,nj->ni", R, v)
 
     def write_back(self) -> None:
         """Put the subset's speeds and travel back into the bank."""

@@ -58,11 +58,13 @@ class SupportSet:
     its traction), ``Q`` (module docstring), ``sgn`` (+1 carrying, -1 lifted) and
     ``slope`` = ``|Q_i[1:]|`` (the per-cell slack ``sgn_i Q_i . [1, X - o] + CHECK_TOL`` is
     linear in X with this slope), ``qnorm`` = max slope. ``vmap``: the viscous
-    coefficient map (:class:`plant.constants_of_motion.ViscousMap`), built on first use.
+    coefficient map (:class:`plant.constants_of_motion.ViscousMap`), built on first use;
+    ``pack``: everything :mod:`plant.drive`'s compiled kernel reads about the set, built on
+    first use there.
     """
 
-    __slots__ = ("Q", "active", "active_mask", "geom", "perp", "qnorm", "sgn", "slope", "under")
-    __slots__ += ("vmap",)
+    __slots__ = ("Q", "active", "active_mask", "geom", "pack", "perp", "qnorm", "sgn", "slope")
+    __slots__ += ("under", "vmap")
 
     def __init__(self, P_under: np.ndarray, under: np.ndarray, mask: np.ndarray) -> None:
         self.under = under
@@ -74,6 +76,7 @@ class SupportSet:
         Pc = self.geom.Pc
         self.perp = np.stack([Pc[:, 1], -Pc[:, 0]], axis=1) if Pc is not None else None
         self.vmap = None
+        self.pack = None
         Bt = np.empty((len(under), 3))
         Bt[:, 0] = 1.0
         Bt[:, 1:] = P_under - o
@@ -91,7 +94,8 @@ class SupportSet:
         consistent): min over cells of N_i/W + tol (carrying) and tol - compression/W
         (lifted). Changes by at most ``qnorm * |dX|`` when the CM moves by dX."""
         o = self.geom.origin
-        vals = self.Q @ np.array([1.0, x - o[0], y - o[1]])
+        Q = self.Q  # Q_i . [1, X, Y] summed left to right (the compiled kernel's order)
+        vals = Q[:, 0] + Q[:, 1] * (x - float(o[0])) + Q[:, 2] * (y - float(o[1]))
         m = self.active_mask
         s = float(vals[m].min()) + CHECK_TOL
         if not m.all():

@@ -10,8 +10,11 @@ Theory of operation
   presence bits (:meth:`presence`) go into the pending HAL inputs, the latch makes them
   visible to the firmware and applies the duty written in the previous tick, and
   :meth:`begin_period` chooses how the wheels are stepped until the next boundary;
-* at every plant step, :meth:`step`: the motors under the applied duty and the plant's
-  load (``Plant.cell_forces``), then ``Plant.step`` with the new wheel surface velocities.
+* between two boundaries where the world has work, :meth:`advance`: every plant step the
+  motors under the applied duty and the plant's load (``Plant.cell_forces``), then
+  ``Plant.step`` with the new wheel surface velocities — for the loaded wheels one
+  :meth:`plant.Plant.drive` call (compiled, :mod:`plant.drive`); :meth:`step` is one such
+  step.
 
 Segmented stepping. On large arrays (``segment_min_cells``) only the wheels of the cells
 that can carry an object during the period are stepped every plant step (a
@@ -159,6 +162,29 @@ class EmulatedHardware:
             self.wheels.step(self._duty, None, self._seg_steps * self._dt)
         self.loaded.write_back()
         self._seg_steps = 0
+
+    def advance(self, n_steps: int, out=None) -> int:
+        """Motors and plant over up to ``n_steps`` plant steps with the applied duty: the
+        same as ``n_steps`` calls of :meth:`step` (bit for bit), with the loaded wheels and
+        the plant in one :meth:`plant.Plant.drive` call (one compiled call where
+        :mod:`plant.drive` applies). Stops after the step in which an object stopped.
+        ``out`` ((>= n_steps, k, 6) float64, or None): the states after each step. Returns
+        the number of steps taken."""
+        plant = self.plant
+        sub = self.loaded
+        if sub is not None:
+            done = plant.drive(sub, self._V, n_steps, out)
+            self._seg_steps += done
+            return done
+        dt = self._dt
+        for j in range(n_steps):
+            self.step(dt)
+            if plant is not None:
+                if out is not None:
+                    out[j] = plant.state
+                if not plant.moving:
+                    return j + 1
+        return n_steps
 
     def step(self, dt: float) -> None:
         """Motors and plant over one plant step with the applied duty (the wheels chosen by

@@ -31,6 +31,8 @@ Once the array is built, the run may tune the cyclic garbage collector
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import trio
 import trio.testing
@@ -56,6 +58,25 @@ async def _sleep_until(deadline: float, mock) -> None:
             await trio.lowlevel.checkpoint()
             return
     await trio.sleep_until(deadline)
+
+
+def steps_before_at_target(watch: TargetWatch, dt: float, i: int) -> int:
+    """How many plant steps the world may take from the boundary ``i`` before it must look
+    at the at-target stop again: the boundaries it steps over are replayed through
+    ``watch.update`` afterwards, so none of them may be one where the watch fires. It fires
+    where ``t - since >= hold - 1e-9`` (:class:`supervisor.runloop.TargetWatch`): with
+    ``since`` set, at the first boundary after ``i`` that meets it; with ``since`` set at a
+    boundary inside the block, only if the block is longer than ``hold`` (then the world
+    steps one step at a time)."""
+    tol = watch.hold - 1e-9
+    # arming inside the block at j and firing at j' <= i + L - 1 needs (L - 2) dt >= tol
+    limit = 1 if tol <= 2e-12 else math.floor((tol - 1e-12) / dt) + 2
+    if watch.since is not None:
+        s = max(i + 1, math.ceil((watch.since + tol) / dt) - 2)
+        while s * dt - watch.since < tol:
+            s += 1
+        limit = min(limit, s - i)
+    return max(1, limit)
 
 
 async def emulated_world(
@@ -93,13 +114,14 @@ async def emulated_world(
     supervise = pc.supervise if arr.supervise_enabled else None
     clock = trio.lowlevel.current_clock()
     mock = clock if isinstance(clock, trio.testing.MockClock) and not rs.realtime else None
-    step_hardware = hw.step
+    advance = hw.advance
     sync_hardware = hw.sync
     bank = hw.wheels
     recorder = rs.recorder
     stop = rs.stop
     hook = rs.hook
     progress = rs.progress
+    states = np.empty((tick_steps, k, 6))
     i = 0
     next_tick = 0
     next_control = control.next_step
@@ -135,8 +157,20 @@ async def emulated_world(
                 sync_hardware()
                 rs.finish(reason, t, rows, None, bank.surface_velocity)
                 break
-            step_hardware(dt)
-            i += 1
+            # the next boundary with work for the world (a tick, a control instant, a trace
+            # or wheel sample, the end; the earliest at-target stop)
+            nxt = min(next_tick, next_control, trace.next_step, wheels.next_step, n_steps)
+            if watch is not None:
+                nxt = min(nxt, i + steps_before_at_target(watch, dt, i))
+            done = advance(max(1, nxt - i), states)
+            # the boundaries inside the block: camera exposures and the at-target watch
+            for j in range(done - 1):
+                tj = (i + 1 + j) * dt
+                if sensor is not None and (frame_time is None or tj + 1e-12 >= frame_time()):
+                    sensor.observe(tj, states[j, :, :])
+                if watch is not None:
+                    watch.update(tj, states[j])
+            i += done
             if hook is not None:
                 hook(i * dt)
             if i == next_tick or i >= next_control:

@@ -1,0 +1,202 @@
+"""Motors and plant stepped together: the coupled step of a full emulation, compiled.
+
+Rules
+-----
+- Everything that runs the motors of a :class:`plant.motor.WheelSubset` and a plant's
+  objects step by step together lives here and in :meth:`plant.Plant.drive`. The
+  *reference* is the plain loop, per plant step::
+
+      wheels.step(plant.cell_forces, dt, V)   # the motors under the last step's load
+      plant.step(V)                            # the objects on the new wheel speeds
+
+  and :meth:`plant.Plant.drive` gives exactly its results, bit for bit.
+- The compiled kernel (``plant._drive``, source ``plant/_drive.c``, built by setup.py)
+  repeats the reference's *common path* operation by operation, in the same order, with no
+  fused multiply-add: one object on one support set, viscous friction, no traction limit,
+  no contacts (one object, no walls), one RK4 sub-step, no sliding mode, and a step whose
+  end the current anchor and lift certificate (:mod:`plant.certificates`) decide. At the
+  first step that needs anything else (a new anchor, a support switch, a stop, a
+  non-finite value) it returns *before* committing that step, and that step goes through
+  the reference; then the kernel goes on. Everything else (Coulomb and no-slip friction,
+  the traction limit, several objects, walls) is the reference, step by step.
+- The kernel is optional: without the built module (no C compiler at install time), with a
+  stale build (the SHA-256 of ``_drive.c`` compiled into it is not the source's), or with
+  ``MDMS_KERNEL=python`` in the environment (or ``Plant.kernel = "python"``), every step is
+  the reference's, with the same results. :data:`COMPILED` is the module in use, or None;
+  :data:`STATUS` says why.
+- One source per kernel: tests/test_plant_drive.py compares the two on randomised support
+  sets, states, wheel speeds and rotations (state, wheels and cell forces bit for bit),
+  over whole emulated runs (golden digests with and without the kernel), and checks that
+  the build is the source's.
+
+Theory of operation
+-------------------
+The reference's small matrix products (the viscous constants of eq. 18/23, the lift-off
+slack, the cell forces' stage moments) are sums in a defined order
+(``np.add.accumulate``: left to right), which C repeats; everything else on the path is
+scalar float arithmetic or elementwise numpy, which round the same in C. A call hands the
+kernel the support set's constants (:func:`pack_of`, built once per set), the body's state
+with its anchor and lift certificate, the subset's motors, the cell-force buffer and the
+world wheel speeds; the kernel writes the states after each step, the motors' speeds and
+travel, the wheel speeds, the cell forces and the lift certificate back in place. What the
+reference keeps about the last step (the body's constants for the last wheel speeds, its
+substep with the RK4 stages) is rebuilt from those after the call, so a reference step can
+follow at any point.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .body import Body, Substep
+from .cell_forces import CellForces
+from .certificates import LiftCertificate, new_anchor
+from .constants_of_motion import ViscousMap
+from .integrator import Integrator
+from .motor import WheelSubset
+
+__all__ = ["COMPILED", "KERNELS", "STATUS", "STOPS", "Kernel", "pack_of"]
+
+#: what ``Plant.kernel`` may be: "auto" (the compiled kernel where it applies) or "python"
+KERNELS = ("auto", "python")
+#: why a kernel call stopped, by the code it returns
+STOPS = ("done", "anchor", "changed", "abnormal")
+
+
+def _load():
+    if os.environ.get("MDMS_KERNEL", "auto") == "python":
+        return None, "off: MDMS_KERNEL=python"
+    try:
+        from . import _drive
+    except ImportError as e:
+        return None, f"not built ({e}): the Python reference runs"
+    src = Path(__file__).with_name("_drive.c")
+    if src.exists():
+        digest = hashlib.sha256(src.read_bytes()).hexdigest()
+        if digest != _drive.SOURCE_SHA256:
+            return None, "stale build (plant/_drive.c changed since): the Python reference runs"
+    return _drive, "compiled"
+
+
+COMPILED, STATUS = _load()
+
+# the body buffer's layout (plant/_drive.c, enum B_*)
+_B_LEN = 19
+_B_LVALID = 13
+_ANCHOR = STOPS.index("anchor")
+
+
+def pack_of(ss, vm: ViscousMap) -> np.ndarray:
+    """Everything the kernel reads about the support set ``ss`` (its viscous map ``vm``):
+    a header ``n_A, n_U, mu W, rot_0, rot_x, rot_y, o_x, o_y, qnorm``, then ``vm.A``
+    (2 n_A, 9), ``M`` (n_A, 3), ``perp`` (n_A, 2), ``Q`` (n_U, 3) and the carrying mask
+    (n_U) as 1.0 / 0.0, flat."""
+    head = [len(ss.active), len(ss.under), vm.c, vm.rot_0, vm.rot_x, vm.rot_y, vm.o_x]
+    head += [vm.o_y, ss.qnorm]
+    parts = [np.array(head, dtype=float), vm.A.ravel(), ss.geom.M.ravel(), ss.perp.ravel()]
+    parts += [ss.Q.ravel(), ss.active_mask.astype(float)]
+    return np.ascontiguousarray(np.concatenate(parts))
+
+
+class Kernel:
+    """The compiled common path for the one body of a plant (the module docstring):
+    ``Kernel(module, integrator, cell_forces)``; :meth:`run` steps as far as it can."""
+
+    __slots__ = ("body", "cf", "integ", "last", "module", "no_rot", "no_rows", "zoh")
+
+    def __init__(self, module, integrator: Integrator, cell_forces: CellForces) -> None:
+        self.module = module
+        self.integ = integrator
+        self.cf = cell_forces
+        self.body = np.zeros(_B_LEN)
+        self.last = np.zeros(26)
+        self.zoh = np.zeros(4)
+        self.no_rot = np.zeros(0, dtype=np.int64)
+        self.no_rows = np.zeros(0, dtype=np.int64)
+
+    def __getstate__(self):
+        # the compiled module is not pickled: an unpickled kernel uses this process's
+        return {k: getattr(self, k) for k in self.__slots__ if k != "module"}
+
+    def __setstate__(self, state) -> None:
+        for k, v in state.items():
+            setattr(self, k, v)
+        self.module = COMPILED
+
+    def run(self, b: Body, wheels: WheelSubset, V: np.ndarray, k0: int, n: int, out) -> int:
+        """Up to ``n`` coupled steps of ``b`` from step index ``k0`` (the module docstring);
+        ``out`` (>= n, 6) receives the states. Returns the number of steps committed (0: the
+        next step is not the kernel's)."""
+        if self.module is None or b.status != "moving" or b.n_sub != 1 or k0 < b.chatter_until:
+            return 0
+        ss = b.sset
+        a = b.anchor
+        if a is None:
+            return 0
+        if a.same is not ss and a.under is not ss.under:
+            if not np.array_equal(a.under, ss.under):
+                return 0
+            a.same = ss  # what certificates.changed records when it finds them equal
+        integ = self.integ
+        pack = ss.pack
+        if pack is None:
+            vm = ss.vmap
+            if vm is None:
+                vm = ss.vmap = ViscousMap(ss.geom, integ.mu * b.W)
+            pack = ss.pack = pack_of(ss, vm)
+        cf = self.cf
+        if not cf.valid:
+            cf.update((b,))
+        rows = cf.rows
+        add = not (len(rows) == 1 and rows[0] is ss.active)  # CellForces.update's two cases
+        clear = np.concatenate(rows) if add and rows else self.no_rows
+        la = b.lift
+        lift = la is not None and la.sset is ss
+        body = self.body
+        body[:] = (
+            *b.s, b.inv_m, b.inv_J, b.reach, a.x, a.y, a.th, a.clear,
+            1.0 if lift else 0.0, la.x if lift else 0.0, la.y if lift else 0.0,
+            la.slack if lift else 0.0, integ.mu * b.W / integ.dt, integ.dt,
+        )  # fmt: skip
+        zoh = self.zoh
+        dt = integ.dt
+        zoh[:] = (*wheels.zoh.coefficients(dt), wheels.zoh.damping, dt)
+        rot = wheels.rot if wheels.rot is not None else self.no_rot
+        rebuilt = False
+        done = 0
+        while True:
+            j, why = self.module.drive(
+                pack, ss.active, body, wheels.v, wheels.travel, wheels.c, wheels.index, rot, zoh,
+                cf.buffer, V, clear, add, out[done:], self.last, n - done,
+            )  # fmt: skip
+            if j:
+                done += j
+                add = False
+            if why != _ANCHOR or (j == 0 and rebuilt):
+                break
+            # the anchor ran out at the end of the next step: certificates.changed's new
+            # anchor there; unless the cells under the object changed, the kernel goes on
+            a = new_anchor(b, integ.layout, out[done].tolist(), integ.margin)
+            if not np.array_equal(a.under, ss.under):
+                break
+            a.same = ss
+            body[9:13] = (a.x, a.y, a.th, a.clear)
+            rebuilt = True
+        if done == 0:
+            return 0
+        vals = body.tolist()
+        b.s = tuple(vals[:6])
+        if vals[_B_LVALID] != 0.0:
+            x, y, slack = vals[14:17]
+            if not lift or (la.x, la.y, la.slack) != (x, y, slack):
+                b.lift = LiftCertificate(x, y, slack, ss)
+        # what the reference keeps about the last step: its constants, its substep
+        integ.set_velocities(b, V)
+        last = self.last.tolist()
+        b.substeps = [Substep(ss, b.coeffs, b.V_A, tuple(last[:6]), dt, tuple(last[6:]))]
+        cf.written((ss.active,))
+        return done
