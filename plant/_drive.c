@@ -215,8 +215,8 @@ static PyObject *drive(PyObject *self, PyObject *args)
         bad = "cf, V: must be (n_cells, 2)";
     if (!bad && (n_steps < 0 || LEN(A_OUT) < 6 * n_steps))
         bad = "out: must hold (n_steps, 6)";
-    if (!bad && LEN(A_LAST) != 26)
-        bad = "last: must hold 26 values";
+    if (!bad && LEN(A_LAST) != 35)
+        bad = "last: must hold 35 values";
     const long long *active = Q(A_ACTIVE), *sel = Q(A_SEL), *clear = Q(A_CLEAR);
     for (Py_ssize_t i = 0; !bad && i < nA; i++)
         if (active[i] < 0 || active[i] >= ncell)
@@ -402,6 +402,7 @@ static PyObject *drive(PyObject *self, PyObject *args)
         memcpy(out + 6 * j, s1, sizeof s1);
         memcpy(last, s0, sizeof s0);
         memcpy(last + 6, st, sizeof st);
+        memcpy(last + 26, gg, sizeof gg);
         /* --- cell forces (cell_forces.stage_moments, viscous_cell_forces) */
         {
             const double ox = k.ox, oy = k.oy;

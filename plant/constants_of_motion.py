@@ -132,6 +132,11 @@ class ViscousMap:
         g = np.add.accumulate(V.reshape(-1)[:, None] * self.A, axis=0)[-1].tolist()
         if not math.isfinite(math.fsum(g)):
             raise ValueError("V: wheel velocities must be finite")
+        return self.lifted(g)
+
+    def lifted(self, g: list) -> LiftedConstants:
+        """The lifted constants from the nine sums ``g = V.reshape(-1) @ A`` (Python floats;
+        :meth:`constants`, and :mod:`plant.drive` with the sums its kernel computed)."""
         c = self.c
         # LiftedConstants(...) without the NamedTuple's Python-level __new__ (closed-loop
         # fields call this at every step)

@@ -56,6 +56,7 @@ from .body import Body, Substep
 from .cell_forces import CellForces
 from .certificates import LiftCertificate, new_anchor
 from .constants_of_motion import ViscousMap
+from .dynamics import lifted_dynamics
 from .integrator import Integrator
 from .motor import WheelSubset
 
@@ -106,17 +107,18 @@ class Kernel:
     """The compiled common path for the one body of a plant (the module docstring):
     ``Kernel(module, integrator, cell_forces)``; :meth:`run` steps as far as it can."""
 
-    __slots__ = ("body", "cf", "integ", "last", "module", "no_rot", "no_rows", "zoh")
+    __slots__ = ("body", "cf", "integ", "last", "module", "no_rot", "no_rows", "steps", "zoh")
 
     def __init__(self, module, integrator: Integrator, cell_forces: CellForces) -> None:
         self.module = module
         self.integ = integrator
         self.cf = cell_forces
         self.body = np.zeros(_B_LEN)
-        self.last = np.zeros(26)
+        self.last = np.zeros(35)
         self.zoh = np.zeros(4)
         self.no_rot = np.zeros(0, dtype=np.int64)
         self.no_rows = np.zeros(0, dtype=np.int64)
+        self.steps = 0  # steps committed by the compiled kernel so far
 
     def __getstate__(self):
         # the compiled module is not pickled: an unpickled kernel uses this process's
@@ -188,15 +190,22 @@ class Kernel:
             rebuilt = True
         if done == 0:
             return 0
+        self.steps += done
         vals = body.tolist()
         b.s = tuple(vals[:6])
         if vals[_B_LVALID] != 0.0:
             x, y, slack = vals[14:17]
             if not lift or (la.x, la.y, la.slack) != (x, y, slack):
                 b.lift = LiftCertificate(x, y, slack, ss)
-        # what the reference keeps about the last step: its constants, its substep
-        integ.set_velocities(b, V)
+        # what the reference keeps about the last step (Integrator.set_velocities: the
+        # constants for its wheel speeds, from the kernel's sums; its substep)
         last = self.last.tolist()
-        b.substeps = [Substep(ss, b.coeffs, b.V_A, tuple(last[:6]), dt, tuple(last[6:]))]
+        V_A = V[ss.active]
+        b.V_A = V_A
+        b.V_key = V_A.tobytes()
+        b.coeffs = coeffs = ss.vmap.lifted(last[26:])
+        b.consts = None
+        b.acc = lifted_dynamics(coeffs, b.inv_m, b.inv_J)
+        b.substeps = [Substep(ss, coeffs, V_A, tuple(last[:6]), dt, tuple(last[6:26]))]
         cf.written((ss.active,))
         return done

@@ -211,6 +211,12 @@ class Plant:
         return [b.s for b in self._bodies]
 
     @property
+    def kernel_steps(self) -> int:
+        """Steps :meth:`drive` took in the compiled kernel so far (:mod:`plant.drive`; 0
+        where it does not apply or is not built)."""
+        return self._kernel.steps if self._kernel is not None else 0
+
+    @property
     def moving(self) -> bool:
         """True while every object is still moving (no stop status)."""
         return all(b.status == "moving" for b in self._bodies)

@@ -50,6 +50,9 @@ class EmulatedHardware:
     reference_hardware = False
     #: margin (x spacing) around each object's bounding box for the loaded wheels
     segment_margin = 1.0
+    #: the plant's ``kernel`` (:mod:`plant.drive`): "auto" (compiled where it applies) or
+    #: "python" (the reference; the same numbers)
+    kernel = "auto"
 
     def __init__(self, spec: RunSpec, rotations: np.ndarray) -> None:
         from firmware.hal import HalBank
@@ -65,6 +68,8 @@ class EmulatedHardware:
         self.hal = HalBank(n)
         self.objects = list(spec.objects)
         self.plant = plant_for(spec) if self.objects else None
+        if self.plant is not None:
+            self.plant.kernel = self.kernel
         self._duty = np.zeros((n, 2))
         #: the wheels stepped every plant step this RTI period (a WheelSubset), or None: the
         #: whole bank with WheelBank.step

@@ -327,3 +327,104 @@ def test_mdms_run_enters_the_gc_tuning(tmp_path, monkeypatch):
     )
     assert run_cmd.main(args) == 0
     assert len(got) == 1 and isinstance(got[0], GcTuning)
+
+
+def _demo_spec(duration: float, hold: float | None = None, sensing: str | None = None):
+    import tomllib
+
+    from supervisor.scenario import SCENARIO_DIR
+
+    with open(SCENARIO_DIR / "mdms18_closed_loop.toml", "rb") as fh:
+        d = tomllib.load(fh)
+    d["run"]["duration"] = duration
+    if sensing is not None:
+        d["sensing"] = {"source": sensing}
+    spec = RunSpec.from_scenario(parse_scenario(d, name="demo"))
+    return spec if hold is None else spec.replace(hold=hold)
+
+
+def _same_run(a, b) -> None:
+    assert a.stop_reason == b.stop_reason and a.sim_time_s == b.sim_time_s
+    assert np.array_equal(a.t, b.t)
+    assert np.array_equal(a.states, b.states)  # bit for bit
+    assert np.array_equal(a.n_supports, b.n_supports)
+    assert np.array_equal(a.wheel_v, b.wheel_v)
+    assert a.network == b.network
+
+
+@pytest.mark.parametrize(
+    "hold, sensing",
+    [(None, None), (0.0, None), (0.004, None), (0.5, "ideal")],
+)
+def test_blocks_of_steps_are_the_step_by_step_world(monkeypatch, hold, sensing):
+    """The emulated world steps whole blocks between boundaries with work and replays the
+    camera and the at-target watch at the boundaries inside a block afterwards; with
+    MAX_BLOCK = 1 it is the plain loop (one step, every boundary). The same run, bit for
+    bit — with the default hold, with holds shorter than a block (0: the run stops at the
+    first boundary at target; 4 ms) and with ideal sensing (observed at every step)."""
+    import supervisor.worlds.emulated as world
+
+    spec = _demo_spec(6.0, hold, sensing)
+    blocks = orchestrator.run(spec, progress=False)
+    monkeypatch.setattr(world, "MAX_BLOCK", 1)
+    steps = orchestrator.run(spec, progress=False)
+    _same_run(blocks, steps)
+    assert blocks.stop_reason == "at_target"  # the watch's stop is among what is compared
+
+
+def test_steps_before_at_target_never_skips_a_firing_boundary():
+    """No boundary the world steps over could be one where the armed watch fires, and the
+    bound is the first that does (brute force over since, hold, i)."""
+    from types import SimpleNamespace
+
+    from supervisor.worlds.emulated import steps_before_at_target
+
+    dt = 1e-3
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        i = int(rng.integers(0, 5000))
+        hold = float(rng.choice([0.0, 1e-3, 2e-3, 3.5e-3, 0.01, 0.5, rng.uniform(0, 0.02)]))
+        since = None if rng.random() < 0.3 else int(rng.integers(max(0, i - 30), i + 1)) * dt
+        watch = SimpleNamespace(since=since, hold=hold)
+        n = steps_before_at_target(watch, dt, i)
+        assert n >= 1
+
+        def fires(s, since=since, hold=hold):
+            return since is not None and s * dt - since >= hold - 1e-9
+
+        assert not any(fires(s) for s in range(i + 1, i + n))
+        if since is not None and n < 10 and (i + n) * dt - since >= hold - 1e-9:
+            assert fires(i + n)
+        # armed inside the block at j, firing at j' < i + n: impossible unless n == 1
+        if n > 1:
+            assert (n - 2) * dt < hold - 1e-9
+
+
+def test_emulated_runs_are_the_same_without_the_kernel(monkeypatch):
+    """The demo (closed loop, camera, localisation) and a 12 x 12 array (segmented wheels,
+    the loaded subset only) with the compiled kernel and with the Python reference: the
+    same run, bit for bit, and the kernel really took the steps."""
+    from plant import drive
+
+    taken = []
+    orig = EmulatedHardware.advance
+
+    def spy(self, n_steps, out=None):
+        done = orig(self, n_steps, out)
+        taken.append((done, self.plant.kernel_steps))
+        return done
+
+    monkeypatch.setattr(EmulatedHardware, "advance", spy)
+    monkeypatch.setattr(EmulatedHardware, "segment_min_cells", 100)
+    for spec in (_demo_spec(2.0), _grid_spec(12, 12, 1.0)):
+        runs = {}
+        for kernel in ("auto", "python"):
+            taken.clear()
+            monkeypatch.setattr(EmulatedHardware, "kernel", kernel)
+            runs[kernel] = orchestrator.run(spec, progress=False)
+            steps = sum(d for d, _ in taken)
+            if kernel == "python" or drive.COMPILED is None:
+                assert taken[-1][1] == 0
+            else:
+                assert taken[-1][1] > 0.8 * steps
+        _same_run(runs["auto"], runs["python"])

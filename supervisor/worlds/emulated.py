@@ -1,4 +1,4 @@
-"""The emulated world: the world task of a full emulation, one plant step at a time.
+"""The emulated world: the world task of a full emulation, in blocks of plant steps.
 
 Theory of operation
 -------------------
@@ -7,7 +7,12 @@ hardware, supervisor PC). Simulated time ``t = i * dt`` is an integer step count
 the network is stamped with it (``array.now``), whatever trio's clock says. Trio time is
 ``t0 + t``: the world sleeps until the next boundary where anything can touch the network
 (an RTI tick or a supervisor control instant), so other tasks (the network's own task, test
-code awaiting conditions) see consistent time. At each plant-step boundary ``t_i = i dt``:
+code awaiting conditions) see consistent time.
+
+A *boundary with work* is a plant-step boundary ``t_i = i dt`` at which the world has
+something to do besides stepping: an RTI tick, a supervisor control instant, a trace sample,
+a wheel snapshot, the end of the run, or the first boundary at which the at-target watch
+could stop the run (:func:`steps_before_at_target`). At each one, in this order:
 
 1. ``array.now = t_i``; the boundary is published for an interrupt (``rs.last``);
 2. RTI boundary (every ``rti_period``): :meth:`EmulatedArray.fire_tick` — the network is
@@ -18,11 +23,21 @@ code awaiting conditions) see consistent time. At each plant-step boundary ``t_i
 4. supervisor control instant (every ``1/control.rate``): :meth:`SupervisorPC.supervise`;
 5. record the trace sample / wheel snapshot if due; check the stop conditions
    (:func:`supervisor.runloop.stop_reason`);
-6. motors and plant over one step (:meth:`EmulatedHardware.step`);
-7. ``await trio.sleep_until(t0 + t_{i+1})`` if ``t_{i+1}`` is a tick or control boundary
-   (under a virtual clock with nothing else runnable and no earlier deadline the clock is
-   jumped there and the world only yields: what autojump would do, without its detour
-   through trio's idle detection).
+6. motors and plant over the whole block of steps up to the next boundary with work, in
+   one call (:meth:`EmulatedHardware.advance`: one compiled call where
+   :mod:`plant.drive` applies), which returns the state after every step and stops early
+   after a step in which an object stopped (the boundary after it is then the next one);
+7. the boundaries inside the block, in order: the camera's exposures at its frame times
+   (``sensor.observe`` with that step's state) and the at-target watch
+   (:func:`replay_watch`). Nothing else happens there: no cell runs, the network is not
+   touched, no sample is due, so replaying them after the block is the per-step loop's
+   result exactly (tests/test_run_hardware.py runs both, ``MAX_BLOCK = 1``);
+8. the test hook ``rs.hook(t)`` after the block; ``await trio.sleep_until(t0 + t)`` if the
+   block ended at a tick or control boundary (under a virtual clock with nothing else
+   runnable and no earlier deadline the clock is jumped there and the world only yields:
+   what autojump would do, without its detour through trio's idle detection).
+
+An outside stop (Ctrl-C, ``rs.stop``) is seen at the next boundary with work.
 
 Once the array is built, the run may tune the cyclic garbage collector
 (:meth:`supervisor.gc_tuning.GcTuning.settle`) — only if the caller handed it a
@@ -40,7 +55,12 @@ import trio.testing
 from supervisor.emulated import EmulatedArray
 from supervisor.runloop import Periodic, RunState, TargetWatch, stop_reason
 
-__all__ = ["emulated_world"]
+__all__ = ["MAX_BLOCK", "emulated_world"]
+
+#: the longest block of plant steps the world takes between two boundaries: None, up to
+#: the next boundary with work; 1, one step at a time (the plain loop the blocks are tested
+#: against: tests/test_run_hardware.py)
+MAX_BLOCK: int | None = None
 
 
 async def _sleep_until(deadline: float, mock) -> None:
@@ -79,6 +99,20 @@ def steps_before_at_target(watch: TargetWatch, dt: float, i: int) -> int:
     return max(1, limit)
 
 
+def replay_watch(watch: TargetWatch, goals: np.ndarray, states: np.ndarray, i: int, dt: float):
+    """``watch.update`` at the boundaries ``i + 1 ...`` inside a block, whose states are
+    ``states`` (m, k, 6) — skipped when no object comes within its position tolerance of its
+    goal (``goals`` (k, 2)) in the block and the watch is not armed: every update would
+    then only find the objects away from their targets."""
+    if watch.since is None:
+        d = states[:, :, :2] - goals
+        lim = watch.tol[0] * (1.0 + 1e-9)  # hypot and this sum of squares: < 1e-15 apart
+        if ((d * d).sum(axis=2) > lim * lim).any(axis=1).all():
+            return
+    for j in range(len(states)):
+        watch.update((i + 1 + j) * dt, states[j])
+
+
 async def emulated_world(
     rs: RunState, nursery: trio.Nursery, array: EmulatedArray | None = None
 ) -> None:
@@ -107,6 +141,7 @@ async def emulated_world(
     if watch is not None and not watch.enabled:
         watch = None
     k = len(hw.objects)
+    goals = None if watch is None else np.array([g[:2] for g in watch.goals], dtype=float)
     empty = np.zeros((0, 6))
     sensor = pc.sensor
     # a camera only needs the poses at its frame times (it delivers in latest())
@@ -162,14 +197,19 @@ async def emulated_world(
             nxt = min(next_tick, next_control, trace.next_step, wheels.next_step, n_steps)
             if watch is not None:
                 nxt = min(nxt, i + steps_before_at_target(watch, dt, i))
+            if MAX_BLOCK is not None:
+                nxt = min(nxt, i + MAX_BLOCK)
             done = advance(max(1, nxt - i), states)
-            # the boundaries inside the block: camera exposures and the at-target watch
-            for j in range(done - 1):
-                tj = (i + 1 + j) * dt
-                if sensor is not None and (frame_time is None or tj + 1e-12 >= frame_time()):
-                    sensor.observe(tj, states[j, :, :])
-                if watch is not None:
-                    watch.update(tj, states[j])
+            # the boundaries inside the block, in order: camera exposures, the at-target watch
+            if done > 1 and sensor is not None:
+                ft = frame_time() if frame_time is not None else -1.0
+                for j in range(done - 1):
+                    tj = (i + 1 + j) * dt
+                    if tj + 1e-12 >= ft:
+                        sensor.observe(tj, states[j])
+                        ft = frame_time() if frame_time is not None else -1.0
+            if done > 1 and watch is not None:
+                replay_watch(watch, goals, states[: done - 1], i, dt)
             i += done
             if hook is not None:
                 hook(i * dt)

@@ -1,0 +1,176 @@
+"""plant.drive: motors and plant stepped together, compiled kernel against the reference.
+
+The reference is the plain loop ``wheels.step(plant.cell_forces, dt, V); plant.step(V)``
+(plant/drive.py). ``Plant.drive`` must give its results bit for bit — with the compiled
+kernel (``kernel = "auto"``) and without it (``"python"``) — on randomised arrays, boxes,
+poses, duties, mounting rotations, loaded subsets and block lengths, across support
+switches, lift-off and stops; and the build must be the source's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import plant
+from plant import drive
+from plant.motor import MotorParams, WheelBank
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_kernel_is_built_from_this_source():
+    """The compiled kernel is there (the install builds it; MDMS_KERNEL=python is the only
+    way to run without it) and was compiled from plant/_drive.c as it is now."""
+    if os.environ.get("MDMS_KERNEL") == "python":
+        assert drive.COMPILED is None and "MDMS_KERNEL" in drive.STATUS
+        return
+    assert drive.COMPILED is not None, drive.STATUS
+    digest = hashlib.sha256((ROOT / "plant" / "_drive.c").read_bytes()).hexdigest()
+    assert digest == drive.COMPILED.SOURCE_SHA256
+
+
+def test_a_stale_or_disabled_build_falls_back(monkeypatch):
+    if drive.COMPILED is None:
+        pytest.skip("no compiled kernel to make stale")  # covered by the test above
+    monkeypatch.setattr(drive.COMPILED, "SOURCE_SHA256", "0" * 64)
+    module, status = drive._load()
+    assert module is None and "stale" in status
+    monkeypatch.setenv("MDMS_KERNEL", "python")
+    module, status = drive._load()
+    assert module is None and "MDMS_KERNEL=python" in status
+
+
+def _setup(rng, kernel):
+    rows, cols = (int(v) for v in rng.integers(3, 9, size=2))
+    sp = 0.12
+    lay = plant.ArrayLayout.grid(rows, cols, sp)
+    w, h = rng.uniform(2.1, 3.4) * sp, rng.uniform(2.1, 3.0) * sp
+    if rng.random() < 0.7:
+        shape = plant.Shape.rectangle(w, h)
+    else:  # an L: not convex
+        shape = plant.Shape.polygon(
+            [(0, 0), (w, 0), (w, h / 2), (w / 2, h / 2), (w / 2, h), (0, h)]
+        )
+    box = plant.RigidObject("box", shape, float(rng.uniform(0.5, 2.0)))
+    cx = rng.uniform(0.3, 0.7) * sp * (cols - 1)
+    cy = rng.uniform(0.3, 0.7) * sp * (rows - 1)
+    p = plant.Plant(lay, [box], [(cx, cy, rng.uniform(-1, 1))], mu=float(rng.uniform(2, 8)))
+    p.kernel = kernel
+    rot = rng.integers(0, 4, lay.n_cells) if rng.random() < 0.5 else None
+    return p, WheelBank(lay.n_cells, MotorParams(), rotations=rot)
+
+
+def _run(seed: int, kernel: str):
+    """A random coupled run: per block a new duty (a drift that turns, plus noise) and a
+    loaded subset (every cell, or those near the box), a random block length; every third
+    seed drifts hard and long enough to drive the box off the array."""
+    rng = np.random.default_rng(seed)
+    p, bank = _setup(rng, kernel)
+    n = p.layout.n_cells
+    hard = seed % 3 == 0
+    blocks, drift = (150, 1.0) if hard else (40, 0.7)
+    states = []
+    for blk in range(blocks):
+        a = (0.01 if hard else 0.05) * blk + seed
+        duty = np.tile([drift * np.cos(a), drift * np.sin(a)], (n, 1))
+        duty += rng.uniform(-0.2, 0.2, (n, 2))
+        cells = None
+        if rng.random() < 0.4:
+            x, y = p.state[0, :2]
+            near = np.hypot(*(p.layout.positions - (x, y)).T) < 0.5
+            cells = np.flatnonzero(near)
+        sub = bank.subset(duty, cells)
+        V = bank.surface_velocity
+        m = int(rng.integers(1, 13))
+        out = np.full((m, 1, 6), np.nan)
+        done = p.drive(sub, V, m, out)
+        states.append(out[:done].copy())
+        sub.write_back()
+        if done < m:
+            break
+    b = p.bodies[0]
+    return {
+        "states": np.concatenate(states),
+        "v": bank.velocity_local.copy(),
+        "travel": bank.travel.copy(),
+        "cf": np.array(p.cell_forces),
+        "changes": p.n_support_changes.tolist(),
+        "status": p.status,
+        "stop_time": p.stop_time,
+        "supports": [s.tolist() for s in p.supports],
+        "lift": None if b.lift is None else tuple(b.lift[:3]),
+        "kernel_steps": p.kernel_steps,
+    }
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_the_kernel_gives_the_references_bits(seed):
+    fast = _run(seed, "auto")
+    ref = _run(seed, "python")
+    assert ref["kernel_steps"] == 0
+    if drive.COMPILED is not None:  # the kernel took (most of) the steps
+        assert fast["kernel_steps"] > len(fast["states"]) // 2
+    for key in ("states", "v", "travel", "cf"):
+        assert fast[key].shape == ref[key].shape
+        assert np.array_equal(fast[key], ref[key]), key  # bit for bit, no tolerance
+    for key in ("changes", "status", "stop_time", "supports", "lift"):
+        assert fast[key] == ref[key], key
+
+
+def test_the_runs_switch_supports_and_stop():
+    """The random runs above cross support switches and stops (else they test little)."""
+    runs = [_run(seed, "auto") for seed in range(24)]
+    assert sum(r["changes"][0] for r in runs) > 50
+    assert any(r["status"][0] != "moving" for r in runs)
+
+
+def test_drive_is_the_plain_loop():
+    """Plant.drive on the Python path is the loop it names: per step the motors under the
+    last step's cell forces, then Plant.step on their new speeds (a second plant stepped by
+    hand, bit for bit)."""
+    rng = np.random.default_rng(3)
+    p, bank = _setup(np.random.default_rng(11), "python")
+    q, bank2 = _setup(np.random.default_rng(11), "python")
+    n = p.layout.n_cells
+    for _ in range(30):
+        duty = rng.uniform(-0.8, 0.8, (n, 2))
+        sub, sub2 = bank.subset(duty), bank2.subset(duty)
+        V, V2 = bank.surface_velocity, bank2.surface_velocity
+        p.drive(sub, V, 7)
+        for _ in range(7):
+            sub2.step(q.cell_forces, q.dt, V2)
+            q.step(V2)
+        sub.write_back()
+        sub2.write_back()
+        assert np.array_equal(p.state, q.state)
+        assert np.array_equal(bank.travel, bank2.travel)
+
+
+def test_drive_checks_its_arguments():
+    p, bank = _setup(np.random.default_rng(0), "auto")
+    sub = bank.subset(np.zeros((p.layout.n_cells, 2)))
+    with pytest.raises(ValueError, match="V: must be a C-contiguous float64"):
+        p.drive(sub, np.zeros((p.layout.n_cells, 2), dtype=np.float32), 3)
+    with pytest.raises(ValueError, match="n_steps"):
+        p.drive(sub, bank.surface_velocity, -1)
+    p.kernel = "fast"
+    with pytest.raises(ValueError, match="kernel: must be one of auto, python"):
+        p.drive(sub, bank.surface_velocity, 1)
+
+
+def test_the_kernel_refuses_bad_buffers():
+    if drive.COMPILED is None:
+        pytest.skip("no compiled kernel")  # covered by test_the_kernel_is_built...
+    z, i = np.zeros(3), np.zeros(0, dtype=np.int64)
+    # pack, active, body, v, travel, c, sel, rot, zoh, cf, V, clear, add, out, last, n
+    args = [z, i, z, z, z, z, i, i, z, z, z, i, False, z, z, 1]
+    with pytest.raises(ValueError, match="pack: too short"):
+        drive.COMPILED.drive(*args)
+    args[1] = np.zeros(3, dtype=np.int32)
+    with pytest.raises(TypeError, match="active: must be a C-contiguous int64"):
+        drive.COMPILED.drive(*args)
