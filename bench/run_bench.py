@@ -77,6 +77,7 @@ import contextlib
 import gc
 import json
 import math
+import os
 import resource
 import subprocess
 import sys
@@ -84,9 +85,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parents[1]
+# the checkout whose packages a row measures: this one, or (``MDMS_BENCH_ROOT``, set by
+# :func:`child` for the rows in ``PORTABLE``) the base checkout, with this script's rows
+ROOT = Path(os.environ.get("MDMS_BENCH_ROOT") or HERE)
+sys.path.insert(0, str(HERE / "bench"))
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
 
 SCEN = ROOT / "scenarios"
 
@@ -100,12 +104,20 @@ TARGETS = {
     "grid100x100": "< 2 GiB",
     "grid100x100_direct": "(option)",
     "plant_scaling": "<= 1.5",
+    "hardware18": "(table)",
+    "cli_demo18": "(table)",
+    "kernel_costs": "(table)",
     "ideal_elliptic_orientable": ">= 1000",
     "ideal_elliptic_unorientable": ">= 1000",
     "ideal_squeeze": ">= 1000",
 }
 ROWS = list(TARGETS)
 REPEATS = {"demo18": 3, "grid10x10": 2}  # runs per row (fastest kept); others: 1
+#: rows that a base checkout may not have: run with this script's code against the base's
+#: packages (``MDMS_BENCH_ROOT``); their code works with either API
+PORTABLE = ("hardware18", "cli_demo18")
+#: rows measured on this checkout only (the base has nothing to compare)
+THIS_ONLY = ("kernel_costs",)
 
 
 def peak_mib() -> float:
@@ -307,7 +319,135 @@ def run_plant_scaling(row: str) -> dict:
     }
 
 
+def demo_hardware():
+    """The demo's hardware (motors, HAL, plant) and a duty pattern for the cells' registers
+    that pushes the box slowly (turned back every 0.5 s by :func:`hardware_period_cost`, so
+    it stays on the array and crosses support switches): the world's hardware work
+    without the cells."""
+    import numpy as np
+
+    from supervisor.emulated import EmulatedArray
+    from supervisor.runspec import RunSpec
+
+    spec = RunSpec.from_scenario(scenario_for("demo18"))
+    hw = EmulatedArray(spec).hardware
+    n = hw.n_cells
+    duty = np.zeros((n, 2), dtype=np.int16)
+    duty[:, 0] = 40
+    duty[::2, 1] = -30
+    return hw, duty
+
+
+def hardware_period_cost(hw, duty, periods: int) -> float:
+    """Seconds per plant step of the hardware as the emulated world runs it: per RTI period
+    the latch, then its 10 plant steps (one ``advance`` call where the checkout has it,
+    else ten ``step`` calls)."""
+    import numpy as np
+
+    dt = hw.plant.dt
+    m = round(hw.rti_period / dt)
+    out = np.empty((m, 1, 6))
+    advance = getattr(hw, "advance", None)
+    t0 = time.perf_counter()
+    for j in range(periods):
+        hw.hal.duty_pending[:] = duty if (j // 50) % 2 == 0 else -duty
+        hw.latch()
+        if advance is not None:
+            advance(m, out)
+        else:
+            for _ in range(m):
+                hw.step(dt)
+    return (time.perf_counter() - t0) / (periods * m)
+
+
+def run_hardware18(row: str) -> dict:
+    hw, duty = demo_hardware()
+    hardware_period_cost(hw, duty, 20)  # warm-up
+    best = min(hardware_period_cost(hw, duty, 300) for _ in range(3))
+    return {"row": row, "cells": hw.n_cells, "us_step": best * 1e6, "peak_mib": peak_mib()}
+
+
+def run_cli_demo18(row: str) -> dict:
+    """``mdms run`` of the demo as a user types it: the wall time of the whole command
+    (interpreter start, imports, the run, the outputs) in a fresh process."""
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); from supervisor.cli import main; "
+        "sys.exit(main(['run', '--out', sys.argv[2], '--quiet']))"
+    )
+    best = math.inf
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code, str(ROOT), tmp], check=True, cwd=tmp)
+            best = min(best, time.perf_counter() - t0)
+        summary = json.loads((Path(tmp) / "summary.json").read_text())
+    return {
+        "row": row,
+        "cells": 18,
+        "sim_s": summary["sim_time_s"],
+        "wall_s": best,
+        "ratio": summary["sim_time_s"] / best,
+        "stop": summary["stop_reason"],
+        "peak_mib": peak_mib(),
+    }
+
+
+def run_kernel_costs(row: str) -> dict:
+    """The compiled kernel's costs (plant.drive): importing it (a fresh process that has
+    numpy already), its first call (the support set's pack built, first touch) against the
+    next, and one plant step of the demo's hardware with the kernel and with the Python
+    reference (hardware_period_cost)."""
+    code = (  # the extension module alone (plant/__init__ would import it with the rest)
+        "import time, numpy, importlib.util as u, glob, sys; "
+        "f = glob.glob(sys.argv[1] + '/plant/_drive*.so')[0]; t0 = time.perf_counter(); "
+        "s = u.spec_from_file_location('plant._drive', f); m = u.module_from_spec(s); "
+        "s.loader.exec_module(m); print(time.perf_counter() - t0)"
+    )
+    imp = min(
+        float(subprocess.run([sys.executable, "-c", code, str(ROOT)], capture_output=True,
+                             text=True, cwd=ROOT, check=True).stdout)
+        for _ in range(5)
+    )  # fmt: skip
+    from plant import drive
+
+    import numpy as np
+
+    hw, duty = demo_hardware()  # the box at rest: every step is the kernel's
+    hw.latch()
+    out = np.empty((10, 1, 6))
+    hw.advance(1, out)  # the plant's first step (anchor, certificates) is the reference's
+    t0 = time.perf_counter()
+    hw.advance(10, out)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    hw.advance(10, out)
+    second = time.perf_counter() - t0
+    cost = {}
+    for kernel in ("auto", "python"):
+        hw, duty = demo_hardware()
+        hw.plant.kernel = kernel
+        hardware_period_cost(hw, duty, 20)
+        cost[kernel] = min(hardware_period_cost(hw, duty, 300) for _ in range(3))
+    return {
+        "row": row,
+        "cells": 18,
+        "status": drive.STATUS,
+        "import_ms": imp * 1e3,
+        "first_call_us": first * 1e6,
+        "next_call_us": second * 1e6,
+        "us_step_kernel": cost["auto"] * 1e6,
+        "us_step_python": cost["python"] * 1e6,
+        "peak_mib": peak_mib(),
+    }
+
+
 def run_row(row: str) -> dict:
+    if row == "hardware18":
+        return run_hardware18(row)
+    if row == "cli_demo18":
+        return run_cli_demo18(row)
+    if row == "kernel_costs":
+        return run_kernel_costs(row)
     if row == "plant_scaling":
         return run_plant_scaling(row)
     if row.startswith("ideal_"):
@@ -323,6 +463,17 @@ def fmt(r: dict) -> str:
     tgt = TARGETS.get(row, "")
     if "error" in r:
         return f"{row:<28} {'':>9} ERROR: {r['error']}"
+    if row == "hardware18":
+        note = f"{r['us_step']:.2f} us per plant step (latch + motors + plant + cell forces)"
+        return f"{row:<28} {r['cells']:>9} {'':>10} {'':>8} {'':>8} {r['peak_mib']:>9.0f} {tgt:>9}  {note}"
+    if row == "kernel_costs":
+        note = (
+            f"{r['status']}; import {r['import_ms']:.2f} ms, first 10-step call {r['first_call_us']:.0f} us "
+            f"(next {r['next_call_us']:.0f} us), per plant step {r['us_step_kernel']:.2f} us "
+            f"compiled vs {r['us_step_python']:.2f} us Python "
+            f"({r['us_step_python'] / r['us_step_kernel']:.1f}x)"
+        )
+        return f"{row:<28} {r['cells']:>9} {'':>10} {'':>8} {'':>8} {r['peak_mib']:>9.0f} {tgt:>9}  {note}"
     if row == "plant_scaling":
         note = f"{r['us_small']:.1f} us/step @100, {r['us_big']:.1f} us/step @10000"
         return (
@@ -346,12 +497,17 @@ def fmt(r: dict) -> str:
 
 def child(root: Path, row: str) -> dict:
     """Run ``row`` in a subprocess of the checkout at ``root`` (its own bench/run_bench.py,
-    its own packages first on sys.path) and return the row's JSON."""
+    its own packages first on sys.path; for a row in ``PORTABLE`` this script, with the
+    packages of ``root``) and return the row's JSON."""
+    script, env = root / "bench" / "run_bench.py", None
+    if row in PORTABLE:
+        script, env = HERE / "bench" / "run_bench.py", {**os.environ, "MDMS_BENCH_ROOT": str(root)}
     proc = subprocess.run(
-        [sys.executable, str(root / "bench" / "run_bench.py"), "--row", row],
+        [sys.executable, str(script), "--row", row],
         capture_output=True,
         text=True,
         cwd=root,
+        env=env,
     )
     try:
         return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -366,7 +522,7 @@ def base_checkout(rev: str):
     after; yields ``(path, full hash)``."""
     full = subprocess.run(
         ["git", "rev-parse", "--verify", f"{rev}^{{commit}}"],
-        cwd=ROOT,
+        cwd=HERE,
         capture_output=True,
         text=True,
         check=True,
@@ -374,12 +530,12 @@ def base_checkout(rev: str):
     with tempfile.TemporaryDirectory(prefix="mdms-bench-base-") as tmp:
         path = Path(tmp) / "base"
         subprocess.run(
-            ["git", "worktree", "add", "--detach", "-q", str(path), full], cwd=ROOT, check=True
+            ["git", "worktree", "add", "--detach", "-q", str(path), full], cwd=HERE, check=True
         )
         try:
             yield path, full
         finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=ROOT)
+            subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=HERE)
 
 
 def speed(r: dict) -> float:
@@ -388,6 +544,8 @@ def speed(r: dict) -> float:
         return math.nan
     if r["row"] == "plant_scaling":
         return 1.0 / r["us_small"]
+    if r["row"] == "hardware18":
+        return 1.0 / r["us_step"]
     return r["ratio"]
 
 
@@ -412,7 +570,7 @@ def main() -> None:
         "emul/wall = emulated s per wall s"
     )
     head = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True
     ).stdout.strip()
     print(
         f"{'scenario':<28} {'cells':>9} {'emul/wall':>10} {'floor x':>8} {'cells x':>8} "
@@ -425,13 +583,13 @@ def main() -> None:
         if base is not None:
             print(f"(each row: base {base[1][:12]} first, then this checkout {head or '?'})")
         for row in rows:
-            if base is not None:
+            if base is not None and row not in THIS_ONLY:
                 b = child(base[0], row)
                 b["commit"] = base[1]
                 print(fmt(b) + "  [base]", flush=True)
-            r = child(ROOT, row)
+            r = child(HERE, row)
             r["commit"] = head
-            if base is not None:
+            if base is not None and row not in THIS_ONLY:
                 r["base"] = b
                 r["speedup"] = speed(r) / speed(b)
                 print(fmt(r) + f"  [this: {r['speedup']:.2f}x base]", flush=True)
