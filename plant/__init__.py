@@ -24,6 +24,9 @@ Theory of operation
   :mod:`plant.certificates`, :mod:`plant.switching`, :mod:`plant.integrator`,
   :mod:`plant.bulk` and :mod:`plant.cell_forces` (one job each; see
   :mod:`plant.motion`).
+- :mod:`plant.drive` — motors and plant stepped together (:meth:`Plant.drive`, the
+  coupled step of a full emulation), in one compiled call (``plant._drive``, optional:
+  the Python reference gives the same bits) where it applies.
 - :mod:`plant.contacts` — objects touching each other and fixed walls
   (:class:`Wall`): contact points, restitution and friction impulses, no overlap
   beyond ``CONTACT_TOL``.

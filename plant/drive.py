@@ -58,7 +58,7 @@ from .certificates import LiftCertificate, new_anchor
 from .constants_of_motion import ViscousMap
 from .dynamics import lifted_dynamics
 from .integrator import Integrator
-from .motor import WheelSubset
+from .motor import MotorParams, WheelSubset, WheelZOH
 
 __all__ = ["COMPILED", "KERNELS", "STATUS", "STOPS", "Kernel", "pack_of"]
 
@@ -103,11 +103,21 @@ def pack_of(ss, vm: ViscousMap) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate(parts))
 
 
+class _NoMotors:
+    """The motors of a plain :meth:`plant.Plant.step` through the kernel: none."""
+
+    v = travel = c = np.zeros((0, 2))
+    index = np.zeros(0, dtype=np.int64)
+    rot = None
+    zoh = WheelZOH(MotorParams())
+
+
 class Kernel:
     """The compiled common path for the one body of a plant (the module docstring):
     ``Kernel(module, integrator, cell_forces)``; :meth:`run` steps as far as it can."""
 
-    __slots__ = ("body", "cf", "integ", "last", "module", "no_rot", "no_rows", "steps", "zoh")
+    __slots__ = ("body", "cf", "integ", "last", "module", "no_rot", "no_rows", "out1", "steps")
+    __slots__ += ("zoh",)
 
     def __init__(self, module, integrator: Integrator, cell_forces: CellForces) -> None:
         self.module = module
@@ -119,6 +129,7 @@ class Kernel:
         self.no_rot = np.zeros(0, dtype=np.int64)
         self.no_rows = np.zeros(0, dtype=np.int64)
         self.steps = 0  # steps committed by the compiled kernel so far
+        self.out1 = np.zeros((1, 6))
 
     def __getstate__(self):
         # the compiled module is not pickled: an unpickled kernel uses this process's
@@ -128,6 +139,12 @@ class Kernel:
         for k, v in state.items():
             setattr(self, k, v)
         self.module = COMPILED
+
+    def step(self, b: Body, V: np.ndarray, k: int) -> bool:
+        """One :meth:`plant.Plant.step` of ``b`` from step index ``k`` with the wheel
+        speeds ``V`` (C-contiguous float64, not written), if it is the kernel's; False if
+        the reference must take it."""
+        return self.run(b, _NoMotors, V, k, 1, self.out1) == 1
 
     def run(self, b: Body, wheels: WheelSubset, V: np.ndarray, k0: int, n: int, out) -> int:
         """Up to ``n`` coupled steps of ``b`` from step index ``k0`` (the module docstring);

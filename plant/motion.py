@@ -33,7 +33,9 @@ theta. The package's modules, in the order a step uses them:
   sliding-mode rule;
 - :mod:`plant.integrator` -- one step of one object, tying these together;
 - :mod:`plant.bulk` -- :meth:`Plant.advance`'s whole runs of steps at once;
-- :mod:`plant.cell_forces` -- the step-averaged traction per cell.
+- :mod:`plant.cell_forces` -- the step-averaged traction per cell;
+- :mod:`plant.drive` -- :meth:`Plant.drive`: motors and plant stepped together (compiled
+  where it applies, bit for bit the reference loop).
 
 Step size (:mod:`plant.step_size`): each object's stiffness rate (viscous damping
 ``max(mu g, mu W rho^2 / J)``, the no-slip motor coupling ``n b^N / m``, ``n b^N rho^2 /
@@ -297,6 +299,10 @@ class Plant:
         if V.shape != (self.layout.n_cells, 2):
             raise ValueError(f"V: must have shape ({self.layout.n_cells}, 2), got {V.shape}")
         k = self._n_steps
+        kern = self._kernel if self.kernel == "auto" else None
+        if kern is not None and kern.step(self._bodies[0], np.ascontiguousarray(V), k):
+            self._n_steps = k + 1  # the compiled step (plant.drive): the cell forces with it
+            return
         if self._contacts is not None:
             lockstep(self._integrator, self._bodies, self._contacts, V, k)
         else:

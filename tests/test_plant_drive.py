@@ -174,3 +174,30 @@ def test_the_kernel_refuses_bad_buffers():
     args[1] = np.zeros(3, dtype=np.int32)
     with pytest.raises(TypeError, match="active: must be a C-contiguous int64"):
         drive.COMPILED.drive(*args)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_plant_step_through_the_kernel_gives_the_references_bits(seed):
+    """Plant.step (wheel speeds that change at every step, as a closed-loop field gives
+    them) with the kernel and with the reference: states and cell forces bit for bit."""
+    runs = {}
+    for kernel in ("auto", "python"):
+        rng = np.random.default_rng(seed)
+        p, _ = _setup(rng, kernel)
+        P = p.layout.positions
+        x0, y0 = p.state[0, :2]
+        rot = np.stack([-(P[:, 1] - y0), P[:, 0] - x0], axis=1)
+        states, forces = [], []
+        for i in range(400):
+            V = np.empty_like(P)
+            V[:, 0] = -0.8 * (P[:, 0] - x0) + 0.1 * np.cos(0.02 * i)
+            V[:, 1] = -1.1 * (P[:, 1] - y0) + 0.1 * np.sin(0.03 * i)
+            p.step(V + 0.4 * np.sin(0.01 * i) * rot)
+            states.append(p.state)
+            forces.append(np.array(p.cell_forces))
+        runs[kernel] = (np.array(states), np.array(forces), p.kernel_steps, p.n_support_changes)
+    (s1, f1, k1, c1), (s2, f2, k2, c2) = runs["auto"], runs["python"]
+    assert np.array_equal(s1, s2) and np.array_equal(f1, f2)
+    assert c1.tolist() == c2.tolist() and k2 == 0
+    if drive.COMPILED is not None:
+        assert k1 > 300
