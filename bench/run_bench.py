@@ -30,6 +30,20 @@ heap state do not pollute the others. Rows:
   (10,000 / 100 cells) <= 1.5.
 * ``ideal_*`` — the shipped open-loop scenarios (``actuators = "ideal"``) through the
   orchestrator, full duration. Target >= 1000.
+* ``hardware18`` — one plant step of the demo's hardware as the emulated world runs it
+  (per RTI period: the latch, then the period's plant steps — motors, plant, cell forces —
+  in one ``EmulatedHardware.advance`` call, or ten ``step`` calls on a checkout without
+  it), the cells' duty registers set to a pattern that pushes the box back and forth;
+  microseconds per plant step. Issue 15's compiled kernel (``plant/drive.py``).
+* ``cli_demo18`` — ``mdms run`` of the demo as a user types it: the wall time of the whole
+  command in a fresh process (interpreter start, imports, the run, the outputs);
+  ``emul/wall`` = emulated seconds per second of that.
+* ``kernel_costs`` — this checkout only: the compiled kernel's import cost (the extension
+  module alone), its first call against the next, and one ``hardware18`` step with the
+  kernel and with the Python reference (``Plant.kernel = "python"``).
+
+The rows ``hardware18`` and ``cli_demo18`` run with this script's code on the base's
+packages (``MDMS_BENCH_ROOT``), so a base that predates them is measured the same way.
 
 Columns: ``emul/wall`` = emulated seconds per wall second of the whole run (the trio run
 only: scenario parsing and imports excluded, array construction included);
@@ -408,9 +422,9 @@ def run_kernel_costs(row: str) -> dict:
                              text=True, cwd=ROOT, check=True).stdout)
         for _ in range(5)
     )  # fmt: skip
-    from plant import drive
-
     import numpy as np
+
+    from plant import drive
 
     hw, duty = demo_hardware()  # the box at rest: every step is the kernel's
     hw.latch()

@@ -115,6 +115,17 @@ static inline void rotation(long long k, double *r00, double *r01, double *r10, 
     *r11 = (double)c;
 }
 
+/* (x0, x1) <- (a x0 + b x1, c x0 + d x1) as einsum sums them: 0 + a x0, then + b x1 */
+static inline void apply2(double a, double b, double c, double d, double *x0, double *x1)
+{
+    double y0 = 0.0 + a * *x0;
+    y0 = y0 + b * *x1;
+    double y1 = 0.0 + c * *x0;
+    y1 = y1 + d * *x1;
+    *x0 = y0;
+    *x1 = y1;
+}
+
 typedef struct {
     Py_buffer b;
     int held;
@@ -281,12 +292,7 @@ static PyObject *drive(PyObject *self, PyObject *args)
             double r00 = 1.0, r01 = 0.0, r10 = 0.0, r11 = 1.0;
             if (rot) { /* einsum("nji,nj->ni", R, f): R^T f */
                 rotation(rot[i], &r00, &r01, &r10, &r11);
-                double l0 = 0.0 + r00 * f0;
-                l0 = l0 + r10 * f1;
-                double l1 = 0.0 + r01 * f0;
-                l1 = l1 + r11 * f1;
-                f0 = l0;
-                f1 = l1;
+                apply2(r00, r10, r01, r11, &f0, &f1);
             }
             double force0 = cd[2 * i] - f0, force1 = cd[2 * i + 1] - f1;
             double vinf0 = force0 / damping, vinf1 = force1 / damping;
@@ -296,14 +302,8 @@ static PyObject *drive(PyObject *self, PyObject *args)
             double n0 = vinf0 + dv0 * e, n1 = vinf1 + dv1 * e;
             nv[2 * i] = n0;
             nv[2 * i + 1] = n1;
-            if (rot) { /* einsum("nij,nj->ni", R, v): R v */
-                double w0 = 0.0 + r00 * n0;
-                w0 = w0 + r01 * n1;
-                double w1 = 0.0 + r10 * n0;
-                w1 = w1 + r11 * n1;
-                n0 = w0;
-                n1 = w1;
-            }
+            if (rot) /* einsum("nij,nj->ni", R, v): R v */
+                apply2(r00, r01, r10, r11, &n0, &n1);
             oldV[2 * i] = VW[2 * ci]; /* put back if the step is not committed */
             oldV[2 * i + 1] = VW[2 * ci + 1];
             VW[2 * ci] = n0;

@@ -47,6 +47,7 @@ follow at any point.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
 from pathlib import Path
 
@@ -72,7 +73,7 @@ def _load():
     if os.environ.get("MDMS_KERNEL", "auto") == "python":
         return None, "off: MDMS_KERNEL=python"
     try:
-        from . import _drive
+        _drive = importlib.import_module(f"{__package__}._drive")
     except ImportError as e:
         return None, f"not built ({e}): the Python reference runs"
     src = Path(__file__).with_name("_drive.c")
