@@ -38,6 +38,12 @@ heap state do not pollute the others. Rows:
 * ``cli_demo18`` — ``mdms run`` of the demo as a user types it: the wall time of the whole
   command in a fresh process (interpreter start, imports, the run, the outputs);
   ``emul/wall`` = emulated seconds per second of that.
+* ``idle100x100`` (and ``_direct``) — the idle array: 10,000 cells of the built-in firmware,
+  no object, no traffic (the supervisor's endpoint left alone: no localisation), 200 RTI
+  ticks after 50 to settle (:meth:`EmulatedArray.fire_tick`: the network, the latch, the
+  cells); nanoseconds per cell-tick, and the ratio to an *active* cell-tick (the demo's
+  cells' share of its ticks per cell, ``CellTimer``, measured in the same process).
+  Issue 15's sleeping cells (``WAI``, :mod:`firmware.wai`). Target <= 2 %.
 * ``kernel_costs`` — this checkout only: the compiled kernel's import cost (the extension
   module alone), its first call against the next, and one ``hardware18`` step with the
   kernel and with the Python reference (``Plant.kernel = "python"``).
@@ -121,6 +127,8 @@ TARGETS = {
     "hardware18": "(table)",
     "cli_demo18": "(table)",
     "kernel_costs": "(table)",
+    "idle100x100": "<= 2 %",
+    "idle100x100_direct": "<= 2 %",
     "ideal_elliptic_orientable": ">= 1000",
     "ideal_elliptic_unorientable": ">= 1000",
     "ideal_squeeze": ">= 1000",
@@ -129,7 +137,7 @@ ROWS = list(TARGETS)
 REPEATS = {"demo18": 3, "grid10x10": 2}  # runs per row (fastest kept); others: 1
 #: rows that a base checkout may not have: run with this script's code against the base's
 #: packages (``MDMS_BENCH_ROOT``); their code works with either API
-PORTABLE = ("hardware18", "cli_demo18")
+PORTABLE = ("hardware18", "cli_demo18", "idle100x100", "idle100x100_direct")
 #: rows measured on this checkout only (the base has nothing to compare)
 THIS_ONLY = ("kernel_costs",)
 
@@ -455,7 +463,63 @@ def run_kernel_costs(row: str) -> dict:
     }
 
 
+def run_idle(row: str) -> dict:
+    """The idle array (see the module doc): per cell-tick cost against an active one."""
+    import trio
+
+    from supervisor.emulated import EmulatedArray
+    from supervisor.runspec import RunSpec
+
+    spec = RunSpec.from_scenario(scenario_for("demo18"))
+    timer = CellTimer()
+    EmulatedArray.timer = timer
+    try:
+        cli_run(spec)  # warm-up
+        timer = EmulatedArray.timer = CellTimer()
+        cli_run(spec)
+    finally:
+        EmulatedArray.timer = None
+    active = timer.cells / (timer.ticks * spec.layout.n_cells)
+    spec = RunSpec.from_scenario(scenario_for("grid100x100")).replace(objects=[])
+    if row.endswith("_direct"):
+        spec = spec.replace(cell_executor="direct")
+    array = EmulatedArray(spec, supervise=False, control=False)
+    settle, ticks = 50, 200
+
+    async def go() -> float:
+        async with trio.open_nursery() as nursery:
+            array.start(nursery, network_task=False)
+            for k in range(settle):
+                await array.fire_tick(k * array.rti_period)
+            t0 = time.perf_counter()
+            for k in range(settle, settle + ticks):
+                await array.fire_tick(k * array.rti_period)
+            w = time.perf_counter() - t0
+            nursery.cancel_scope.cancel()
+        return w
+
+    from supervisor.gc_tuning import GcTuning
+
+    with GcTuning() as tuning:  # as mdms run does it
+        tuning.settle(array.n_cells)
+        wall = trio.run(go)
+    idle = wall / (ticks * array.n_cells)
+    sent = array.counters.get("sent", 0)
+    return {
+        "row": row,
+        "cells": array.n_cells,
+        "ns_idle": idle * 1e9,
+        "ns_active": active * 1e9,
+        "ratio": 1.0 / idle,  # figure of merit: idle cell-ticks per second
+        "share": idle / active,
+        "frames": sent,
+        "peak_mib": peak_mib(),
+    }
+
+
 def run_row(row: str) -> dict:
+    if row.startswith("idle"):
+        return run_idle(row)
     if row == "hardware18":
         return run_hardware18(row)
     if row == "cli_demo18":
@@ -486,6 +550,12 @@ def fmt(r: dict) -> str:
             f"(next {r['next_call_us']:.0f} us), per plant step {r['us_step_kernel']:.2f} us "
             f"compiled vs {r['us_step_python']:.2f} us Python "
             f"({r['us_step_python'] / r['us_step_kernel']:.1f}x)"
+        )
+        return f"{row:<28} {r['cells']:>9} {'':>10} {'':>8} {'':>8} {r['peak_mib']:>9.0f} {tgt:>9}  {note}"
+    if row.startswith("idle"):
+        note = (
+            f"{r['ns_idle']:.0f} ns per idle cell-tick = {100 * r['share']:.2f} % of an "
+            f"active one ({r['ns_active']:.0f} ns, the demo's cells), {r['frames']} frames"
         )
         return f"{row:<28} {r['cells']:>9} {'':>10} {'':>8} {'':>8} {r['peak_mib']:>9.0f} {tgt:>9}  {note}"
     if row == "plant_scaling":

@@ -180,6 +180,7 @@ class CellEndpoint(_Endpoint):
         "is_gateway",
         "parent_port",
         "ports",
+        "wake",
     )
 
     def __init__(
@@ -202,6 +203,9 @@ class CellEndpoint(_Endpoint):
         self._occ: dict[Any, int] = {}
         self._flood_outs: dict[Any, list[LinkDirection]] = {}  # in-port -> where a flood goes
         self._no_route = 0
+        #: called with ``cell`` when a message is put into the receive buffer (the cell's
+        #: receive interrupt: wakes a sleeping cell, firmware.wai), or None
+        self.wake: Any = None
 
     def __repr__(self) -> str:
         return f"<CellEndpoint cell={self.cell} ports={[p.name for p in self.ports]}>"
@@ -350,6 +354,9 @@ class CellEndpoint(_Endpoint):
             return _OVERRUN
         self._occ[port] = occ + nbytes
         self._push_inbox(d, Delivery(t, port, msg, origin, hops), nbytes)
+        wake = self.wake
+        if wake is not None:
+            wake(self.cell)
         return _DELIVERED
 
     def on_arrival(self, tr: Transmission, t: float) -> Fate:

@@ -109,7 +109,7 @@ class CellConfig:
 class CellContext:
     """What a handler sees: hardware registers, network endpoint, time, configuration."""
 
-    __slots__ = ("config", "endpoint", "hal", "now", "reset_cause", "tick")
+    __slots__ = ("config", "endpoint", "hal", "now", "reset_cause", "tick", "wai_until")
 
     def __init__(self, config: CellConfig, hal, endpoint) -> None:
         self.config = config
@@ -118,6 +118,7 @@ class CellContext:
         self.now = 0.0
         self.tick = 0
         self.reset_cause = "power_on"
+        self.wai_until: float | None = None  # set by wai(), taken by the runtime
 
     @property
     def cell(self) -> int:
@@ -140,6 +141,14 @@ class CellContext:
         or an endpoint (a test double) that does not report its queue."""
         level = getattr(self.endpoint, "tx_pending", None)
         return 0 if level is None else level(port)
+
+    def wai(self, until: float = math.inf) -> None:
+        """Wait for interrupt (the HC11's ``WAI``), from ``on_tick``: a promise that, until
+        a message arrives, the latched presence bit or an encoder counter changes, or time
+        reaches ``until`` [s], every tick of this cell would do nothing (no send, no
+        register or state change). The executor may then skip the cell's ticks
+        (:mod:`firmware.wai`); it may also keep ticking it."""
+        self.wai_until = until
 
     def send_up(self, msg) -> bool:
         """Send ``msg`` to the supervisor by convergecast along the flood tree."""

@@ -322,6 +322,9 @@ class BuiltinFirmware(CellFirmware):
             # (e = p = inc = 0, whatever the gains and the anti-windup setting)
             duty[i] = 0
             duty[i + 1] = 0
+            # the same again every tick until a message, a sensor edge, an encoder change
+            # or the next housekeeping time: sleep (WAI)
+            ctx.wai(self._due)
             return
         # FixedPI output is within ±duty_max <= DUTY_MAX: no further saturation needed
         duty[i] = qx.update(self._rqx, dx)

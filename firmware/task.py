@@ -205,12 +205,15 @@ class CellRuntime:
         "_pres",
         "_pres_i",
         "_up_at",
+        "asleep",
         "boots",
         "crashed",
         "crashes",
         "ctx",
         "firmware",
         "firmware_cls",
+        "index",
+        "sleepers",
     )
 
     def __init__(
@@ -237,6 +240,11 @@ class CellRuntime:
         self.crashed = False
         self.boots = 0
         self._last_presence = False
+        # WAI (firmware.wai): the Sleepers that may skip this cell's ticks (None: never
+        # skipped), this cell's index there, and whether it sleeps now
+        self.sleepers = None
+        self.index = 0
+        self.asleep = False
         # Common-path shortcuts (see step): the next time the slow path must run (boot, crash,
         # reboot; -inf until the first boot), the endpoint's bound poll, and the HAL's
         # presence buffer (a firmware.hal.Registers) or None (generic ``hal.presence``).
@@ -277,8 +285,12 @@ class CellRuntime:
         """Run this cell's tick at time ``now``.
 
         Common path (no boot/crash/reboot due, ``now < _gate``): one poll of the endpoint
-        (O(1) when nothing arrived), one presence comparison, ``on_tick``.
+        (O(1) when nothing arrived), one presence comparison, ``on_tick``. A sleeping cell
+        (``asleep``, :mod:`firmware.wai`) returns at once; a firmware's ``ctx.wai(until)``
+        puts the cell to sleep after this tick (until its next boot/crash event at most).
         """
+        if self.asleep:
+            return
         ctx = self.ctx
         ctx.now = now
         ctx.tick = tick
@@ -297,6 +309,13 @@ class CellRuntime:
             self._last_presence = present
             fw.on_sensor(ctx, present)
         fw.on_tick(ctx)
+        until = ctx.wai_until
+        if until is not None:
+            ctx.wai_until = None
+            sleepers = self.sleepers
+            if sleepers is not None:
+                gate = self._gate
+                sleepers.sleep(self.index, until if until < gate else gate)
 
     def _events(self, now: float) -> bool:
         """Boot, crash and reboot at ``now``; False if the cell does not run this tick."""

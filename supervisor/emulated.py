@@ -7,7 +7,9 @@ questions a test asks about it (the pytest plugin's ``ArrayHandle`` wraps it):
 
 * the cells — one :class:`firmware.task.CellRuntime` per cell (the user's or the built-in
   firmware), all woken by one :class:`firmware.task.SharedTick` at every RTI boundary
-  (:meth:`EmulatedArray.fire_tick`);
+  (:meth:`EmulatedArray.fire_tick`) but the sleeping ones (``WAI``,
+  :class:`firmware.wai.Sleepers`: skipped until a message, a sensor or encoder change or
+  their own timer; the same bytes);
 * the :class:`cellnet.Network` (four-neighbour topology, faults, the supervisor's gateway),
   stamped with simulated time: ``clock = lambda: array.now``, set by the world task;
 * the hardware — :class:`supervisor.hardware.EmulatedHardware`: motors, HAL registers,
@@ -70,7 +72,9 @@ class EmulatedArray:
     traffic at its control rate (False: the caller owns the endpoint); ``queue_frames``,
     ``rx_buffer``: the network's per-link send queue and receive buffer;
     ``cell_config``: a :class:`firmware.api.CellConfig` template (default from the spec);
-    ``cell_executor``: one of :data:`CELL_EXECUTORS` (default the spec's).
+    ``cell_executor``: one of :data:`CELL_EXECUTORS` (default the spec's); ``wai``: let
+    the tick skip sleeping cells (:mod:`firmware.wai`; False: every cell runs every tick,
+    the reference the skipping is tested against).
     """
 
     #: timing hook: an :class:`ArrayTimer` told the build time and every tick's wall time,
@@ -88,10 +92,12 @@ class EmulatedArray:
         rx_buffer: int = 256,
         cell_config: Any = None,
         cell_executor: str | None = None,
+        wai: bool = True,
     ) -> None:
         import cellnet
         from firmware.api import CellConfig
         from firmware.task import SharedTick, crash_schedule, make_runtimes
+        from firmware.wai import Sleepers
 
         w0 = time.perf_counter()
         executor = cell_executor if cell_executor is not None else spec.cell_executor
@@ -148,6 +154,7 @@ class EmulatedArray:
         )
         self.runtimes = make_runtimes(n, fw, self.hal, self.network.endpoints, cell_config, crashes)
         self.tick = SharedTick(self.rti_period)
+        self.sleepers = Sleepers(self.runtimes, self.hal) if wai else None
         gw = self.gateway_cell
         self.pc = SupervisorPC(
             spec,
@@ -233,12 +240,16 @@ class EmulatedArray:
         timer = self.timer
         w0 = time.perf_counter() if timer is not None else 0.0
         self.network.advance(t)  # every arrival strictly before t, in the network's order
+        sleepers = self.sleepers
+        if sleepers is not None:
+            sleepers.before_latch()
         self.hardware.latch()
+        runtimes = sleepers.wake_due(t) if sleepers is not None else self.runtimes
         tick = self.tick
         if self.cell_executor == "direct":
             tick.fire(t)  # (for anyone else waiting on the tick)
             count = tick.count
-            for rt in self.runtimes:  # in cell order; the same inputs as with tasks
+            for rt in runtimes:  # in cell order; the same inputs as with tasks
                 rt.step(t, count)
         else:
             tick.fire(t)
