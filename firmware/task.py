@@ -129,9 +129,16 @@ class SharedTick:
 
         return abort
 
-    async def serve(self, fn: Callable[[float, int], Any], seen: int | None = None) -> None:
+    async def serve(
+        self,
+        fn: Callable[[float, int], Any],
+        seen: int | None = None,
+        pause: Callable[[], Any] | None = None,
+    ) -> None:
         """Call ``fn(now, count)`` once per tick fired after tick ``seen`` (default: the
-        current ``count``), forever: the loop of a cell task.
+        current ``count``), forever: the loop of a cell task. ``pause``: called after each
+        ``fn``; an awaitable it returns is awaited before the task waits for the next
+        tick (a sleeping cell's task parks there until woken, firmware.wai).
 
         The same as ``while True: seen = await tick.wait(seen); fn(tick.now, seen)`` — a
         tick fired twice before the task runs is seen once, as the newer one — written as
@@ -152,6 +159,10 @@ class SharedTick:
             if self._joiner is not None and self._finished >= self._join_n:
                 joiner, self._joiner = self._joiner, None
                 trio.lowlevel.reschedule(joiner)
+            if pause is not None:
+                p = pause()
+                if p is not None:
+                    await p
 
     async def join(self, n: int) -> None:
         """Wait until ``n`` :meth:`serve` handler calls have completed since the last

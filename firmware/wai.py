@@ -21,9 +21,9 @@ own next event (boot, crash, reboot). A sleeping cell wakes, for the next tick a
 * ``t >= until``.
 
 The executor asks :meth:`wake_due` after the latch and runs only :attr:`awake` (in cell
-order); with one trio task per cell the task still wakes and ``CellRuntime.step`` returns at
-once for a sleeping cell (``CellRuntime.asleep``). Nothing here costs anything while no cell
-sleeps.
+order); with one trio task per cell, a sleeping cell's task parks outside the shared tick
+(``SharedTick.serve``'s ``pause``) and the executor reschedules the tasks of the cells in
+:attr:`woken` before it fires the tick. Nothing here costs anything while no cell sleeps.
 """
 
 from __future__ import annotations
@@ -53,6 +53,7 @@ class Sleepers:
         self.count = 0  # cells asleep
         self.awake = list(self.runtimes)  # the cells the next tick runs, in cell order
         self.skipped = 0  # cell-ticks skipped so far
+        self.woken: list[int] = []  # the cells the last wake_due woke
         self._changed = False  # the awake list must be rebuilt
         self._mail: list[int] = []
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
@@ -99,14 +100,17 @@ class Sleepers:
                 woken[self._mail] = True
             woken &= self.asleep
             idx = np.flatnonzero(woken)
+            self.woken = idx.tolist()
             if idx.size:
                 self.asleep[idx] = False
                 self.wake_at[idx] = math.inf
                 self.count -= int(idx.size)
                 runtimes = self.runtimes
-                for i in idx.tolist():
+                for i in self.woken:
                     runtimes[i].asleep = False
                 self._changed = True
+        elif self.woken:
+            self.woken = []
         self._mail.clear()
         self._prev = None
         if self._changed:

@@ -155,6 +155,7 @@ class EmulatedArray:
         self.runtimes = make_runtimes(n, fw, self.hal, self.network.endpoints, cell_config, crashes)
         self.tick = SharedTick(self.rti_period)
         self.sleepers = Sleepers(self.runtimes, self.hal) if wai else None
+        self._dormant: dict[int, Any] = {}  # cell -> its parked task (tasks executor, WAI)
         gw = self.gateway_cell
         self.pc = SupervisorPC(
             spec,
@@ -224,7 +225,24 @@ class EmulatedArray:
     # ------------------------------------------------------------------ tasks
     async def _cell_task(self, rt) -> None:
         # started before the first tick fires: seen = 0 catches tick 1 too
-        await self.tick.serve(rt.step, 0)
+        if self.sleepers is None:
+            await self.tick.serve(rt.step, 0)
+            return
+        dormant = self._dormant
+
+        def pause():  # a sleeping cell's task parks here until fire_tick wakes it
+            if not rt.asleep:
+                return None
+            task = trio.lowlevel.current_task()
+            dormant[rt.index] = task
+
+            def abort(_raise_cancel):
+                dormant.pop(rt.index, None)
+                return trio.lowlevel.Abort.SUCCEEDED
+
+            return trio.lowlevel.wait_task_rescheduled(abort)
+
+        await self.tick.serve(rt.step, 0, pause)
 
     def start(self, nursery: trio.Nursery, *, network_task: bool = True) -> None:
         """Start the cell tasks (and the network's task) in ``nursery``."""
@@ -252,8 +270,15 @@ class EmulatedArray:
             for rt in runtimes:  # in cell order; the same inputs as with tasks
                 rt.step(t, count)
         else:
+            dormant = self._dormant
+            if dormant and sleepers is not None:  # woken sleepers' tasks run this tick
+                reschedule = trio.lowlevel.reschedule
+                for i in sleepers.woken:
+                    task = dormant.pop(i, None)
+                    if task is not None:
+                        reschedule(task)
             tick.fire(t)
-            await tick.join(self.n_cells)  # every cell task has run this tick
+            await tick.join(len(runtimes))  # every awake cell's task has run this tick
         ticked, self._ticked = self._ticked, trio.Event()
         ticked.set()
         if timer is not None:
