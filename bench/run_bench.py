@@ -21,6 +21,9 @@ heap state do not pollute the others. Rows:
   30 Hz control period, each crossing all ~4,000 link directions, ~176,000 frames per
   emulated second). Target >= 1.
 * ``grid100x100`` — 10,000 cells, one box, full emulation, 0.5 s. Target: runs, < 2 GiB.
+* ``*_tasks`` — the same run with ``cell_executor = "tasks"`` (one trio task per cell; the
+  default ``"auto"`` takes ``"direct"`` from 100 cells on; on a base that predates
+  ``"auto"`` this is its plain row);
 * ``*_direct`` — the same run with ``cell_executor = "direct"`` (the world task runs every
   cell's tick itself, in cell order, instead of one trio task per cell; same trace bytes):
   what the per-cell trio scheduling costs.
@@ -121,8 +124,10 @@ TARGETS = {
     "grid10x10_direct": "(option)",
     "grid32x32": ">= 1",
     "grid32x32_direct": "(option)",
+    "grid32x32_tasks": "(option)",
     "grid100x100": "< 2 GiB",
     "grid100x100_direct": "(option)",
+    "grid100x100_tasks": "(option)",
     "plant_scaling": "<= 1.5",
     "hardware18": "(table)",
     "cli_demo18": "(table)",
@@ -154,7 +159,7 @@ def scenario_for(row: str):
 
     from supervisor.scenario import load_scenario
 
-    row = row.removesuffix("_direct")
+    row = row.removesuffix("_direct").removesuffix("_tasks")
     if row == "demo18":
         return load_scenario(None)
     if row == "grid10x10":
@@ -225,6 +230,8 @@ def run_full(row: str) -> dict:
     spec = RunSpec.from_scenario(sc)
     if row.endswith("_direct"):
         spec = spec.replace(cell_executor="direct")
+    elif row.endswith("_tasks"):
+        spec = spec.replace(cell_executor="tasks")
     n = spec.layout.n_cells
     rti = float(spec.rti_period or 0.01)
     ticks_floor = max(20, min(2000, int(40000 / n)))
@@ -234,7 +241,7 @@ def run_full(row: str) -> dict:
     best = None
     try:
         # the machine is shared: short rows are repeated and the fastest run kept
-        for _ in range(REPEATS.get(row.removesuffix("_direct"), 1)):
+        for _ in range(REPEATS.get(row.removesuffix("_direct").removesuffix("_tasks"), 1)):
             timer = CellTimer()
             EmulatedArray.timer = timer
             c0 = time.process_time()
@@ -584,6 +591,8 @@ def child(root: Path, row: str) -> dict:
     its own packages first on sys.path; for a row in ``PORTABLE`` this script, with the
     packages of ``root``) and return the row's JSON."""
     script, env = root / "bench" / "run_bench.py", None
+    if root != HERE and row.endswith("_tasks"):  # a base predating "auto": tasks is its default
+        row = row.removesuffix("_tasks")
     if row in PORTABLE:
         script, env = HERE / "bench" / "run_bench.py", {**os.environ, "MDMS_BENCH_ROOT": str(root)}
     proc = subprocess.run(
@@ -669,7 +678,7 @@ def main() -> None:
         for row in rows:
             if base is not None and row not in THIS_ONLY:
                 b = child(base[0], row)
-                b["commit"] = base[1]
+                b["row"], b["commit"] = row, base[1]
                 print(fmt(b) + "  [base]", flush=True)
             r = child(HERE, row)
             r["commit"] = head

@@ -45,12 +45,17 @@ from supervisor.hardware import EmulatedHardware
 from supervisor.pc import SupervisorPC
 from supervisor.runspec import RunSpec
 
-__all__ = ["CELL_EXECUTORS", "ArrayTimer", "EmulatedArray"]
+__all__ = ["CELL_EXECUTORS", "DIRECT_MIN_CELLS", "ArrayTimer", "EmulatedArray"]
 
 #: ``"tasks"``: one trio task per cell, all woken by one :class:`firmware.task.SharedTick`
 #: (docs/architecture.md, Time; trio's scheduler picks their order, the results do not depend on it);
 #: ``"direct"``: the world task calls every cell's ``CellRuntime.step`` itself, in cell order.
 CELL_EXECUTORS = ("tasks", "direct")
+#: ``cell_executor = "auto"`` (the default) takes ``"direct"`` for arrays of at least this
+#: many cells, ``"tasks"`` below (bench/run_bench.py's ``*_direct`` rows: direct is the
+#: faster from the demo's 18 cells on, by more the larger the array; small arrays keep the
+#: per-cell task model, where it costs little)
+DIRECT_MIN_CELLS = 100
 
 
 class ArrayTimer(Protocol):
@@ -72,7 +77,8 @@ class EmulatedArray:
     traffic at its control rate (False: the caller owns the endpoint); ``queue_frames``,
     ``rx_buffer``: the network's per-link send queue and receive buffer;
     ``cell_config``: a :class:`firmware.api.CellConfig` template (default from the spec);
-    ``cell_executor``: one of :data:`CELL_EXECUTORS` (default the spec's); ``wai``: let
+    ``cell_executor``: one of :data:`CELL_EXECUTORS` or ``"auto"`` (default the spec's:
+    :data:`DIRECT_MIN_CELLS`); ``wai``: let
     the tick skip sleeping cells (:mod:`firmware.wai`; False: every cell runs every tick,
     the reference the skipping is tested against).
     """
@@ -101,6 +107,8 @@ class EmulatedArray:
 
         w0 = time.perf_counter()
         executor = cell_executor if cell_executor is not None else spec.cell_executor
+        if executor == "auto":
+            executor = "direct" if spec.layout.n_cells >= DIRECT_MIN_CELLS else "tasks"
         if executor not in CELL_EXECUTORS:
             raise ValueError(
                 f"cell_executor must be one of {', '.join(CELL_EXECUTORS)}, got {executor!r}"

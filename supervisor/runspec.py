@@ -78,8 +78,9 @@ class RunSpec:
     rti_period: float | None = None
     # how the cells' ticks are run (supervisor.emulated): "tasks" = one trio task per cell
     # woken by the shared tick (docs/architecture.md, Time); "direct" = the world task runs every
-    # cell's tick itself, in cell order (same results, no per-cell scheduling cost)
-    cell_executor: str = "tasks"
+    # cell's tick itself, in cell order (same results, no per-cell scheduling cost); "auto" =
+    # direct from supervisor.emulated.DIRECT_MIN_CELLS cells, else tasks
+    cell_executor: str = "auto"
     scenario: Any = None  # the source Scenario, if any
 
     def __post_init__(self) -> None:
@@ -151,7 +152,7 @@ class RunSpec:
             faults=list(scenario.faults),
             firmware=str(cell.firmware),
             rti_period=float(cell.rti_period),
-            cell_executor=str(_get(cell, "executor", "tasks")),
+            cell_executor=str(_get(cell, "executor", "auto")),
             scenario=scenario,
         )
         if seed is not None:

@@ -135,4 +135,19 @@ def test_scenario_cell_executor_key_reaches_the_run():
     text = (SCENARIO_DIR / "mdms18_closed_loop.toml").read_text()
     direct = loads_scenario(text.replace("[cell]", '[cell]\nexecutor = "direct"'), "demo_direct")
     assert RunSpec.from_scenario(direct).cell_executor == "direct"
-    assert RunSpec.from_scenario(load_scenario(None)).cell_executor == "tasks"
+    assert RunSpec.from_scenario(load_scenario(None)).cell_executor == "auto"
+
+
+def test_auto_cell_executor_takes_direct_on_large_arrays():
+    from supervisor.emulated import DIRECT_MIN_CELLS, EmulatedArray
+
+    spec = RunSpec.from_scenario(load_scenario(None))
+    assert spec.layout.n_cells < DIRECT_MIN_CELLS
+    assert EmulatedArray(spec).cell_executor == "tasks"
+    sys.path.insert(0, str(ROOT / "bench"))
+    from grids import grid_scenario
+
+    big = RunSpec.from_scenario(grid_scenario(10, 10, 1, 1.0))
+    assert big.cell_executor == "auto" and big.layout.n_cells >= DIRECT_MIN_CELLS
+    assert EmulatedArray(big).cell_executor == "direct"
+    assert EmulatedArray(big, cell_executor="tasks").cell_executor == "tasks"

@@ -116,11 +116,12 @@ class CellSection(Section):
         description='firmware class as "module:Class" (a firmware.api.CellFirmware subclass)',
     )
     rti_period: PosFloat = Field(0.01, description="real-time interrupt (firmware tick) period, s")
-    executor: Literal["tasks", "direct"] = Field(
-        "tasks",
+    executor: Literal["auto", "tasks", "direct"] = Field(
+        "auto",
         description='how the cells\' ticks run: "tasks" = one trio task per cell woken by the '
         'shared RTI tick; "direct" = the world task runs every cell\'s tick itself in cell '
-        "order (same results without a task switch per cell, which pays on large arrays)",
+        "order (same results without a task switch per cell, which pays on large arrays); "
+        '"auto" = "direct" from 100 cells, else "tasks"',
     )
 
     @field_validator("firmware")
