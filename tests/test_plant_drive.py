@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
+import sysconfig
 from pathlib import Path
 
 import numpy as np
@@ -23,11 +25,23 @@ from plant.motor import MotorParams, WheelBank
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _c_compiler() -> str | None:
+    """The C compiler an install would build the kernel with (setuptools: ``CC``, else
+    the interpreter's own), if it is on this machine."""
+    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    return shutil.which(cc.split()[0])
+
+
 def test_the_kernel_is_built_from_this_source():
-    """The compiled kernel is there (the install builds it; MDMS_KERNEL=python is the only
-    way to run without it) and was compiled from plant/_drive.c as it is now."""
+    """The compiled kernel is there where a C compiler is (the install builds it;
+    MDMS_KERNEL=python is the only way to run without it) and was compiled from
+    plant/_drive.c as it is now; on a machine without a compiler the install skipped it and
+    the Python reference runs, saying so."""
     if os.environ.get("MDMS_KERNEL") == "python":
         assert drive.COMPILED is None and "MDMS_KERNEL" in drive.STATUS
+        return
+    if drive.COMPILED is None and _c_compiler() is None:
+        assert drive.STATUS.startswith("not built") and "Python reference" in drive.STATUS
         return
     assert drive.COMPILED is not None, drive.STATUS
     digest = hashlib.sha256((ROOT / "plant" / "_drive.c").read_bytes()).hexdigest()
