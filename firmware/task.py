@@ -129,9 +129,16 @@ class SharedTick:
 
         return abort
 
-    async def serve(self, fn: Callable[[float, int], Any], seen: int | None = None) -> None:
+    async def serve(
+        self,
+        fn: Callable[[float, int], Any],
+        seen: int | None = None,
+        pause: Callable[[], Any] | None = None,
+    ) -> None:
         """Call ``fn(now, count)`` once per tick fired after tick ``seen`` (default: the
-        current ``count``), forever: the loop of a cell task.
+        current ``count``), forever: the loop of a cell task. ``pause``: called after each
+        ``fn``; an awaitable it returns is awaited before the task waits for the next
+        tick (a sleeping cell's task parks there until woken, firmware.wai).
 
         The same as ``while True: seen = await tick.wait(seen); fn(tick.now, seen)`` — a
         tick fired twice before the task runs is seen once, as the newer one — written as
@@ -152,6 +159,10 @@ class SharedTick:
             if self._joiner is not None and self._finished >= self._join_n:
                 joiner, self._joiner = self._joiner, None
                 trio.lowlevel.reschedule(joiner)
+            if pause is not None:
+                p = pause()
+                if p is not None:
+                    await p
 
     async def join(self, n: int) -> None:
         """Wait until ``n`` :meth:`serve` handler calls have completed since the last
@@ -205,12 +216,15 @@ class CellRuntime:
         "_pres",
         "_pres_i",
         "_up_at",
+        "asleep",
         "boots",
         "crashed",
         "crashes",
         "ctx",
         "firmware",
         "firmware_cls",
+        "index",
+        "sleepers",
     )
 
     def __init__(
@@ -237,6 +251,11 @@ class CellRuntime:
         self.crashed = False
         self.boots = 0
         self._last_presence = False
+        # WAI (firmware.wai): the Sleepers that may skip this cell's ticks (None: never
+        # skipped), this cell's index there, and whether it sleeps now
+        self.sleepers = None
+        self.index = 0
+        self.asleep = False
         # Common-path shortcuts (see step): the next time the slow path must run (boot, crash,
         # reboot; -inf until the first boot), the endpoint's bound poll, and the HAL's
         # presence buffer (a firmware.hal.Registers) or None (generic ``hal.presence``).
@@ -277,8 +296,12 @@ class CellRuntime:
         """Run this cell's tick at time ``now``.
 
         Common path (no boot/crash/reboot due, ``now < _gate``): one poll of the endpoint
-        (O(1) when nothing arrived), one presence comparison, ``on_tick``.
+        (O(1) when nothing arrived), one presence comparison, ``on_tick``. A sleeping cell
+        (``asleep``, :mod:`firmware.wai`) returns at once; a firmware's ``ctx.wai(until)``
+        puts the cell to sleep after this tick (until its next boot/crash event at most).
         """
+        if self.asleep:
+            return
         ctx = self.ctx
         ctx.now = now
         ctx.tick = tick
@@ -297,6 +320,13 @@ class CellRuntime:
             self._last_presence = present
             fw.on_sensor(ctx, present)
         fw.on_tick(ctx)
+        until = ctx.wai_until
+        if until is not None:
+            ctx.wai_until = None
+            sleepers = self.sleepers
+            if sleepers is not None:
+                gate = self._gate
+                sleepers.sleep(self.index, until if until < gate else gate)
 
     def _events(self, now: float) -> bool:
         """Boot, crash and reboot at ``now``; False if the cell does not run this tick."""

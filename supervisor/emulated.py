@@ -7,7 +7,9 @@ questions a test asks about it (the pytest plugin's ``ArrayHandle`` wraps it):
 
 * the cells — one :class:`firmware.task.CellRuntime` per cell (the user's or the built-in
   firmware), all woken by one :class:`firmware.task.SharedTick` at every RTI boundary
-  (:meth:`EmulatedArray.fire_tick`);
+  (:meth:`EmulatedArray.fire_tick`) but the sleeping ones (``WAI``,
+  :class:`firmware.wai.Sleepers`: skipped until a message, a sensor or encoder change or
+  their own timer; the same bytes);
 * the :class:`cellnet.Network` (four-neighbour topology, faults, the supervisor's gateway),
   stamped with simulated time: ``clock = lambda: array.now``, set by the world task;
 * the hardware — :class:`supervisor.hardware.EmulatedHardware`: motors, HAL registers,
@@ -43,12 +45,17 @@ from supervisor.hardware import EmulatedHardware
 from supervisor.pc import SupervisorPC
 from supervisor.runspec import RunSpec
 
-__all__ = ["CELL_EXECUTORS", "ArrayTimer", "EmulatedArray"]
+__all__ = ["CELL_EXECUTORS", "DIRECT_MIN_CELLS", "ArrayTimer", "EmulatedArray"]
 
 #: ``"tasks"``: one trio task per cell, all woken by one :class:`firmware.task.SharedTick`
 #: (docs/architecture.md, Time; trio's scheduler picks their order, the results do not depend on it);
 #: ``"direct"``: the world task calls every cell's ``CellRuntime.step`` itself, in cell order.
 CELL_EXECUTORS = ("tasks", "direct")
+#: ``cell_executor = "auto"`` (the default) takes ``"direct"`` for arrays of at least this
+#: many cells, ``"tasks"`` below (bench/run_bench.py's ``*_direct`` rows: direct is the
+#: faster from the demo's 18 cells on, by more the larger the array; small arrays keep the
+#: per-cell task model, where it costs little)
+DIRECT_MIN_CELLS = 100
 
 
 class ArrayTimer(Protocol):
@@ -70,7 +77,10 @@ class EmulatedArray:
     traffic at its control rate (False: the caller owns the endpoint); ``queue_frames``,
     ``rx_buffer``: the network's per-link send queue and receive buffer;
     ``cell_config``: a :class:`firmware.api.CellConfig` template (default from the spec);
-    ``cell_executor``: one of :data:`CELL_EXECUTORS` (default the spec's).
+    ``cell_executor``: one of :data:`CELL_EXECUTORS` or ``"auto"`` (default the spec's:
+    :data:`DIRECT_MIN_CELLS`); ``wai``: let
+    the tick skip sleeping cells (:mod:`firmware.wai`; False: every cell runs every tick,
+    the reference the skipping is tested against).
     """
 
     #: timing hook: an :class:`ArrayTimer` told the build time and every tick's wall time,
@@ -88,13 +98,17 @@ class EmulatedArray:
         rx_buffer: int = 256,
         cell_config: Any = None,
         cell_executor: str | None = None,
+        wai: bool = True,
     ) -> None:
         import cellnet
         from firmware.api import CellConfig
         from firmware.task import SharedTick, crash_schedule, make_runtimes
+        from firmware.wai import Sleepers
 
         w0 = time.perf_counter()
         executor = cell_executor if cell_executor is not None else spec.cell_executor
+        if executor == "auto":
+            executor = "direct" if spec.layout.n_cells >= DIRECT_MIN_CELLS else "tasks"
         if executor not in CELL_EXECUTORS:
             raise ValueError(
                 f"cell_executor must be one of {', '.join(CELL_EXECUTORS)}, got {executor!r}"
@@ -148,6 +162,8 @@ class EmulatedArray:
         )
         self.runtimes = make_runtimes(n, fw, self.hal, self.network.endpoints, cell_config, crashes)
         self.tick = SharedTick(self.rti_period)
+        self.sleepers = Sleepers(self.runtimes, self.hal) if wai else None
+        self._dormant: dict[int, Any] = {}  # cell -> its parked task (tasks executor, WAI)
         gw = self.gateway_cell
         self.pc = SupervisorPC(
             spec,
@@ -217,7 +233,24 @@ class EmulatedArray:
     # ------------------------------------------------------------------ tasks
     async def _cell_task(self, rt) -> None:
         # started before the first tick fires: seen = 0 catches tick 1 too
-        await self.tick.serve(rt.step, 0)
+        if self.sleepers is None:
+            await self.tick.serve(rt.step, 0)
+            return
+        dormant = self._dormant
+
+        def pause():  # a sleeping cell's task parks here until fire_tick wakes it
+            if not rt.asleep:
+                return None
+            task = trio.lowlevel.current_task()
+            dormant[rt.index] = task
+
+            def abort(_raise_cancel):
+                dormant.pop(rt.index, None)
+                return trio.lowlevel.Abort.SUCCEEDED
+
+            return trio.lowlevel.wait_task_rescheduled(abort)
+
+        await self.tick.serve(rt.step, 0, pause)
 
     def start(self, nursery: trio.Nursery, *, network_task: bool = True) -> None:
         """Start the cell tasks (and the network's task) in ``nursery``."""
@@ -233,16 +266,27 @@ class EmulatedArray:
         timer = self.timer
         w0 = time.perf_counter() if timer is not None else 0.0
         self.network.advance(t)  # every arrival strictly before t, in the network's order
+        sleepers = self.sleepers
+        if sleepers is not None:
+            sleepers.before_latch()
         self.hardware.latch()
+        runtimes = sleepers.wake_due(t) if sleepers is not None else self.runtimes
         tick = self.tick
         if self.cell_executor == "direct":
             tick.fire(t)  # (for anyone else waiting on the tick)
             count = tick.count
-            for rt in self.runtimes:  # in cell order; the same inputs as with tasks
+            for rt in runtimes:  # in cell order; the same inputs as with tasks
                 rt.step(t, count)
         else:
+            dormant = self._dormant
+            if dormant and sleepers is not None:  # woken sleepers' tasks run this tick
+                reschedule = trio.lowlevel.reschedule
+                for i in sleepers.woken:
+                    task = dormant.pop(i, None)
+                    if task is not None:
+                        reschedule(task)
             tick.fire(t)
-            await tick.join(self.n_cells)  # every cell task has run this tick
+            await tick.join(len(runtimes))  # every awake cell's task has run this tick
         ticked, self._ticked = self._ticked, trio.Event()
         ticked.set()
         if timer is not None:
