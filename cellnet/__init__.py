@@ -25,6 +25,7 @@ from .errors import FrameError, MessageError
 from .fate import Fate
 from .faults import DELAY_DISTRIBUTIONS, FAULT_KINDS, Cut, Fault, LinkFaults, corrupt_wire
 from .flooding import FloodFilter
+from .frame_log import FRAME_COLUMNS, FrameLog
 from .framing import Deframer, crc16, frame, unframe
 from .links import COUNTER_NAMES, EXTRA_COUNTER_NAMES
 from .messages import (
@@ -60,6 +61,7 @@ __all__ = [
     "DELAY_DISTRIBUTIONS",
     "EXTRA_COUNTER_NAMES",
     "FAULT_KINDS",
+    "FRAME_COLUMNS",
     "GATEWAY",
     "MESSAGE_TYPES",
     "SCHEMA_VERSION",
@@ -74,6 +76,7 @@ __all__ = [
     "Flood",
     "FloodFilter",
     "FrameError",
+    "FrameLog",
     "Gateway",
     "Heartbeat",
     "Link",

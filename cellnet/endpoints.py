@@ -289,6 +289,8 @@ class CellEndpoint(_Endpoint):
         if d is None:
             return True
         if not d.admit(now):  # refused before the frame is built
+            if queue.log is not None:
+                d.refused(now, msg, None)
             return False
         return d.enqueue(now, make_wire(), msg)
 
@@ -306,6 +308,8 @@ class CellEndpoint(_Endpoint):
         d = self._out.get(self.parent_port) if self.parent_port is not None else None
         if d is None:
             self._no_route += 1
+            if queue.log is not None:
+                queue.log.unroutable(self, now, msg)
             return False
         up = Upcast(self.cell, 0, msg)
         return d.submit(now, frame(encode_wrapper(up, self._cache.encoded(msg))), up)

@@ -55,6 +55,7 @@ class EventQueue:
         "_running",
         "_waiters",
         "heap",
+        "log",
         "wake_before",
     )
 
@@ -70,6 +71,9 @@ class EventQueue:
         self._kick: trio.Event | None = None
         self._waiters = 0
         self._running = False
+        #: the network's ``cellnet.frame_log.FrameLog`` (None: no frame log), where link
+        #: directions and endpoints report refusals, cancellations and unroutable sends
+        self.log = None
 
     def now(self) -> float:
         """The current time (the network's clock)."""

@@ -232,11 +232,15 @@ class LinkFaults:
     frame is lost (``self.last_reason`` says why: ``Fate.DROPPED`` or ``Fate.LINK_DOWN``),
     else a list with one entry per copy (two when duplicated): ``(extra_delay,
     corruption)``, corruption being ``None`` or a ``(window_fraction, pattern)`` pair for
-    :func:`corrupt_wire`."""
+    :func:`corrupt_wire`. After a frame that is not lost, ``last_delay`` and ``last_hold``
+    say what its ``delay`` and ``reorder`` faults added (s; the counters of
+    ``cellnet.links``)."""
 
     def __init__(self, entries: Sequence[tuple[Fault, np.random.Generator]]) -> None:
         self.entries = [_Entry(f, g) for f, g in entries if f.kind != "crash"]
         self.last_reason: Fate | None = None
+        self.last_delay = 0.0
+        self.last_hold = 0.0
 
     def __bool__(self) -> bool:
         return bool(self.entries)
@@ -276,6 +280,8 @@ class LinkFaults:
                     hold = max(hold, f.delay if f.delay > 0 else 3.0 * tx)
             elif k == "corrupt":
                 corrupt_entries.append(e)
+        self.last_delay = extra
+        self.last_hold = hold
         out: list[tuple[float, Any]] = []
         for i in range(copies):
             corruption = None

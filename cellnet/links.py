@@ -15,7 +15,16 @@ and arrives, at ``s + 10*B/baud`` plus any fault delay. A frame starts at
 more (counted ``queue_full``); :meth:`LinkDirection.queued` is the queue's level. A
 ``duplicate`` fault sends a second copy right behind the first (it occupies the line for
 another frame time); a lost frame still occupies the line and, when the network logs
-fates, is queued as a record to be logged at its arrival time.
+fates, is queued as a record to be logged at its arrival time. ``wire_bytes`` counts the
+bytes every copy put on the line (the link's busy time is ``10 * wire_bytes / baud``).
+
+Fault counters (taken where the fault decides, so a fault-free frame pays nothing):
+``dropped`` (a ``drop`` fault, or a sender crash cancelling a frame that had not started),
+``link_down`` (a ``link_down`` fault: a partition), ``duplicated`` (extra copies),
+``corrupted`` (copies damaged on the line), ``delayed`` (copies a ``delay`` fault held
+back), ``reordered`` (frames a ``reorder`` fault held back so that later ones overtake).
+A copy a fault touched is a :class:`FaultedTransmission`, which remembers what was done
+to it (for ``frames.csv``: ``cellnet.frame_log``).
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from collections.abc import Iterable
 from heapq import heappush
 from typing import TYPE_CHECKING, Any
 
+from .fate import Fate
 from .faults import LinkFaults, corrupt_wire
 from .messages import Message
 
@@ -36,6 +46,7 @@ __all__ = [
     "ALL_COUNTER_NAMES",
     "COUNTER_NAMES",
     "EXTRA_COUNTER_NAMES",
+    "FaultedTransmission",
     "LinkDirection",
     "Transmission",
     "stop_senders",
@@ -52,7 +63,16 @@ COUNTER_NAMES = (
     "overruns",
 )
 #: the other counters
-EXTRA_COUNTER_NAMES = ("queue_full", "decode_errors", "receiver_down", "suppressed", "no_route")
+EXTRA_COUNTER_NAMES = (
+    "queue_full",
+    "decode_errors",
+    "receiver_down",
+    "suppressed",
+    "no_route",
+    "link_down",
+    "delayed",
+    "reordered",
+)
 #: every counter, in the order ``Network.counters`` lists them
 ALL_COUNTER_NAMES = COUNTER_NAMES + EXTRA_COUNTER_NAMES
 _INF = math.inf
@@ -88,6 +108,20 @@ class Transmission:
         self.lost = lost
 
 
+class FaultedTransmission(Transmission):
+    """A :class:`Transmission` a fault touched: ``delay`` (extra seconds from a ``delay``
+    fault), ``hold`` (seconds a ``reorder`` fault held it back), ``copy`` (0: the frame, 1:
+    the extra copy of a ``duplicate`` fault)."""
+
+    __slots__ = ("copy", "delay", "hold")
+
+    def __init__(self, direction, seq, wire, msg, nbytes, start, corrupt, delay, hold, copy):
+        super().__init__(direction, seq, wire, msg, nbytes, start, corrupt)
+        self.delay = delay
+        self.hold = hold
+        self.copy = copy
+
+
 class LinkDirection:
     """One direction of one link: sender ``src`` (an endpoint) on its port ``src_port`` to
     receiver ``dst`` on ``dst_port`` (a cell's own port, ``GATEWAY`` at the gateway cell,
@@ -97,7 +131,8 @@ class LinkDirection:
     ``counts`` holds its counters (:data:`COUNTER_NAMES` + :data:`EXTRA_COUNTER_NAMES`);
     ``faults`` its :class:`~cellnet.faults.LinkFaults` (or None). ``queue`` is the
     network's :class:`~cellnet.events.EventQueue`, which every transmission is pushed into;
-    ``log_lost``: push lost frames too, to be logged at their arrival time."""
+    ``log_lost``: push lost frames too, to be logged at their arrival time; ``wire_bytes``:
+    the bytes its copies have put on the line."""
 
     __slots__ = (
         "baud",
@@ -115,6 +150,7 @@ class LinkDirection:
         "src",
         "src_port",
         "waiting",
+        "wire_bytes",
     )
 
     def __init__(
@@ -143,6 +179,7 @@ class LinkDirection:
         self.busy_until = -_INF
         self.waiting: deque[float] = deque()  # start times of frames not yet started
         self.frames = 0  # per-direction frame counter (the event queue's third key)
+        self.wire_bytes = 0
         self.counts = dict.fromkeys(ALL_COUNTER_NAMES, 0)
         self.faults: LinkFaults | None = None
 
@@ -164,9 +201,17 @@ class LinkDirection:
             return False
         return True
 
+    def refused(self, t: float, msg: Message | None, nbytes: int | None) -> None:
+        """:meth:`admit` refused ``msg`` at ``t``: log it when the network logs frames."""
+        log = self.queue.log
+        if log is not None:
+            log.refused(self, t, msg, nbytes)
+
     def submit(self, t: float, wire: bytes, msg: Message | None) -> bool:
         """Queue ``wire`` (encoding ``msg``) at ``t`` if the sender's queue has room."""
         if not self.admit(t):
+            if self.queue.log is not None:
+                self.refused(t, msg, len(wire))
             return False
         return self.enqueue(t, wire, msg)
 
@@ -179,6 +224,7 @@ class LinkDirection:
         c = self.counts
         c["sent"] += 1
         self.waiting.append(start)
+        self.wire_bytes += n
         seq = self.frames
         self.frames += 1
         faults = self.faults
@@ -194,16 +240,22 @@ class LinkDirection:
         copies = faults.decide(start, end)
         if copies is None:
             self.busy_until = end
-            c["dropped"] += 1
-            if self.log_lost:  # logged in event order, at its arrival time
-                lost = Transmission(self, seq, wire, msg, n, start, False, faults.last_reason)
+            reason = faults.last_reason
+            c["link_down" if reason is Fate.LINK_DOWN else "dropped"] += 1
+            if self.queue.log is not None:  # frames.csv: logged when the fault decides
+                self.queue.log.lost(self, seq, start, end, msg, n, reason)
+            if self.log_lost:  # the delivery log: in event order, at its arrival time
+                lost = Transmission(self, seq, wire, msg, n, start, False, reason)
                 self.queue.push(end, self.id, seq, lost)
             return True
         tx = end - start
+        delay = faults.last_delay
+        held = faults.last_hold
         for k, (extra, corruption) in enumerate(copies):
             if k:
                 seq = self.frames
                 self.frames += 1
+                self.wire_bytes += n
                 c["duplicated"] += 1
                 end = end + tx
                 start = start + tx
@@ -211,7 +263,16 @@ class LinkDirection:
             if corruption is not None:
                 w = corrupt_wire(wire, corruption)
                 c["corrupted"] += 1
-            tr = Transmission(self, seq, w, msg, n, start, corruption is not None)
+            if delay > 0.0:
+                c["delayed"] += 1
+            hold = held if k == 0 else 0.0
+            if hold > 0.0:
+                c["reordered"] += 1
+            tr = FaultedTransmission(
+                self, seq, w, msg, n, start, corruption is not None, delay, hold, k
+            )
+            if self.queue.log is not None:
+                self.queue.log.faulted(tr, end + extra)
             self.queue.push(end + extra, self.id, seq, tr)
         self.busy_until = end
         return True
@@ -231,6 +292,9 @@ def stop_senders(dirs: Iterable[LinkDirection], in_flight: Iterable[Transmission
             if tr.start >= now:
                 tr.cancelled = True
                 d.counts["dropped"] += 1
+                d.wire_bytes -= tr.nbytes  # it never went on the line
+                if d.queue.log is not None:
+                    d.queue.log.cancelled(tr, now)
             else:
                 ends[d.id] = max(ends.get(d.id, -_INF), tr.start + 10.0 * tr.nbytes / d.baud)
     for d in dirs:

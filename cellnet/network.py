@@ -13,13 +13,19 @@ crash schedule, and logs each frame's :class:`~cellnet.fate.Fate`.
 
 *Counters* per link direction and in total: ``sent`` (frames accepted for transmission,
 including forwarded floods), ``delivered`` (frames that reached the receiver's network layer
-intact and, if for the application, fitted its buffer), ``dropped`` (lost to ``drop`` /
-``link_down`` faults or a sender crash), ``duplicated`` (extra copies), ``corrupted``,
-``crc_rejected``, ``overruns``, plus ``queue_full``, ``decode_errors``, ``receiver_down``,
-``suppressed`` (flood duplicates, also counted delivered) and ``no_route`` (upcast with no
-parent). Every frame is accounted for: ``sent + duplicated = dropped + delivered +
-crc_rejected + overruns + decode_errors + receiver_down + in_flight`` (see
-:meth:`Network.in_flight`).
+intact and, if for the application, fitted its buffer), ``dropped`` (lost to ``drop``
+faults or a sender crash), ``duplicated`` (extra copies), ``corrupted``, ``crc_rejected``,
+``overruns``, plus ``queue_full``, ``decode_errors``, ``receiver_down``, ``suppressed``
+(flood duplicates, also counted delivered), ``no_route`` (upcast with no parent),
+``link_down`` (lost to a partition), ``delayed`` and ``reordered`` (copies a ``delay`` or
+``reorder`` fault held back). Every frame is accounted for: ``sent + duplicated = dropped
++ link_down + delivered + crc_rejected + overruns + decode_errors + receiver_down +
+in_flight`` (see :meth:`Network.in_flight`). :meth:`Network.link_health` gives, per link
+direction, its counters and its busy time on the line.
+
+*Logging* (observation only; nothing is logged, and nothing costs, unless asked):
+``log=True`` records each copy's arrival fate in :attr:`Network.delivery_log`;
+``frame_log=`` a :class:`~cellnet.frame_log.FrameLog` records the rows of ``frames.csv``.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from .endpoints import CellEndpoint, Delivery, SupervisorEndpoint
 from .events import EventQueue
 from .fate import Fate
 from .faults import Cut, Fault, LinkFaults
+from .frame_log import FrameLog
 from .links import (
     ALL_COUNTER_NAMES,
     COUNTER_NAMES,
@@ -81,7 +88,8 @@ class Network:
     ``trio.current_time``; pass your own to drive the network sans-io with
     :meth:`advance`); ``verify``: decode every frame from its bytes; ``log``: record every
     arrival in :attr:`delivery_log` as ``(t, direction id, frame counter, fate)`` (a
-    :class:`~cellnet.fate.Fate`)."""
+    :class:`~cellnet.fate.Fate`); ``frame_log``: a :class:`~cellnet.frame_log.FrameLog`
+    to record every frame event in (``frames.csv``)."""
 
     def __init__(
         self,
@@ -96,6 +104,7 @@ class Network:
         clock: Callable[[], float] | None = None,
         verify: bool = False,
         log: bool = False,
+        frame_log: FrameLog | None = None,
     ) -> None:
         if not isinstance(topology, Topology):
             raise ValueError(f"topology must be a cellnet.Topology, got {type(topology).__name__}")
@@ -114,6 +123,10 @@ class Network:
             raise ValueError("clock must be a zero-argument callable or None")
         self.verify = bool(verify)
         self.delivery_log: list[tuple[float, int, int, Fate]] | None = [] if log else None
+        if frame_log is not None and not isinstance(frame_log, FrameLog):
+            raise ValueError(f"frame_log must be a cellnet.FrameLog, got {frame_log!r}")
+        self.frame_log = frame_log
+        logging = log or frame_log is not None
         if gateway is None:
             gw = 0
         else:
@@ -126,7 +139,8 @@ class Network:
                 raise ValueError(f"gateway: there is no cell at (row, col) = ({r}, {c})")
         self.gateway_cell = gw
 
-        self._queue = EventQueue(clock, self._arrive)
+        self._queue = EventQueue(clock, self._arrive_logged if logging else self._arrive)
+        self._queue.log = frame_log
         #: the encoding caches (performance only: they never change a byte or an order)
         self.wire_cache = WireCache()
 
@@ -280,6 +294,24 @@ class Network:
         q.advance(q.now())
         return {d.name: dict(d.counts) for d in self._dirs}
 
+    def link_health(self) -> list[dict[str, Any]]:
+        """Per link direction, in id order: ``name``, ``src`` and ``dst`` (cell indices,
+        None for the supervisor), ``baud``, ``busy_s`` (seconds its copies occupied the
+        line: ``10 * wire bytes / baud``) and ``counts`` (its counters)."""
+        q = self._queue
+        q.advance(q.now())
+        return [
+            {
+                "name": d.name,
+                "src": getattr(d.src, "cell", None),
+                "dst": getattr(d.dst, "cell", None),
+                "baud": d.baud,
+                "busy_s": 10.0 * d.wire_bytes / d.baud,
+                "counts": dict(d.counts),
+            }
+            for d in self._dirs
+        ]
+
     def in_flight(self) -> int:
         """Frame copies still on the wire (not yet arrived)."""
         q = self._queue
@@ -302,10 +334,16 @@ class Network:
         await self._queue.run()
 
     def _arrive(self, tr: Transmission, t: float) -> None:
-        """The event queue's handler: ``tr`` arrives at ``t``; log its fate."""
-        if tr.lost:
-            self.delivery_log.append((t, tr.direction.id, tr.seq, tr.lost))
-            return
-        fate = tr.direction.dst.on_arrival(tr, t)
+        """The event queue's handler: ``tr`` arrives at ``t`` (no logging: lost frames are
+        not queued then)."""
+        tr.direction.dst.on_arrival(tr, t)
+
+    def _arrive_logged(self, tr: Transmission, t: float) -> None:
+        """The event queue's handler when the network logs: ``tr`` arrives (or, lost,
+        reaches its arrival time) at ``t``; log its fate."""
+        lost = tr.lost
+        fate = lost if lost else tr.direction.dst.on_arrival(tr, t)
         if self.delivery_log is not None:
             self.delivery_log.append((t, tr.direction.id, tr.seq, fate))
+        if self.frame_log is not None and not lost:  # (a lost frame was logged at its loss)
+            self.frame_log.arrival(tr, t, fate)

@@ -1,11 +1,12 @@
-"""The user-pluggable cell firmware interface.
+"""The cell firmware contract: handlers, the context, settings, loading.
 
-Rules: this is the whole contract between a firmware and the emulator (the runtime and the
-pytest fixture read a firmware only through it): add to it, never rename.
+Rules: this is the whole contract between a firmware and the emulator — the cell runtime,
+the supervisor's on-board check and the pytest fixture read a firmware only through it
+(``docs/firmware.md`` is its user documentation): add to it, never rename.
 
 Theory of operation
 -------------------
-A cell's firmware is a class with three handlers, called by the cell's runtime
+A cell's firmware is a class with four handlers, called by the cell's runtime
 (:class:`firmware.task.CellRuntime`) once per emulated real-time interrupt (RTI):
 
 1. ``on_message(ctx, port, msg)`` for every message that arrived on the cell's ports
@@ -16,43 +17,107 @@ A cell's firmware is a class with three handlers, called by the cell's runtime
    not debounced: debouncing is firmware policy);
 3. ``on_tick(ctx)`` — the RTI handler proper: read encoders, run loops, write duties.
 
-``on_boot(ctx)`` runs once at power-on and after each crash reboot (``ctx.reset_cause`` is
-``"power_on"`` or ``"reboot"``; the firmware object is new each time: RAM is cleared).
+``on_boot(ctx)`` runs once at power-on and after each reboot (``ctx.reset_cause`` is
+``"power_on"``, ``"reboot"`` after a crash fault, ``"watchdog"`` after a handler raised
+with ``[cell] on_error = "reset"``; the firmware object is new each time: RAM is cleared).
+Handlers are plain functions (an ``async def`` handler is refused by :func:`load_firmware`):
+an RTI handler must not block.
 
 Everything a handler may touch is on the :class:`CellContext`: the cell's HAL registers
-(``ctx.hal``: encoder counts in, duty out, presence in), its network endpoint
-(``ctx.send(port, msg)``, ``ctx.send_up(msg)``, ``ctx.ports``), the emulated time
-``ctx.now`` and the tick number, and its :class:`CellConfig`. Handlers are plain (not
-async) functions: an RTI handler must not block.
+(``ctx.hal``), its network endpoint (``ctx.send(port, msg)``, ``ctx.send_up(msg)``,
+``ctx.ports``), the emulated time ``ctx.now`` and the tick number, its
+:class:`CellConfig` (``ctx.params``: the scenario's ``[cell] params``, plain data), and the
+two things the supervisor needs from a firmware:
 
-Users name their class in a scenario, ``[cell] firmware = "package.module:ClassName"``;
-:func:`load_firmware` resolves such a spec (or ``"builtin"``) to the class, with a clear
-``ValueError`` when it cannot.
+* **what the cell believes about itself** — ``ctx.declare_location(coord, heading)`` (kept
+  by the runtime in ``ctx.location``, cleared at every reboot). The emulator's on-board
+  check (``localisation.cells_correct_onboard``) and the fixture's ``cell_states()`` read
+  it there, whatever the firmware's own state looks like;
+* **the report upward** — ``ctx.report_location(epoch)`` sends the declared location to
+  the supervisor as a ``cellnet.LocResult``; ``ctx.polled(msg)`` says whether ``msg`` is the
+  supervisor's ``LocPoll`` asking this cell to report again. Unless the firmware class sets
+  :attr:`CellFirmware.relays_results` (it runs the relay itself, as the built-in firmware
+  does), the runtime carries these reports by the reliable hop-by-hop relay of
+  :mod:`firmware.relay` (``ctx.uplink``, a :class:`firmware.uplink.ResultUplink`): it takes
+  the relay's own messages before ``on_message`` and sends its frames after ``on_tick``.
+
+Users name their class in a scenario, ``[cell] firmware = "package.module:ClassName"`` (the
+scenario file's folder is importable); :func:`load_firmware` resolves such a spec (or
+``"builtin"``) to the class, with a clear ``ValueError`` when it cannot.
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 import math
+import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from types import MappingProxyType
+from typing import Any, ClassVar, NamedTuple
 
 __all__ = [
     "DEFAULT_FIRMWARE",
+    "HANDLERS",
+    "LOCALISATION_EPOCH",
     "CellConfig",
     "CellContext",
     "CellFirmware",
+    "Location",
     "load_firmware",
+    "plain_data_problem",
 ]
 
 DEFAULT_FIRMWARE = "firmware.builtin:BuiltinFirmware"
+#: the handlers of a firmware class, in the order a tick calls them (on_boot first)
+HANDLERS = ("on_boot", "on_message", "on_sensor", "on_tick")
+#: the localisation round the built-in supervisor runs (its seed and polls carry it)
+LOCALISATION_EPOCH = 1
+
+
+def plain_data_problem(value: Any, where: str = "params") -> str | None:
+    """What makes ``value`` not plain TOML-like data (str, int, float, bool, lists and
+    tables with string keys), naming the place ``where``; None when it is plain."""
+    if isinstance(value, bool | int | str):
+        return None
+    if isinstance(value, float):
+        return None if math.isfinite(value) else f"{where}: {value!r} is not a finite number"
+    if isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            bad = plain_data_problem(v, f"{where}[{i}]")
+            if bad:
+                return bad
+        return None
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            if not isinstance(k, str):
+                return f"{where}: key {k!r} is not a string"
+            bad = plain_data_problem(v, f"{where}.{k}")
+            if bad:
+                return bad
+        return None
+    return (
+        f"{where}: {type(value).__name__} is not plain data "
+        "(str, int, float, bool, lists and tables)"
+    )
+
+
+def _frozen(value: Any) -> Any:
+    """``value`` (plain data) read-only: tables as mapping proxies, lists as tuples, so the
+    cells of an array can share one copy."""
+    if isinstance(value, Mapping):
+        return MappingProxyType({k: _frozen(v) for k, v in value.items()})
+    if isinstance(value, list | tuple):
+        return tuple(_frozen(v) for v in value)
+    return value
 
 
 @dataclass(frozen=True)
 class CellConfig:
     """Configuration burnt into a cell (the same for every cell but ``cell``).
 
-    cell : hardware id of the cell (the index in the layout; used as Report.cell)
+    cell : hardware id of the cell (the index in the layout; used as LocResult.cell)
     spacing : lattice spacing [m]; a localised cell's position is spacing·(col, row)
     rti_period : RTI tick period T [s]
     counts_per_metre : encoder counts per metre of wheel surface (plant.MotorParams)
@@ -64,11 +129,14 @@ class CellConfig:
     debounce_ticks : presence must be stable this many ticks before a change is reported
     v_max : wheel-speed limit [m/s] for the computed rotational field (None: none), and the
         magnitude every wheel reference is clipped to
-    loc_base_interval, loc_max_interval : localisation retry backoff [s]; for the built-in
-        result relay, the bounds of its adaptive retransmission timeout
+    loc_base_interval, loc_max_interval : localisation retry backoff [s]; for the result
+        relay (the built-in one and ``ctx.uplink``), the bounds of its adaptive
+        retransmission timeout
     report_interval, max_reports : localisation-result re-report backoff [s] and count
         (1 by default: the built-in relay retransmits hop by hop until acknowledged)
-    extra : free-form settings for user firmware
+    params : the scenario's ``[cell] params`` — plain data (str, int, float, bool, lists,
+        tables), read-only (tables are mappings, lists tuples)
+    extra : free-form settings for firmware built from Python (prefer ``params``)
     """
 
     cell: int
@@ -88,6 +156,7 @@ class CellConfig:
     report_interval: float = 0.5
     max_reports: int = 1
     extra: dict[str, Any] = field(default_factory=dict)
+    params: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.cell, int) or self.cell < 0:
@@ -104,12 +173,44 @@ class CellConfig:
             isinstance(self.v_max, int | float) and math.isfinite(self.v_max) and self.v_max > 0
         ):
             raise ValueError(f"v_max must be a finite number > 0 or None, got {self.v_max!r}")
+        if not isinstance(self.params, MappingProxyType):
+            if not isinstance(self.params, Mapping):
+                raise ValueError(f"params must be a table, got {type(self.params).__name__}")
+            bad = plain_data_problem(self.params)
+            if bad:
+                raise ValueError(bad)
+            object.__setattr__(self, "params", _frozen(self.params))
+
+
+class Location(NamedTuple):
+    """What a cell believes about itself: its grid coordinate ``(row, col)`` and its
+    mounting rotation ``heading`` (quarter turns CCW, 0..3)."""
+
+    coord: tuple[int, int]
+    heading: int
+
+
+def _location(coord, heading) -> Location:
+    try:
+        r, c = coord
+    except (TypeError, ValueError):
+        raise ValueError(f"coord must be a (row, col) pair of ints, got {coord!r}") from None
+    for v in (r, c, heading):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(
+                f"coord and heading must be ints, got coord={coord!r}, heading={heading!r}"
+            )
+    if not 0 <= heading <= 3:
+        raise ValueError(f"heading must be 0..3 (quarter turns CCW), got {heading!r}")
+    return Location((int(r), int(c)), int(heading))
 
 
 class CellContext:
-    """What a handler sees: hardware registers, network endpoint, time, configuration."""
+    """What a handler sees: hardware registers, network endpoint, time, configuration, and
+    the cell's declared location (docs/firmware.md)."""
 
-    __slots__ = ("config", "endpoint", "hal", "now", "reset_cause", "tick")
+    __slots__ = ("_location", "config", "endpoint", "hal", "log", "now", "reset_cause", "tick")
+    __slots__ += ("uplink",)
 
     def __init__(self, config: CellConfig, hal, endpoint) -> None:
         self.config = config
@@ -118,16 +219,73 @@ class CellContext:
         self.now = 0.0
         self.tick = 0
         self.reset_cause = "power_on"
+        self._location: Location | None = None
+        #: the reliable result relay the runtime drives for this cell
+        #: (a :class:`firmware.uplink.ResultUplink`), or None (see CellFirmware.relays_results)
+        self.uplink = None
+        #: the runtime's observer (a :class:`firmware.cell_log.CellLog`) or None
+        self.log = None
 
     @property
     def cell(self) -> int:
         return self.config.cell
 
     @property
+    def params(self) -> Mapping[str, Any]:
+        """The scenario's ``[cell] params`` (plain data, read-only)."""
+        return self.config.params
+
+    @property
     def ports(self) -> tuple:
         """The cell's own ports that have a neighbour link."""
         return tuple(self.endpoint.ports) if self.endpoint is not None else ()
 
+    # --- what the cell believes about itself -------------------------------------------------
+    @property
+    def location(self) -> Location | None:
+        """The location last declared with :meth:`declare_location` (None: none since boot)."""
+        return self._location
+
+    def declare_location(self, coord, heading: int) -> Location:
+        """Declare "I am at ``coord`` = (row, col), mounted with rotation ``heading``": what
+        the supervisor's on-board check and the fixture's ``cell_states()`` read. Kept by the
+        runtime until the next reboot (or :meth:`clear_location`)."""
+        loc = _location(coord, heading)
+        if loc != self._location:
+            self._location = loc
+            if self.log is not None:
+                self.log.localised(self.now, self.config.cell, loc)
+        return loc
+
+    def clear_location(self) -> None:
+        """The cell no longer knows where it is."""
+        self._location = None
+
+    # --- the report upward ---------------------------------------------------------------------
+    def report_location(self, epoch: int = LOCALISATION_EPOCH) -> bool:
+        """Send the declared location to the supervisor as ``LocResult(cell, coord, heading,
+        epoch)`` — ``epoch``: the round the supervisor's seed or poll carried. By the
+        reliable relay (``ctx.uplink``: hop by hop, acknowledged, retried until the parent
+        has it) unless the firmware runs its own; else by one best-effort convergecast
+        (``send_up``). False if the report could not leave (no network, no route yet)."""
+        loc = self._location
+        if loc is None:
+            raise ValueError("report_location: no location declared (call declare_location)")
+        if self.uplink is not None:
+            self.uplink.submit(self.config.cell, loc.coord, loc.heading, int(epoch), self.now)
+            return True
+        from cellnet.messages import LocResult
+
+        return self.send_up(LocResult(self.config.cell, loc.coord, loc.heading, int(epoch)))
+
+    def polled(self, msg) -> bool:
+        """Is ``msg`` the supervisor's ``LocPoll`` asking this cell to report (listed by
+        id, or everyone)? Answer it with :meth:`report_location` (``msg.epoch``)."""
+        from cellnet.messages import LocPoll
+
+        return type(msg) is LocPoll and (msg.everyone or self.config.cell in msg.cells)
+
+    # --- the network ------------------------------------------------------------------------
     def send(self, port, msg) -> bool:
         """Queue ``msg`` on own port ``port``; False if the queue was full (or no network)."""
         if self.endpoint is None:
@@ -142,7 +300,8 @@ class CellContext:
         return 0 if level is None else level(port)
 
     def send_up(self, msg) -> bool:
-        """Send ``msg`` to the supervisor by convergecast along the flood tree."""
+        """Send ``msg`` to the supervisor by convergecast along the flood tree (best effort:
+        a frame lost on the way is lost)."""
         if self.endpoint is None:
             return False
         r = self.endpoint.send_up(msg)
@@ -155,6 +314,11 @@ class CellFirmware:
     A new instance is made at power-on and at every reboot (RAM cleared), with the cell's
     :class:`CellConfig`.
     """
+
+    #: True: this firmware relays localisation results itself (the built-in firmware does,
+    #: at its own points in the tick): the runtime gives it no ``ctx.uplink`` and passes the
+    #: relay's messages (LocResult, LocResults and their acknowledgements) to on_message
+    relays_results: ClassVar[bool] = False
 
     def __init__(self, config: CellConfig) -> None:
         self.config = config
@@ -172,11 +336,31 @@ class CellFirmware:
         """The latched presence bit changed (raw edge)."""
 
 
-def load_firmware(spec) -> type[CellFirmware]:
+def _import(module_name: str, spec: str, search_path):
+    if search_path is not None:
+        where = str(search_path)
+        if where not in sys.path:
+            sys.path.insert(0, where)
+    try:
+        return importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(
+            f"firmware spec {spec!r}: cannot import module {module_name!r} ({exc})"
+        ) from exc
+    except Exception as exc:  # the module itself fails while it is imported
+        raise ValueError(
+            f"firmware spec {spec!r}: importing module {module_name!r} raised "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+
+
+def load_firmware(spec, search_path=None) -> type[CellFirmware]:
     """Resolve ``"module:Class"`` (or ``"builtin"``, or a class) to a CellFirmware subclass.
 
-    Raises ValueError naming ``spec`` and what is wrong: bad syntax, module not importable,
-    no such attribute, or not a CellFirmware subclass.
+    ``search_path``: a folder to make importable first (a scenario's folder: it goes to the
+    front of ``sys.path`` once). Raises ValueError naming ``spec`` and what is wrong: bad
+    syntax, module not importable (or raising while imported), no such attribute, not a
+    CellFirmware subclass, or an ``async def`` handler.
     """
     if isinstance(spec, type):
         cls = spec
@@ -191,12 +375,7 @@ def load_firmware(spec) -> type[CellFirmware]:
             raise ValueError(
                 f"firmware spec {spec!r} must have the form 'package.module:ClassName'"
             )
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as exc:
-            raise ValueError(
-                f"firmware spec {spec!r}: cannot import module {module_name!r} ({exc})"
-            ) from exc
+        module = _import(module_name, spec, search_path)
         cls = module
         for part in attr.split("."):
             try:
@@ -208,4 +387,11 @@ def load_firmware(spec) -> type[CellFirmware]:
         where = spec
     if not (isinstance(cls, type) and issubclass(cls, CellFirmware)):
         raise ValueError(f"firmware spec {where!r} is not a subclass of firmware.api.CellFirmware")
+    for name in HANDLERS:
+        fn = getattr(cls, name, None)
+        if inspect.iscoroutinefunction(fn) or inspect.isasyncgenfunction(fn):
+            raise ValueError(
+                f"firmware spec {where!r}: {name} is an async def; handlers must be plain "
+                "functions (an RTI handler must not block)"
+            )
     return cls

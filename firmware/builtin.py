@@ -14,14 +14,16 @@ tick handler:
 * **Localisation** — a :class:`firmware.localisation.Localiser` turns ``LocAnnounce`` /
   ``LocAck`` / ``LocRequest`` from the neighbour ports and the supervisor's seed (a
   ``LocAnnounce`` on the ``GATEWAY`` port meaning "*you* are at coord with heading") into
-  sends, and answers the supervisor's ``LocPoll``. Its results go to the supervisor by the
-  reliable convergecast of :class:`firmware.relay.ResultRelay` (``LocResult`` /
-  ``LocResults`` hop by hop to the parent port, each hop acknowledged): this firmware feeds
-  the relay the results it produces and the relay messages that arrive, sends the
-  acknowledgements the relay returns, and at the end of each tick sends the relay's due
-  frames to the parent port (``endpoint.parent_port``; before any flood, the port the cell
-  was localised from). Conflicts go up as ``LocConflict`` by plain ``send_up`` (best
-  effort).
+  sends, and answers the supervisor's ``LocPoll``. Every new result is declared to the
+  runtime (``ctx.declare_location``: what the on-board check reads). Its results go to the
+  supervisor by the reliable convergecast of :class:`firmware.relay.ResultRelay`
+  (``LocResult`` / ``LocResults`` hop by hop to the parent port, each hop acknowledged),
+  which this firmware drives itself through a :class:`firmware.uplink.ResultUplink`
+  (``relays_results = True``): it feeds the uplink the results it produces and the relay
+  messages that arrive, and at its own point of each tick (after the localisation timers)
+  sends the due frames to the parent port (``endpoint.parent_port``; before any flood, the
+  port the cell was localised from). Conflicts go up as ``LocConflict`` by plain
+  ``send_up`` (best effort).
 * **Presence** — the latched sensor bit must be stable for ``debounce_ticks`` ticks before
   a change counts; each debounced change is reported as ``Report(kind=PRESENCE)``.
 * **Commands** — the latest ``Command`` per ``object_id`` is kept with its arrival time. The
@@ -85,7 +87,7 @@ from .localisation import (
     SendRequest,
 )
 from .pi import WheelPI
-from .relay import ResultRelay
+from .uplink import ResultUplink
 
 __all__ = [
     "POLL_LIST_MAX",
@@ -166,10 +168,12 @@ _ROT_T = {  # R(h)^T as (c, s): local = (c*vx + s*vy, -s*vx + c*vy)
 class BuiltinFirmware(CellFirmware):
     """Localisation + presence reports + fields from the supervisor's Command + PI loops.
 
-    Inspectable state: ``loc`` (the Localiser), ``reference_world`` / ``reference_local``
-    (m/s), ``present`` (debounced), ``command`` (the Command in use or None),
-    ``stats`` (counters).
+    Inspectable state: ``loc`` (the Localiser), ``relay`` (its result relay),
+    ``reference_world`` / ``reference_local`` (m/s), ``present`` (debounced), ``command``
+    (the Command in use or None), ``stats`` (counters).
     """
+
+    relays_results = True  # its uplink runs at its own point of the tick (see on_tick)
 
     def __init__(self, config: CellConfig) -> None:
         super().__init__(config)
@@ -183,7 +187,8 @@ class BuiltinFirmware(CellFirmware):
             ),
         )
         self.loc: Localiser | None = None
-        self.relay = ResultRelay(c.loc_base_interval, c.loc_max_interval)
+        self.uplink = ResultUplink(c.loc_base_interval, c.loc_max_interval)
+        self.relay = self.uplink.relay
         self._relay_next = math.inf
         self.commands: dict[int, tuple[Command, float]] = {}
         self.command: Command | None = None
@@ -212,7 +217,7 @@ class BuiltinFirmware(CellFirmware):
         c = self.config
         self.loc = Localiser(
             ctx.ports,
-            rebooted=ctx.reset_cause == "reboot",
+            rebooted=ctx.reset_cause != "power_on",
             base_interval=c.loc_base_interval,
             max_interval=c.loc_max_interval,
             report_interval=c.report_interval,
@@ -254,34 +259,18 @@ class BuiltinFirmware(CellFirmware):
         elif isinstance(msg, LocPoll):
             cells = None if msg.everyone else msg.cells
             actions = loc.receive_poll(msg.epoch, cells, self.config.cell, now)
-        elif self._relayed(ctx, port, msg, now):
+        elif self.uplink.receive(ctx, port, msg, now):
             # queued results go on at the end of this tick (on_tick polls the relay), in
             # one batch with everything else that arrived during the tick
-            self._relay_next = self.relay.next_due()
+            self._relay_next = self.uplink.next_due
             return
         else:
             self.stats["bad_messages"] += 1
             return
         self._perform(ctx, actions)
         if (loc.coord, loc.heading) != was:
+            ctx.declare_location(loc.coord, loc.heading)
             self._update_reference(now)
-
-    def _relayed(self, ctx: CellContext, port, msg, now: float) -> bool:
-        """Hand a relay message to the relay (and send its acknowledgement back on
-        ``port``); False if ``msg`` is none."""
-        tp = type(msg)
-        relay = self.relay
-        if tp is LocResults:  # from a child
-            ctx.send(port, relay.receive_results(msg, now))
-        elif tp is LocResult:  # from a child
-            ctx.send(port, relay.receive_result(msg, now))
-        elif tp is LocResultsAck:  # from the parent
-            relay.receive_results_ack(msg, now)
-        elif tp is LocResultAck:  # from the parent
-            relay.receive_ack(msg, now)
-        else:
-            return False
-        return True
 
     def on_sensor(self, ctx: CellContext, present: bool) -> None:
         self._raw = present
@@ -343,8 +332,8 @@ class BuiltinFirmware(CellFirmware):
         if self._loc_next is not None and now >= self._loc_next:
             self._perform(ctx, self.loc.poll(now))
         if now >= self._relay_next:
-            self._send_results(ctx, now)
-            self._relay_next = self.relay.next_due()
+            self.uplink.send(ctx, now, self._fallback_parent())
+            self._relay_next = self.uplink.next_due
         # presence debounce
         if self._stable < self.config.debounce_ticks:
             self._stable += 1
@@ -364,26 +353,6 @@ class BuiltinFirmware(CellFirmware):
         self._due = due
 
     # --- internals ------------------------------------------------------------------------
-    def _send_results(self, ctx: CellContext, now: float) -> None:
-        """Send the relay's due frames to the parent port (see firmware.relay: the
-        back-pressure rules)."""
-        ep = ctx.endpoint
-        parent = getattr(ep, "parent_port", None) if ep is not None else None
-        if parent is None:
-            parent = self._fallback_parent()  # no flood tree yet: follow the wave back
-        if parent is None:
-            return
-        relay = self.relay
-        while relay.due(now):
-            if ctx.tx_pending(parent):  # a frame already waits for the line: hold the
-                relay.hold()  # due entries back and send them together later
-                return
-            out = relay.take(now)
-            if not ctx.send(parent, out.message):
-                relay.rejected(out)  # the queue is full: these and later entries stay due
-                return
-            relay.accepted(out, now)
-
     def _perform(self, ctx: CellContext, actions) -> None:
         cell = self.config.cell
         for a in actions:
@@ -394,8 +363,8 @@ class BuiltinFirmware(CellFirmware):
             elif isinstance(a, SendRequest):
                 ctx.send(a.port, LocRequest(0))
             elif isinstance(a, ReportResult):  # sent by the relay at the end of the tick
-                self.relay.submit(cell, a.coord, a.heading, a.epoch, ctx.now)
-                self._relay_next = self.relay.next_due()
+                self.uplink.submit(cell, a.coord, a.heading, a.epoch, ctx.now)
+                self._relay_next = self.uplink.next_due
             elif isinstance(a, ReportConflict):
                 ctx.send_up(_conflict_message(cell, a))
         self._loc_next = self.loc.next_deadline()

@@ -1,7 +1,10 @@
-"""The thin trio layer: one shared RTI tick, one task per cell, crash and reboot.
+"""The thin trio layer: one shared RTI tick, one task per cell, crash, reboot and errors.
 
 Rules: the only trio code of the firmware package; what a cell does in a tick is decided
-by its firmware, this module only decides when it runs.
+by its firmware, this module only decides when it runs — and keeps what the contract
+(``firmware.api``, docs/firmware.md) gives every cell: its declared location, cleared at
+every reboot, the driving of ``ctx.uplink`` for a firmware that does not relay its results
+itself, and the containment of a handler that raises (``on_error``).
 
 Theory of operation
 -------------------
@@ -32,6 +35,14 @@ its firmware object is discarded (RAM lost). At ``end`` it reboots: ``endpoint.u
 receive buffer flushed, a *new* firmware object with ``reset_cause = "reboot"`` (the
 built-in firmware then re-localises by asking its neighbours).
 
+Handler errors (``[cell] on_error``, :data:`ON_ERROR`): a handler (or the firmware's
+constructor) that raises is contained by its runtime and recorded in the array's
+:class:`~firmware.cell_log.CellLog`; the cell then stops as in a crash. ``"abort"``: it
+stays stopped and the log's ``aborted`` tells the world to end the run at this boundary;
+``"reset"``: the watchdog reboots it at its next tick (``reset_cause = "watchdog"``);
+``"halt"``: it stays stopped for the rest of the run. A tick that raises in one cell runs
+in every other cell as usual, so both cell executors see the same thing.
+
 Orchestrator contract, per tick boundary at time t_k (virtual or real clock)::
 
     hal.write_inputs(wheels.encoder_counts, plant.motor.presence(layout, objects, poses))
@@ -47,16 +58,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import trio
 
+from cellnet.messages import Command
+
 from .api import CellConfig, CellContext, CellFirmware, load_firmware
+from .cell_log import CellLog, HandlerError
+from .uplink import ResultUplink
 
 __all__ = [
+    "ON_ERROR",
     "CellRuntime",
     "SharedTick",
+    "UplinkRuntime",
     "crash_schedule",
     "make_runtimes",
     "run_cell",
@@ -188,12 +206,22 @@ class SharedTick:
             k += 1
 
 
+#: what a runtime does when a handler raises (``[cell] on_error``): stop the run, reboot the
+#: cell like the HC11's watchdog, or stop the cell for the rest of the run
+ON_ERROR = ("abort", "reset", "halt")
+
+
 class CellRuntime:
-    """Per-cell executive: crash schedule, message delivery, sensor edges, ``on_tick``.
+    """Per-cell executive: crash schedule, message delivery, sensor edges, ``on_tick``,
+    the declared location (``location``) and the containment of handler errors.
 
     firmware_cls : a CellFirmware subclass; config : the cell's CellConfig;
     hal : its firmware.hal.Registers; endpoint : its cellnet CellEndpoint (or None);
-    crashes : [(start, end_or_None)] crash windows [s].
+    crashes : [(start, end_or_None)] crash windows [s]; on_error : one of :data:`ON_ERROR`;
+    log : the array's :class:`firmware.cell_log.CellLog` (default: one of this cell's own).
+
+    A firmware without ``relays_results`` gets a runtime that also drives its
+    ``ctx.uplink`` (:class:`UplinkRuntime`; ``CellRuntime(...)`` picks it).
     """
 
     __slots__ = (
@@ -204,6 +232,7 @@ class CellRuntime:
         "_poll",
         "_pres",
         "_pres_i",
+        "_reboot_cause",
         "_up_at",
         "boots",
         "crashed",
@@ -211,7 +240,15 @@ class CellRuntime:
         "ctx",
         "firmware",
         "firmware_cls",
+        "halted",
+        "log",
+        "on_error",
     )
+
+    def __new__(cls, firmware_cls, *args, **kwargs):
+        if cls is CellRuntime and not load_firmware(firmware_cls).relays_results:
+            cls = UplinkRuntime
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -220,9 +257,16 @@ class CellRuntime:
         hal,
         endpoint=None,
         crashes: Iterable[tuple[float, float | None]] = (),
+        on_error: str = "abort",
+        log: CellLog | None = None,
     ) -> None:
         self.firmware_cls = load_firmware(firmware_cls)
+        if on_error not in ON_ERROR:
+            raise ValueError(f"on_error must be one of {', '.join(ON_ERROR)}, got {on_error!r}")
+        self.on_error = on_error
+        self.log = log if log is not None else CellLog(config.cell + 1)
         self.ctx = CellContext(config, hal, endpoint)
+        self.ctx.log = self.log
         self.firmware: CellFirmware | None = None
         windows = []
         for w in crashes:
@@ -234,7 +278,9 @@ class CellRuntime:
         self._crash_i = 0
         self._next_crash = self.crashes[0][0] if self.crashes else math.inf
         self._up_at = math.inf
+        self._reboot_cause = "reboot"
         self.crashed = False
+        self.halted = False  # stopped for good (on_error "halt" / "abort")
         self.boots = 0
         self._last_presence = False
         # Common-path shortcuts (see step): the next time the slow path must run (boot, crash,
@@ -245,39 +291,76 @@ class CellRuntime:
         self._pres = getattr(hal, "presence_buffer", None)
         self._pres_i = getattr(hal, "cell", 0)
 
-    def _boot(self, cause: str) -> None:
+    @property
+    def location(self):
+        """The location the firmware declared (``firmware.api.Location``), or None — none
+        since boot, or the cell is crashed."""
+        return self.ctx.location
+
+    def boot(self, cause: str) -> None:
+        """Power the cell on (``cause = "power_on"``) or reboot it (``"reboot"``,
+        ``"watchdog"``): a new firmware object, ``on_boot``; the runtime calls it itself at
+        the first tick and at the end of a crash or watchdog reset."""
         ctx = self.ctx
         ctx.reset_cause = cause
+        ctx.clear_location()
         ep = ctx.endpoint
-        if ep is not None and cause == "reboot":
+        if ep is not None and cause != "power_on":
             ep.up = True
             ep.poll(ctx.now)  # flush the receive buffer: RAM (and the UART FIFO) cleared
-        self.firmware = self.firmware_cls(ctx.config)
         self.boots += 1
+        self.log.event(ctx.now, ctx.config.cell, "boot" if cause == "power_on" else "reboot", cause)
         self._last_presence = ctx.hal.presence
         self._gate = self._next_crash
-        self.firmware.on_boot(ctx)
+        try:
+            self.firmware = self.firmware_cls(ctx.config)
+            self.firmware.on_boot(ctx)
+        except Exception as exc:
+            self._fail("on_boot", exc)
+
+    def _stop(self) -> None:
+        """The MCU stops: firmware (RAM) gone, wheels coast, the network layer down."""
+        ctx = self.ctx
+        self.crashed = True
+        self._gate = -math.inf  # every tick takes the slow path while crashed
+        self.firmware = None
+        ctx.clear_location()
+        ctx.hal.set_duty(0, 0)
+        if ctx.endpoint is not None:
+            ctx.endpoint.up = False
 
     def _crash(self) -> None:
-        ctx = self.ctx
         _start, end = self.crashes[self._crash_i]
         self._crash_i += 1
         self._next_crash = (
             self.crashes[self._crash_i][0] if self._crash_i < len(self.crashes) else math.inf
         )
         self._up_at = math.inf if end is None else end
-        self.crashed = True
-        self._gate = -math.inf  # every tick takes the slow path while crashed
-        self.firmware = None
-        ctx.hal.set_duty(0, 0)
-        if ctx.endpoint is not None:
-            ctx.endpoint.up = False
+        self._reboot_cause = "reboot"
+        self._stop()
+        self.log.event(self.ctx.now, self.ctx.config.cell, "crash")
+
+    def _fail(self, handler: str, exc: Exception) -> None:
+        """``handler`` raised ``exc``: record it, then abort, reset or halt (``on_error``)."""
+        ctx = self.ctx
+        tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+        err = HandlerError(ctx.config.cell, ctx.now, handler, type(exc).__name__, str(exc), tb, exc)
+        self.log.error(err, abort=self.on_error == "abort")
+        self._stop()
+        if self.on_error == "reset":  # the watchdog reboots the cell at its next tick
+            self._up_at = math.nextafter(ctx.now, math.inf)
+            self._reboot_cause = "watchdog"
+        else:
+            self._up_at = math.inf
+            self.halted = True
+            self.log.event(ctx.now, ctx.config.cell, "halt", handler)
 
     def step(self, now: float, tick: int = 0) -> None:
         """Run this cell's tick at time ``now``.
 
         Common path (no boot/crash/reboot due, ``now < _gate``): one poll of the endpoint
-        (O(1) when nothing arrived), one presence comparison, ``on_tick``.
+        (O(1) when nothing arrived), one presence comparison, ``on_tick``. A handler that
+        raises is contained here (:meth:`_fail`).
         """
         ctx = self.ctx
         ctx.now = now
@@ -286,17 +369,25 @@ class CellRuntime:
             return
         fw = self.firmware
         poll = self._poll
-        if poll is not None:
-            msgs = poll(now)
-            if msgs:
-                for port, msg in msgs:
-                    fw.on_message(ctx, port, msg)
-        pres = self._pres
-        present = pres[self._pres_i] if pres is not None else ctx.hal.presence
-        if present != self._last_presence:
-            self._last_presence = present
-            fw.on_sensor(ctx, present)
-        fw.on_tick(ctx)
+        handler = "on_message"
+        try:
+            if poll is not None:
+                msgs = poll(now)
+                if msgs:
+                    for port, msg in msgs:
+                        if type(msg) is Command:
+                            self.log.command(now, ctx.config.cell, msg)
+                        fw.on_message(ctx, port, msg)
+            pres = self._pres
+            present = pres[self._pres_i] if pres is not None else ctx.hal.presence
+            if present != self._last_presence:
+                self._last_presence = present
+                handler = "on_sensor"
+                fw.on_sensor(ctx, present)
+            handler = "on_tick"
+            fw.on_tick(ctx)
+        except Exception as exc:
+            self._fail(handler, exc)
 
     def _events(self, now: float) -> bool:
         """Boot, crash and reboot at ``now``; False if the cell does not run this tick."""
@@ -304,13 +395,51 @@ class CellRuntime:
             if now < self._up_at:
                 return False
             self.crashed = False
-            self._boot("reboot")
+            self.boot(self._reboot_cause)
         elif now >= self._next_crash:
             self._crash()
             return False
         if self.firmware is None:
-            self._boot("power_on")
-        return True
+            self.boot("power_on")
+        return self.firmware is not None
+
+
+class UplinkRuntime(CellRuntime):
+    """A :class:`CellRuntime` that also drives the cell's reliable result relay
+    (``ctx.uplink``, :class:`firmware.uplink.ResultUplink`) for a firmware that does not
+    relay results itself: the relay's messages go to the uplink before ``on_message``, its
+    due frames are sent after ``on_tick``, and a reboot gives the cell a new (empty) one."""
+
+    __slots__ = ("_endpoint_poll",)
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._endpoint_poll = self._poll
+        if self._poll is not None:
+            self._poll = self._poll_uplink
+
+    def _poll_uplink(self, now: float):
+        msgs = self._endpoint_poll(now)
+        if msgs:
+            ctx = self.ctx
+            up = ctx.uplink
+            msgs = [(p, m) for p, m in msgs if not up.receive(ctx, p, m, now)]
+        return msgs
+
+    def boot(self, cause: str) -> None:
+        c = self.ctx.config
+        self.ctx.uplink = ResultUplink(c.loc_base_interval, c.loc_max_interval)
+        super().boot(cause)
+
+    def _stop(self) -> None:
+        super()._stop()
+        self.ctx.uplink = None
+
+    def step(self, now: float, tick: int = 0) -> None:
+        super().step(now, tick)
+        up = self.ctx.uplink
+        if up is not None and now >= up.next_due:
+            up.send(self.ctx, now)
 
 
 async def run_cell(runtime: CellRuntime, tick: SharedTick, seen: int | None = None) -> None:
@@ -338,6 +467,8 @@ def make_runtimes(
     endpoints: Sequence | Callable[[int], Any] | None,
     config: CellConfig | Callable[[int], CellConfig] | None = None,
     crashes: Mapping[int, Sequence[tuple[float, float | None]]] | None = None,
+    on_error: str = "abort",
+    log: CellLog | None = None,
 ) -> list[CellRuntime]:
     """Build the runtimes of cells ``0..n_cells-1``.
 
@@ -345,10 +476,14 @@ def make_runtimes(
     hal_bank : firmware.hal.HalBank; endpoints : list/callable cell -> endpoint (or None)
     config : a template CellConfig (its ``cell`` is replaced per cell) or cell -> CellConfig
     crashes : cell -> [(start, end)] (see :func:`crash_schedule`)
+    on_error : what a handler error does (:data:`ON_ERROR`); log : the shared
+    :class:`firmware.cell_log.CellLog` (default: a new one)
     """
     cls = load_firmware(firmware)
     if config is None:
         config = CellConfig(cell=0)
+    if log is None:
+        log = CellLog(int(n_cells))
     out = []
     for i in range(int(n_cells)):
         cfg = config(i) if callable(config) else dataclasses.replace(config, cell=i)
@@ -358,7 +493,8 @@ def make_runtimes(
             ep = endpoints(i)
         else:
             ep = endpoints[i]
-        out.append(CellRuntime(cls, cfg, hal_bank.registers(i), ep, (crashes or {}).get(i, ())))
+        windows = (crashes or {}).get(i, ())
+        out.append(CellRuntime(cls, cfg, hal_bank.registers(i), ep, windows, on_error, log))
     return out
 
 

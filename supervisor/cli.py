@@ -29,25 +29,85 @@ _HANDLERS = {
 }
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mdms")
+    except PackageNotFoundError:  # pragma: no cover - a plain checkout, not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mdms",
         description="Emulate the Modular Distributed Manipulator System (Luntz, Messner, Choset).",
     )
+    parser.add_argument(
+        "--version", action="version", version=f"mdms {_version()}", help="print the version"
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="run a scenario (default: the 18-cell closed-loop demo)")
-    run.add_argument("scenario", nargs="?", help="scenario TOML file (default: built-in demo)")
+    run.add_argument(
+        "scenario",
+        nargs="?",
+        help="scenario TOML file (default: the built-in demo mdms18_closed_loop.toml)",
+    )
     run.add_argument("--out", default="mdms-out", help="output directory (default: mdms-out/)")
-    run.add_argument("--seed", type=int, help="override [run] seed")
-    run.add_argument("--duration", type=float, help="override [run] duration (s)")
-    run.add_argument("--realtime", action="store_true", help="run on the wall clock")
-    run.add_argument("--plot", action="store_true", help="write overhead.png and timeseries.png")
-    run.add_argument("--animate", action="store_true", help="write run.gif (run.mp4 with ffmpeg)")
-    run.add_argument("--quiet", action="store_true", help="no progress bar or summary line")
+    run.add_argument("--seed", type=int, help="override [run] seed (default: the scenario's)")
+    run.add_argument(
+        "--duration", type=float, help="override [run] duration, s (default: the scenario's)"
+    )
+    run.add_argument(
+        "--realtime", action="store_true", help="run on the wall clock (default: virtual time)"
+    )
+    run.add_argument(
+        "--plot",
+        action="store_true",
+        help="write overhead.png, timeseries.png and network.png (default: off)",
+    )
+    run.add_argument(
+        "--animate", action="store_true", help="write run.gif (run.mp4 with ffmpeg) (default: off)"
+    )
+    run.add_argument(
+        "--quiet", action="store_true", help="no progress bar or summary line (default: off)"
+    )
+    run.add_argument(
+        "--events",
+        action="store_true",
+        help="write frames.csv and cell_events.csv, the event log (default: [run] events, off)",
+    )
+    run.add_argument(
+        "--events-cell",
+        action="append",
+        metavar="ROW,COL",
+        help="frames.csv keeps only frames to or from this cell; repeat for more "
+        "(default: [run] events_cells, every cell)",
+    )
+    run.add_argument(
+        "--events-type",
+        action="append",
+        metavar="TYPE",
+        help="frames.csv keeps only this message type (e.g. Command); repeat for more "
+        "(default: [run] events_types, every type)",
+    )
+    run.add_argument(
+        "--watchdog",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="report a firmware handler that has not returned after S wall-clock seconds; "
+        "0 turns the watchdog off (default: 10)",
+    )
 
     val = sub.add_parser("validate", help="check a scenario file; exit 2 on any problem")
-    val.add_argument("scenario", help="scenario TOML file")
+    val.add_argument("scenario", help="scenario TOML file (required)")
+    val.add_argument(
+        "--strict",
+        action="store_true",
+        help="treat warnings (faults that do nothing, ...) as problems: exit 2 (default: off)",
+    )
 
     from supervisor.sweep.cli import add_parser as add_sweep_parser
 
@@ -60,44 +120,99 @@ def build_parser() -> argparse.ArgumentParser:
         "orientability",
         help="positive rotation property of a W x H rectangle on the elliptic field (§3.3-3.4)",
     )
-    ori.add_argument("--width", type=float, required=True, help="width W in cell spacings")
-    ori.add_argument("--height", type=float, required=True, help="height H in cell spacings")
+    ori.add_argument(
+        "--width", type=float, required=True, help="width W in cell spacings (required)"
+    )
+    ori.add_argument(
+        "--height", type=float, required=True, help="height H in cell spacings (required)"
+    )
     ori.add_argument(
         "--offset",
         type=float,
         nargs=2,
         default=(0.0, 0.0),
         metavar=("OX", "OY"),
-        help="equilibrium offset from a lattice cell, in cell spacings (default 0 0)",
+        help="equilibrium offset from a lattice cell, in cell spacings (default: 0 0)",
     )
-    ori.add_argument("--json", action="store_true", help="print the result as JSON")
+    ori.add_argument("--json", action="store_true", help="print the result as JSON (default: text)")
 
     smap = asub.add_parser("stability-map", help="rotational stability map of Fig. 13 (CSV + PNG)")
-    smap.add_argument("--width", type=float, nargs=2, default=(1.0, 6.0), metavar=("MIN", "MAX"))
-    smap.add_argument("--height", type=float, nargs=2, default=(1.0, 6.0), metavar=("MIN", "MAX"))
-    smap.add_argument("--step", type=float, default=0.05, help="grid step in cell spacings")
-    smap.add_argument("--offset", type=float, nargs=2, default=(0.0, 0.0), metavar=("OX", "OY"))
-    smap.add_argument("--out", default="mdms-out", help="output directory")
+    smap.add_argument(
+        "--width",
+        type=float,
+        nargs=2,
+        default=(1.0, 6.0),
+        metavar=("MIN", "MAX"),
+        help="range of widths, cell spacings (default: 1 6)",
+    )
+    smap.add_argument(
+        "--height",
+        type=float,
+        nargs=2,
+        default=(1.0, 6.0),
+        metavar=("MIN", "MAX"),
+        help="range of heights, cell spacings (default: 1 6)",
+    )
+    smap.add_argument(
+        "--step", type=float, default=0.05, help="grid step in cell spacings (default: 0.05)"
+    )
+    smap.add_argument(
+        "--offset",
+        type=float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("OX", "OY"),
+        help="equilibrium offset from a lattice cell, in cell spacings (default: 0 0)",
+    )
+    smap.add_argument("--out", default="mdms-out", help="output directory (default: mdms-out/)")
 
     circ = asub.add_parser(
         "circle", help="circle-criterion gain bound for the kinematic rotational field (eq. 71-73)"
     )
-    circ.add_argument("scenario", nargs="?", help="scenario giving the object and the array")
-    circ.add_argument("--width", type=float, help="rectangle width in metres")
-    circ.add_argument("--height", type=float, help="rectangle height in metres")
-    circ.add_argument("--mass", type=float, help="object mass in kg")
-    circ.add_argument("--mu", type=float, help="viscous friction coefficient mu (s/m)")
-    circ.add_argument("--spacing", type=float, help="lattice spacing in metres")
-    circ.add_argument("--out", default="mdms-out", help="output directory for the Nyquist plot")
-    circ.add_argument("--json", action="store_true", help="print the result as JSON")
     circ.add_argument(
-        "--alpha", type=float, help="kinematic field scale alpha, to report K_theta = K'/alpha"
+        "scenario",
+        nargs="?",
+        help="scenario giving the object and the array (default: the built-in demo)",
+    )
+    circ.add_argument(
+        "--width", type=float, help="rectangle width in metres (default: the scenario's)"
+    )
+    circ.add_argument(
+        "--height", type=float, help="rectangle height in metres (default: the scenario's)"
+    )
+    circ.add_argument("--mass", type=float, help="object mass in kg (default: the scenario's)")
+    circ.add_argument(
+        "--mu",
+        type=float,
+        help="viscous friction coefficient mu, s/m (default: the scenario's)",
+    )
+    circ.add_argument(
+        "--spacing", type=float, help="lattice spacing in metres (default: the scenario's)"
+    )
+    circ.add_argument(
+        "--out", default="mdms-out", help="output directory for nyquist.png (default: mdms-out/)"
+    )
+    circ.add_argument(
+        "--json",
+        action="store_true",
+        help="print the result as JSON and write no picture unless --plot (default: text)",
+    )
+    circ.add_argument(
+        "--plot",
+        action="store_true",
+        help="write nyquist.png (default: on, off with --json)",
+    )
+    circ.add_argument(
+        "--alpha",
+        type=float,
+        help="kinematic field scale alpha, to report K_theta = K'/alpha (default: the "
+        "scenario's [control] alpha)",
     )
     circ.add_argument(
         "--grid",
         type=int,
         default=12,
-        help="configuration grid points per lattice period on the first level (default 12)",
+        help="configuration grid points per lattice period on the first level (default: 12)",
     )
     return parser
 

@@ -13,7 +13,15 @@ questions a test asks about it (the pytest plugin's ``ArrayHandle`` wraps it):
 * the hardware — :class:`supervisor.hardware.EmulatedHardware`: motors, HAL registers,
   presence bits and the plant;
 * the supervisor — :class:`supervisor.pc.SupervisorPC`: localisation, camera, controller,
-  commands.
+  commands;
+* what the runtimes and the network observe — the :class:`firmware.cell_log.CellLog`
+  (firmware errors, cell events, command ages) and, with ``[run] events``, the
+  :class:`cellnet.FrameLog` of ``frames.csv``.
+
+The questions it answers read a firmware only through the contract (``firmware.api``):
+a cell's own belief is the location it declared (``CellRuntime.location``), never an
+attribute of one firmware class. :meth:`EmulatedArray.network_health` gives the summary's
+per-link counters, link utilisation and command ages.
 
 The world task that drives it step by step is :mod:`supervisor.worlds.emulated`.
 
@@ -90,7 +98,8 @@ class EmulatedArray:
         cell_executor: str | None = None,
     ) -> None:
         import cellnet
-        from firmware.api import CellConfig
+        from firmware.api import CellConfig, load_firmware
+        from firmware.cell_log import CellLog
         from firmware.task import SharedTick, crash_schedule, make_runtimes
 
         w0 = time.perf_counter()
@@ -112,6 +121,17 @@ class EmulatedArray:
         )
         self.topology = cellnet.Topology.from_layout(layout, self.rotations.tolist())
         self.faults = list(spec.faults)
+        #: frames.csv's log (``[run] events``), or None
+        self.frame_log = None
+        if spec.events:
+            cells = None
+            if spec.events_cells:
+                cells = [layout.cell_at(r, c) for r, c in spec.events_cells]
+                if any(c is None for c in cells):
+                    raise ValueError("run.events_cells: every entry must be a cell of the array")
+            self.frame_log = cellnet.FrameLog(cells, spec.events_types or None)
+        #: what the cell runtimes observe (errors, cell events, command ages)
+        self.log = CellLog(n, events=spec.events)
         self.network = cellnet.Network(
             self.topology,
             baud=spec.baud,
@@ -122,6 +142,7 @@ class EmulatedArray:
             queue_frames=queue_frames,
             rx_buffer=rx_buffer,
             clock=lambda: self.now,
+            frame_log=self.frame_log,
         )
         self.supervisor = self.network.supervisor  # the supervisor's endpoint
         self.gateway_cell = self.network.gateway_cell
@@ -141,12 +162,24 @@ class EmulatedArray:
             }
             if spec.v_max is not None:
                 kwargs["v_max"] = float(spec.v_max)
+            if spec.params:
+                kwargs["params"] = spec.params
             cell_config = CellConfig(**kwargs)
         fw = firmware if firmware is not None else (spec.firmware or "builtin")
+        fw = load_firmware(fw, search_path=spec.firmware_path)
         crashes = crash_schedule(
             [f for f in self.faults if f.kind == "crash"], np.asarray(layout.indices)
         )
-        self.runtimes = make_runtimes(n, fw, self.hal, self.network.endpoints, cell_config, crashes)
+        self.runtimes = make_runtimes(
+            n,
+            fw,
+            self.hal,
+            self.network.endpoints,
+            cell_config,
+            crashes,
+            on_error=spec.on_error,
+            log=self.log,
+        )
         self.tick = SharedTick(self.rti_period)
         gw = self.gateway_cell
         self.pc = SupervisorPC(
@@ -171,18 +204,44 @@ class EmulatedArray:
         """Has the supervisor heard a localisation result from every cell?"""
         return self.tracker.complete
 
+    def cell_correct(self, cell: int) -> bool:
+        """Does the location ``cell`` declared match its true (row, col) and rotation?"""
+        loc = self.runtimes[cell].location
+        if loc is None:
+            return False
+        return loc.coord == tuple(int(v) for v in self.layout.indices[cell]) and (
+            loc.heading == int(self.rotations[cell]) % 4
+        )
+
     def cells_correct(self) -> int:
-        """Cells whose *own* localisation state matches their true (row, col) and rotation."""
-        ok = 0
-        for i, rt in enumerate(self.runtimes):
-            loc = getattr(rt.firmware, "loc", None)
-            if loc is None or not getattr(loc, "localised", False):
-                continue
-            coord = tuple(int(v) for v in loc.coord)
-            ok += coord == tuple(int(v) for v in self.layout.indices[i]) and (
-                int(loc.heading) % 4 == int(self.rotations[i]) % 4
-            )
-        return ok
+        """Cells whose *own* declared location (``ctx.declare_location``) matches their
+        true (row, col) and rotation."""
+        return sum(self.cell_correct(i) for i in range(self.n_cells))
+
+    def network_health(self, duration: float) -> dict[str, Any]:
+        """The summary's network health over ``duration`` seconds of run: ``links`` (per
+        link direction: its non-zero counters and ``utilisation``, the fraction of the run
+        its line was busy), ``utilisation`` (``max``, ``mean`` over the link directions, and
+        the busiest one), ``command_age_s`` (age of the commands delivered to the cells:
+        ``count``, ``p50``, ``p95``, ``max``, ``mean``; ``firmware.cell_log``)."""
+        links = {}
+        fractions = []
+        for d in self.network.link_health():
+            u = d["busy_s"] / duration if duration > 0 else 0.0
+            fractions.append((u, d["name"]))
+            entry = {k: v for k, v in d["counts"].items() if v}
+            entry["utilisation"] = u
+            links[d["name"]] = entry
+        top = max(fractions) if fractions else (0.0, None)
+        return {
+            "links": links,
+            "utilisation": {
+                "max": top[0],
+                "mean": sum(u for u, _ in fractions) / len(fractions) if fractions else 0.0,
+                "busiest": top[1],
+            },
+            "command_age_s": self.log.command_age(),
+        }
 
     def firmware(self, cell: int):
         """The firmware object of ``cell`` (None while crashed)."""

@@ -12,12 +12,14 @@ emulation — :mod:`supervisor.worlds`) and runs it under :func:`supervisor.runl
 in one nursery with a SIGINT watcher. Everything about stepping, recording and stopping is
 in :mod:`supervisor.runloop` and the worlds.
 
-**Stopping and Ctrl-C.** SIGINT is caught with ``trio.open_signal_receiver`` (when running in
-the main thread) and turned into a clean stop at the next step boundary; a
-``KeyboardInterrupt`` raised anywhere inside the run (trio's own delivery, or a test hook)
-is caught around ``trio.run``. Either way the recorder — which lives outside the trio run
-and appends whole samples only — still holds a complete trace up to that moment, and the
-result says ``stop_reason = "interrupted"``.
+**Stopping and Ctrl-C.** SIGINT is caught (when running in the main thread) by the run's
+:class:`~supervisor.watchdog.Watchdog` and turned into a clean stop at the next step
+boundary; with ``watchdog=S`` it also reports a firmware handler that has not returned
+after S wall-clock seconds, and a Ctrl-C then interrupts that handler. A
+``KeyboardInterrupt`` raised anywhere inside the run (trio's own delivery, a test hook, the
+watchdog) is caught around ``trio.run``. Either way the recorder — which lives outside the
+trio run and appends whole samples only — still holds a complete trace up to that moment,
+and the result says ``stop_reason = "interrupted"``.
 
 **The collector.** A run leaves Python's garbage collector as it found it unless the caller
 hands it a :class:`~supervisor.gc_tuning.GcTuning` (``gc_tuning=``; the CLI does).
@@ -25,8 +27,6 @@ hands it a :class:`~supervisor.gc_tuning.GcTuning` (``gc_tuning=``; the CLI does
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -38,6 +38,7 @@ from supervisor.progress import Progress
 from supervisor.result import RunResult
 from supervisor.runloop import RunState, StopFlag, World, run_world
 from supervisor.runspec import RunSpec
+from supervisor.watchdog import Watchdog
 from supervisor.worlds.emulated import emulated_world
 from supervisor.worlds.ideal import ideal_world
 from supervisor.worlds.open_loop import open_loop_world, trace_steps
@@ -84,20 +85,21 @@ async def run_emulation(
     return await _run(rs)
 
 
-async def _run(rs: RunState) -> RunResult:
-    async with trio.open_nursery() as nursery:
-        if threading.current_thread() is threading.main_thread():
-            nursery.start_soon(_watch_sigint, rs.stop)
-        await run_world(world_for(rs.spec), rs, nursery)
-        nursery.cancel_scope.cancel()
+async def _run(rs: RunState, watchdog: float | None = None) -> RunResult:
+    def cell_name(cell: int) -> str:
+        r, c = (int(v) for v in rs.spec.layout.indices[cell])
+        return f"cell {cell} [row {r}, col {c}]"
+
+    with Watchdog(rs.stop, lambda: rs.last, watchdog, describe=cell_name) as wd:
+        try:
+            async with trio.open_nursery() as nursery:
+                await run_world(world_for(rs.spec), rs, nursery)
+                nursery.cancel_scope.cancel()
+        finally:
+            if wd.stuck is not None:
+                rs.extra["watchdog"] = wd.stuck
     rs.wall_end = time.perf_counter()
     return rs.result()
-
-
-async def _watch_sigint(stop: StopFlag) -> None:
-    with trio.open_signal_receiver(signal.SIGINT) as signals:
-        async for _ in signals:
-            stop.set("interrupted")
 
 
 def preflight(spec: RunSpec) -> None:
@@ -109,7 +111,7 @@ def preflight(spec: RunSpec) -> None:
     from firmware.api import load_firmware
 
     try:
-        cls = load_firmware(spec.firmware or "builtin")
+        cls = load_firmware(spec.firmware or "builtin", search_path=spec.firmware_path)
     except ValueError as exc:
         raise ValueError(f"cell.firmware: {exc}") from None
     from firmware.builtin import BuiltinFirmware
@@ -145,6 +147,7 @@ def run(
     progress: bool = True,
     hook: Callable[[float], None] | None = None,
     gc_tuning: GcTuning | None = None,
+    watchdog: float | None = None,
 ) -> RunResult:
     """Run a scenario (a ``Scenario`` or a :class:`RunSpec`) in its own ``trio.run``.
 
@@ -152,7 +155,8 @@ def run(
     Ctrl-C stops the run cleanly; the result is then marked ``interrupted``. ``hook``:
     as for :func:`run_emulation`; ``gc_tuning``: a
     :class:`~supervisor.gc_tuning.GcTuning` the run may use (default: the collector is
-    left alone).
+    left alone); ``watchdog``: report a firmware handler that has not returned after this
+    many wall-clock seconds (None: no watchdog; :mod:`supervisor.watchdog`).
     """
     if isinstance(scenario, RunSpec):
         spec = scenario
@@ -167,11 +171,12 @@ def run(
     rs = RunState(spec, progress=bar, realtime=realtime, hook=hook, gc_tuning=gc_tuning)
     clock = None if realtime else trio.testing.MockClock(autojump_threshold=0)
     try:
-        trio.run(_run, rs, clock=clock)
+        trio.run(_run, rs, watchdog, clock=clock)
     except BaseException as exc:
         if not _only_keyboard_interrupts(exc):
             raise
-        rs.stop_reason = "interrupted"
+        if rs.stop_reason != "interrupted":  # unwound from a cell task, not the world's
+            rs.interrupted()
     finally:
         bar.close()
     if rs.wall_end is None:

@@ -12,9 +12,14 @@ the orchestrator produced and renders the files of the docs/architecture.md cont
   non-finite number becomes ``null``). It records ``trace_sha256``, the SHA-256 of the
   exact bytes written to ``trace.csv``. Everything in it except ``wall_time_s`` is a pure
   function of the run.
-- ``--plot``: ``overhead.png`` and ``timeseries.png`` (:mod:`supervisor.plots`);
-  ``--animate``: ``run.gif`` and, where ffmpeg is on the PATH, ``run.mp4``
-  (:mod:`supervisor.animation`).
+- ``--plot``: ``overhead.png``, ``timeseries.png`` and, for a full emulation,
+  ``network.png`` (:mod:`supervisor.plots`); ``--animate``: ``run.gif`` and, where ffmpeg
+  is on the PATH, ``run.mp4`` (:mod:`supervisor.animation`).
+- ``--events`` (``[run] events``): ``frames.csv`` (:func:`frames_bytes`; one row per frame
+  event, ``cellnet.frame_log``) and ``cell_events.csv`` (:func:`cell_events_bytes`), with
+  the same fixed number formats, so they are as deterministic as the trace.
+- ``firmware_error.txt`` when a firmware handler raised (:func:`firmware_error_text`: the
+  tracebacks; ``summary.json`` lists the errors in ``firmware_errors``).
 
 Every file goes through :mod:`supervisor.atomic` (temporary file in the same directory,
 fsync, ``os.replace``), so an interrupted or failed run leaves each file either absent,
@@ -38,10 +43,16 @@ from supervisor import atomic
 from supervisor.result import RunResult
 
 __all__ = [
+    "CELL_EVENTS_HEADER",
+    "EVENT_TIME_FORMAT",
     "NETWORK_KEYS",
     "STATE_FORMAT",
     "TIME_FORMAT",
     "TRACE_HEADER",
+    "cell_events_bytes",
+    "firmware_error_line",
+    "firmware_error_text",
+    "frames_bytes",
     "summary_dict",
     "trace_bytes",
     "write_outputs",
@@ -53,6 +64,8 @@ TRACE_HEADER = ("t", "object", "x", "y", "theta", "vx", "vy", "omega", "n_suppor
 TIME_FORMAT = "{:.6f}"  # s, microsecond resolution
 STATE_FORMAT = "{:.9f}"  # m, rad, m/s, rad/s: nanometre / nanoradian resolution
 NETWORK_KEYS = COUNTER_NAMES  # the docs/architecture.md counters, always present in summary.json
+EVENT_TIME_FORMAT = "{:.9f}"  # s: frame events are a fraction of a bit time apart
+CELL_EVENTS_HEADER = ("t", "cell", "event", "detail")
 
 
 def _check(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
@@ -193,7 +206,93 @@ def summary_dict(result: RunResult, trace_sha256: str, scenario: Any = None) -> 
     )
     if scenario is not None:
         out.setdefault("description", getattr(scenario, "description", ""))
+    out.update(_observed_keys(result, out))
     return _jsonable(out)
+
+
+def _observed_keys(result: RunResult, out: dict[str, Any]) -> dict[str, Any]:
+    """The keys every summary has whatever the run: ``firmware_errors`` (a list, empty
+    without firmware), ``firmware_errors_total``."""
+    errors = out.get("firmware_errors")
+    if errors is None:
+        errors = [e.record() for e in result.firmware_errors]
+    return {
+        "firmware_errors": errors,
+        "firmware_errors_total": out.get("firmware_errors_total", len(errors)),
+    }
+
+
+def _cell_name(result: RunResult, cell: int) -> str:
+    indices = getattr(result.layout, "indices", None)
+    if indices is None or not 0 <= cell < len(indices):
+        return f"cell {cell}"
+    r, c = (int(v) for v in indices[cell])
+    return f"cell {cell} [row {r}, col {c}]"
+
+
+def firmware_error_line(result: RunResult, out_dir: str | Path | None = None) -> str | None:
+    """One line about the first firmware error (None if none): which cell and handler,
+    the exception, the emulated time, where the traceback is."""
+    if not result.firmware_errors:
+        return None
+    e = result.firmware_errors[0]
+    where = "firmware_error.txt" if out_dir is None else str(Path(out_dir) / "firmware_error.txt")
+    more = len(result.firmware_errors) - 1
+    tail = f" (+{more} more)" if more > 0 else ""
+    return (
+        f"firmware error: {_cell_name(result, e.cell)} {e.handler} raised {e.exception}: "
+        f"{e.message} at t = {e.t:.3f} s{tail}; traceback in {where}"
+    )
+
+
+def firmware_error_text(result: RunResult) -> str | None:
+    """The content of ``firmware_error.txt``: every recorded handler error with its
+    traceback, in the order they happened (None: no error)."""
+    if not result.firmware_errors:
+        return None
+    parts = []
+    for e in result.firmware_errors:
+        parts.append(
+            f"{_cell_name(result, e.cell)}, handler {e.handler}, t = {e.t:.6f} s: "
+            f"{e.exception}: {e.message}\n{e.traceback.rstrip()}\n"
+        )
+    return "\n".join(parts)
+
+
+def _cell(v: Any, fmt: str = EVENT_TIME_FORMAT) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return _num(fmt, v)
+    return v
+
+
+def frames_bytes(result: RunResult) -> bytes | None:
+    """The exact bytes of ``frames.csv`` (header ``cellnet.FRAME_COLUMNS``), or None when
+    the run kept no frame log."""
+    if result.frames is None:
+        return None
+    from cellnet import FRAME_COLUMNS
+
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(FRAME_COLUMNS)
+    for row in result.frames:
+        w.writerow([_cell(v) for v in row])
+    return buf.getvalue().encode("utf-8")
+
+
+def cell_events_bytes(result: RunResult) -> bytes | None:
+    """The exact bytes of ``cell_events.csv`` (``t,cell,event,detail``), or None when the
+    run kept no cell events."""
+    if result.cell_events is None:
+        return None
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CELL_EVENTS_HEADER)
+    for t, cell, event, detail in result.cell_events:
+        w.writerow([_num(TIME_FORMAT, float(t)), int(cell), event, detail])
+    return buf.getvalue().encode("utf-8")
 
 
 def write_trace(result: RunResult, out_dir: str | Path) -> tuple[Path, str]:
@@ -220,6 +319,23 @@ def write_summary(
     return path
 
 
+def _write_observed(result: RunResult, out: Path) -> dict[str, Path]:
+    """``frames.csv``, ``cell_events.csv`` and ``firmware_error.txt``, those the run has."""
+    written = {}
+    for name, data in (
+        ("frames.csv", frames_bytes(result)),
+        ("cell_events.csv", cell_events_bytes(result)),
+    ):
+        if data is not None:
+            atomic.write_bytes(out / name, data)
+            written[name] = out / name
+    text = firmware_error_text(result)
+    if text is not None:
+        atomic.write_text(out / "firmware_error.txt", text)
+        written["firmware_error.txt"] = out / "firmware_error.txt"
+    return written
+
+
 def write_outputs(
     result: RunResult,
     out_dir: str | Path,
@@ -242,6 +358,7 @@ def write_outputs(
     trace_path, digest = write_trace(result, out)
     written["trace.csv"] = trace_path
     written["summary.json"] = write_summary(result, out, digest, scenario)
+    written.update(_write_observed(result, out))
     if plot:
         from supervisor import plots
 

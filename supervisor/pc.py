@@ -12,8 +12,10 @@ except for its cellnet endpoint, driven by the world task at every control insta
    :class:`firmware.localisation.LocalisationTracker`; anything else is kept in
    :attr:`reports`), (re)sends the seed "you are at (row, col) with heading h" to the
    gateway and polls for missing cells;
-2. once the array is known (every cell's result in, or :data:`LOCALISATION_TIMEOUT`: a
-   permanently crashed cell must not stall the whole run), the
+2. once control has started — ``[control] start = "localised"`` (the default): when every
+   cell's result is in, or after ``[control] start_timeout`` (default
+   :data:`LOCALISATION_TIMEOUT`, 5 s: a permanently crashed cell must not stall the whole
+   run); ``"immediately"``: at the first control instant — the
    :class:`~supervisor.controller.Controller` runs on the latest camera frame and one
    ``Command`` per object is broadcast through the gateway — no faster than the gateway
    link can carry them (a new set only once the previous set has left the link; queued
@@ -33,8 +35,8 @@ from supervisor.runspec import RunSpec
 
 __all__ = ["LOCALISATION_TIMEOUT", "SupervisorPC"]
 
-#: If the supervisor has not heard from every cell after this long (s), control starts
-#: anyway with what it knows.
+#: The default of ``[control] start_timeout``: if the supervisor has not heard from every
+#: cell after this long (s), control starts anyway with what it knows.
 LOCALISATION_TIMEOUT = 5.0
 
 
@@ -70,6 +72,8 @@ class SupervisorPC:
         if control and spec.objects and spec.closed_loop:
             self.controller = Controller.from_spec(spec)
             self.sensor = sensor_for(spec)
+        self.start = spec.control_start
+        self.start_timeout = float(spec.start_timeout)
         self.commands_sent = 0
         self.commands_refused = 0
         self._cmd_seq = 0
@@ -87,7 +91,7 @@ class SupervisorPC:
         if self.controller is None:
             return
         if self.control_started_at is None:
-            if self.tracker.complete or t >= LOCALISATION_TIMEOUT:
+            if self.start == "immediately" or self.tracker.complete or t >= self.start_timeout:
                 self.control_started_at = t
             else:
                 return

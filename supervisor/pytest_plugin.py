@@ -13,7 +13,9 @@ RTI tick), look at cell states and network counters, and talk to the cells throu
 supervisor's endpoint.
 
 Use it with pytest-trio's ``autojump_clock`` fixture so simulated time runs as fast as the
-CPU allows (without it the array runs on the wall clock, as ``mdms run --realtime``)::
+CPU allows (without it the array runs on the wall clock, as ``mdms run --realtime``). The
+fixture is a trio fixture: the test must run under trio — ``trio_mode = true`` in the
+project's pytest configuration, or ``@pytest.mark.trio`` on the test::
 
     async def test_my_protocol(mdms_array, autojump_clock):
         arr = await mdms_array(rows=4, cols=5, firmware="mypkg.fw:MyFirmware",
@@ -21,6 +23,13 @@ CPU allows (without it the array runs on the wall clock, as ``mdms run --realtim
         await arr.wait_until(lambda: arr.localised, timeout=10.0)
         assert arr.counters["dropped"] > 0
         assert all(s["localised"] for s in arr.cell_states())
+
+``cell_states()`` reads what each cell's firmware declared about itself
+(``ctx.declare_location``, docs/firmware.md), whichever firmware it runs. A handler that
+raises ends the array (``on_error="abort"``, the default) and the next ``wait_until``
+raises :class:`FirmwareError` naming the cell and the handler, with the firmware's
+exception as its cause; ``on_error="reset"`` or ``"halt"`` keep it running and list the
+errors in :attr:`ArrayHandle.firmware_errors`.
 
 Faults are the records of ``cellnet.Fault`` (or ``[[faults]]``-style dicts, or a scenario's
 faults; :func:`supervisor.runspec.fault_records` normalises them) with their own time
@@ -48,7 +57,19 @@ import trio.testing
 
 from supervisor.runspec import RunSpec
 
-__all__ = ["ArrayHandle", "mdms_array", "start_array"]
+__all__ = ["ArrayHandle", "FirmwareError", "mdms_array", "start_array"]
+
+
+class FirmwareError(RuntimeError):
+    """A cell's firmware raised and the array stopped (``on_error = "abort"``); ``error``
+    is the :class:`firmware.cell_log.HandlerError` (the firmware's exception is the cause)."""
+
+    def __init__(self, error) -> None:
+        self.error = error
+        super().__init__(
+            f"cell {error.cell}: {error.handler} raised {error.exception}: {error.message} "
+            f"at t = {error.t:.3f} s"
+        )
 
 
 class ArrayHandle:
@@ -73,6 +94,9 @@ class ArrayHandle:
         start = self.now
         while not predicate():
             if self._state.stop_reason is not None:
+                aborted = self.array.log.aborted
+                if aborted is not None:
+                    raise FirmwareError(aborted) from aborted.error
                 raise RuntimeError(f"the emulation stopped: {self._state.stop_reason}")
             if self.now - start >= timeout:
                 raise TimeoutError(
@@ -116,6 +140,24 @@ class ArrayHandle:
         return self.array.network
 
     @property
+    def firmware_errors(self) -> list:
+        """Every handler error so far (:class:`firmware.cell_log.HandlerError`: ``cell``,
+        ``t``, ``handler``, ``exception``, ``message``, ``traceback``)."""
+        return list(self.array.log.errors)
+
+    @property
+    def health(self) -> dict[str, Any]:
+        """The summary's network health as of now: ``links``, ``utilisation``,
+        ``command_age_s`` (:meth:`supervisor.emulated.EmulatedArray.network_health`)."""
+        return self.array.network_health(self.now)
+
+    def frames(self) -> list[tuple]:
+        """The rows of ``frames.csv`` so far (``events=True``; ``cellnet.FRAME_COLUMNS``)."""
+        if self.array.frame_log is None:
+            raise RuntimeError("start the array with events=True to log frames")
+        return self.array.frame_log.rows()
+
+    @property
     def supervisor(self):
         """The supervisor's cellnet endpoint (``broadcast``, ``send``, ``poll``, ``receive``).
         Unless the array was started with ``supervise=False`` the built-in supervisor takes
@@ -139,14 +181,13 @@ class ArrayHandle:
         return int(i)
 
     def cell_states(self) -> list[dict[str, Any]]:
-        """Per cell: index, true (row, col), rotation, crashed, localised, coord, heading,
-        latched presence bit, applied duty, endpoint up."""
+        """Per cell: index, true (row, col), rotation, crashed, halted, localised, coord,
+        heading (what the firmware declared: ``ctx.declare_location``), correct, latched
+        presence bit, applied duty, endpoint up."""
         arr = self.array
         out = []
         for i, rt in enumerate(arr.runtimes):
-            fw = rt.firmware
-            loc = getattr(fw, "loc", None)
-            localised = bool(loc is not None and getattr(loc, "localised", False))
+            loc = rt.location
             ep = arr.network.endpoint(i)
             out.append(
                 {
@@ -154,12 +195,11 @@ class ArrayHandle:
                     "index": tuple(int(v) for v in arr.layout.indices[i]),
                     "rotation": int(arr.rotations[i]),
                     "crashed": bool(rt.crashed),
-                    "localised": localised,
-                    "coord": tuple(loc.coord) if localised else None,
-                    "heading": int(loc.heading) if localised else None,
-                    "correct": localised
-                    and tuple(loc.coord) == tuple(int(v) for v in arr.layout.indices[i])
-                    and int(loc.heading) % 4 == int(arr.rotations[i]) % 4,
+                    "halted": bool(rt.halted),
+                    "localised": loc is not None,
+                    "coord": None if loc is None else loc.coord,
+                    "heading": None if loc is None else loc.heading,
+                    "correct": arr.cell_correct(i),
                     "present": bool(arr.hal.presence[i]),
                     "duty": tuple(int(v) for v in arr.hal.duty[i]),
                     "up": bool(ep.up),
@@ -192,16 +232,26 @@ def _spec_from(
     rti_period=0.01,
     dt=0.001,
     firmware=None,
+    params=None,
+    on_error=None,
+    events=False,
 ) -> RunSpec:
     if scenario is not None:
+        folder = None
         if isinstance(scenario, str | Path):
             from supervisor.scenario import load_scenario
 
+            folder = Path(scenario).resolve().parent  # its firmware imports from there
             scenario = load_scenario(scenario)
-        spec = RunSpec.from_scenario(scenario)
+        spec = RunSpec.from_scenario(scenario, firmware_path=folder)
         spec.duration = 1e9
         if firmware is not None:
             spec.firmware = firmware
+        if params is not None:
+            spec.params = dict(params)
+        if on_error is not None:
+            spec.on_error = on_error
+        spec.events = spec.events or bool(events)
         return spec
     import plant
 
@@ -227,6 +277,9 @@ def _spec_from(
         gateway=(int(gateway[0]), int(gateway[1])),
         gateway_baud=None if gateway_baud is None else float(gateway_baud),
         firmware=firmware,
+        params=dict(params or {}),
+        on_error=on_error or "abort",
+        events=bool(events),
         rti_period=float(rti_period),
         control_rate=min(100.0, 1.0 / float(dt)),
     )
@@ -241,7 +294,9 @@ async def start_array(
     ``supervise=False``: no built-in supervisor (no localisation seed, no commands): the
     test owns the supervisor endpoint, e.g. to drive its own protocol.
     Keyword arguments: layout, rows, cols, spacing, holes, rotations, seed, gateway, baud,
-    gateway_baud, rti_period, dt, firmware ("module:Class", a class, or None = built-in).
+    gateway_baud, rti_period, dt, firmware ("module:Class", a class, or None = built-in),
+    params (the firmware's ``ctx.params``), on_error ("abort" | "reset" | "halt"), events
+    (log frames: :meth:`ArrayHandle.frames`).
     """
     from supervisor.emulated import EmulatedArray
     from supervisor.runloop import RunState, run_world

@@ -28,12 +28,20 @@ class RunResult:
     wheel_v: np.ndarray  # (S, n_cells, 2) wheel surface velocities (world axes), m/s
     sim_time_s: float
     wall_time_s: float
-    stop_reason: str  # "duration" | "at_target" | "left_array" | "tipped_off" | "interrupted"
+    stop_reason: str  # "duration" | "at_target" | "left_array" | "tipped_off" |
+    # "firmware_error" | "interrupted"
     object_status: list[str] = field(default_factory=list)  # per object, plant status
     targets: list[Any] = field(default_factory=list)  # per object: (x, y, theta) or waypoints
     network: dict[str, int] = field(default_factory=dict)  # docs/architecture.md counters
     localisation: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)  # merged into summary.json
+    # what the run observed (full emulation): firmware.cell_log.HandlerError records,
+    # frames.csv rows (cellnet.FrameLog.rows) and cell_events.csv rows (None: no event log),
+    # and the windows the plots mark: [(kind, start, end, cells)] of the faults
+    firmware_errors: list[Any] = field(default_factory=list)
+    frames: list[tuple] | None = None
+    cell_events: list[tuple] | None = None
+    fault_windows: list[tuple] = field(default_factory=list)
 
     @property
     def interrupted(self) -> bool:

@@ -1,17 +1,23 @@
 """``mdms run [SCENARIO] [--out DIR] [--seed N] [--duration S] [--realtime] [--plot]
-[--animate] [--quiet]`` — run one scenario and write its outputs.
+[--animate] [--quiet] [--events [--events-cell R,C] [--events-type T]] [--watchdog S]`` —
+run one scenario and write its outputs.
 
 Theory of operation: load and validate the scenario (no scenario: the shipped demo
 ``scenarios/mdms18_closed_loop.toml``); a bad one raises its
 :class:`~supervisor.scenario.ScenarioError` (a ``UserError``), which ``supervisor.cli`` prints
-as one line per problem with exit code 2 and no traceback. Then
-:func:`supervisor.orchestrator.run` does the emulation (virtual time unless ``--realtime``;
-a progress bar on a terminal unless ``--quiet``; this process does nothing else meanwhile,
-so the run may tune the garbage collector, :mod:`supervisor.gc_tuning`),
-:func:`supervisor.outputs.write_outputs` writes ``trace.csv``, ``summary.json`` and, on
-request, the plots and the animation, all atomically, and a one-line summary is printed
-(unless ``--quiet``). A run stopped by Ctrl-C
-still writes its outputs (the summary marked interrupted) and exits 130.
+as one line per problem with exit code 2 and no traceback; its warnings (faults that do
+nothing, ...) go to stderr. The scenario's folder is where its firmware is imported from
+(``RunSpec.firmware_path``). Then :func:`supervisor.orchestrator.run` does the emulation
+(virtual time unless ``--realtime``; a progress bar on a terminal unless ``--quiet``; the
+wall-clock watchdog of ``--watchdog``; this process does nothing else meanwhile, so the run
+may tune the garbage collector, :mod:`supervisor.gc_tuning`),
+:func:`supervisor.outputs.write_outputs` writes ``trace.csv``, ``summary.json``, the event
+log (``--events``), ``firmware_error.txt`` and, on request, the plots and the animation,
+all atomically, and a one-line summary is printed (unless ``--quiet``).
+
+Exit codes: 0 done; 1 a firmware handler raised under ``[cell] on_error = "abort"`` (one
+line on stderr names the cell, the handler, the exception, the emulated time and where the
+traceback is); 130 Ctrl-C (the outputs are written, the summary marked interrupted).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from pathlib import Path
 
 from supervisor.errors import UserError
 
-__all__ = ["main", "summary_line"]
+__all__ = ["event_options", "main", "summary_line"]
 
 
 def summary_line(result) -> str:
@@ -48,10 +54,40 @@ def summary_line(result) -> str:
     return " ".join(parts)
 
 
+def event_options(args, spec) -> None:
+    """Apply ``--events``, ``--events-cell R,C`` and ``--events-type T`` to ``spec`` (a
+    RunSpec); UserError naming the option for a cell that is not in the array or a type
+    that is not a message type."""
+    from cellnet.frame_log import MESSAGE_TYPE_NAMES
+
+    cells = getattr(args, "events_cell", None) or []
+    types = getattr(args, "events_type", None) or []
+    if not (getattr(args, "events", False) or cells or types):
+        return
+    spec.events = True
+    for text in cells:
+        try:
+            r, c = (int(v) for v in str(text).split(","))
+        except ValueError:
+            raise UserError(f"--events-cell: {text!r} must be ROW,COL (two integers)") from None
+        if spec.layout.cell_at(r, c) is None:
+            raise UserError(f"--events-cell: [{r}, {c}] is not a cell of the array")
+        spec.events_cells = [*spec.events_cells, (r, c)]
+    for name in types:
+        if name not in MESSAGE_TYPE_NAMES:
+            raise UserError(
+                f"--events-type: {name!r} is not a message type (one of "
+                f"{', '.join(MESSAGE_TYPE_NAMES)})"
+            )
+        spec.events_types = [*spec.events_types, name]
+
+
 def main(args) -> int:
     from supervisor import orchestrator
     from supervisor.gc_tuning import GcTuning
-    from supervisor.scenario import load_scenario
+    from supervisor.outputs import firmware_error_line, write_outputs
+    from supervisor.runspec import RunSpec
+    from supervisor.scenario import DEFAULT_SCENARIO, load_scenario
 
     duration = getattr(args, "duration", None)
     if duration is not None and not (math.isfinite(duration) and duration > 0):
@@ -59,20 +95,29 @@ def main(args) -> int:
     seed = getattr(args, "seed", None)
     if seed is not None and seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {seed}")
-    scenario = load_scenario(getattr(args, "scenario", None))
+    watchdog = getattr(args, "watchdog", None)
+    if watchdog is not None and not (math.isfinite(watchdog) and watchdog >= 0):
+        raise UserError(f"--watchdog must be a number of seconds >= 0, got {watchdog}")
+    path = getattr(args, "scenario", None)
+    scenario = load_scenario(path)
     if seed is not None or duration is not None:
         scenario = scenario.with_overrides(seed=seed, duration=duration)
     quiet = bool(getattr(args, "quiet", False))
+    if not quiet:
+        for line in scenario.warnings():
+            print(f"mdms run: warning: {line}", file=sys.stderr)
+    folder = Path(path if path is not None else DEFAULT_SCENARIO).resolve().parent
+    spec = RunSpec.from_scenario(scenario, firmware_path=folder)
+    event_options(args, spec)
     with GcTuning() as gc_tuning:  # this process does nothing but the run: tune the collector
         result = orchestrator.run(
-            scenario,
+            spec,
             realtime=bool(getattr(args, "realtime", False)),
             progress=not quiet,
             gc_tuning=gc_tuning,
+            watchdog=watchdog or None,
         )
     out = Path(getattr(args, "out", None) or "mdms-out")
-    from supervisor.outputs import write_outputs
-
     write_outputs(
         result,
         out,
@@ -80,6 +125,11 @@ def main(args) -> int:
         animate=bool(getattr(args, "animate", False)),
         scenario=scenario,
     )
+    line = firmware_error_line(result, out)
+    if line is not None:
+        print(f"mdms run: {line}", file=sys.stderr)
     if not quiet:
         print(summary_line(result) + f" -> {out}/", file=sys.stdout)
+    if result.stop_reason == "firmware_error":
+        return 1
     return 130 if result.interrupted else 0

@@ -229,12 +229,20 @@ def status_stop(plant) -> str | None:
     return None
 
 
+#: stop reasons an outside stop can carry that win over every other rule: a firmware error
+#: under ``[cell] on_error = "abort"`` (the emulated system failed at this boundary)
+URGENT_STOPS = ("firmware_error",)
+
+
 def stop_reason(plant, watch, t: float, state, i: int, n_steps: int, stop) -> str | None:
     """Why the run stops after step ``i`` (docs/architecture.md order of precedence), or None.
 
-    An object leaving the array or tipping off first (``plant`` None: not checked), then
-    every object at its target (``watch`` is None in open loop), then the duration, then an
-    outside stop (Ctrl-C)."""
+    A firmware error (``stop`` set to one of :data:`URGENT_STOPS`) first, then an object
+    leaving the array or tipping off (``plant`` None: not checked), then every object at
+    its target (``watch`` is None in open loop), then the duration, then an outside stop
+    (Ctrl-C)."""
+    if stop and stop.reason in URGENT_STOPS:
+        return stop.reason
     reason = status_stop(plant) if plant is not None else None
     if reason is None and watch is not None and watch.update(t, state):
         reason = "at_target"
@@ -284,6 +292,10 @@ class RunState:
         self.network: dict[str, int] = {}
         self.localisation: dict[str, Any] = {}
         self.extra: dict[str, Any] = {}
+        # what a full emulation observed (RunResult's fields of the same names)
+        self.firmware_errors: list[Any] = []
+        self.frames: list[tuple] | None = None
+        self.cell_events: list[tuple] | None = None
         self.controller: Controller | None = None
         self.wall_start = time.perf_counter()
         self.wall_end: float | None = None
@@ -333,11 +345,17 @@ class RunState:
             "sensing": spec.sensing if spec.closed_loop else "none",
             "dt": spec.dt,
         }
-        if self.controller is not None:
-            extra["waypoints_reached_s"] = [list(oc.reached_at) for oc in self.controller.objects]
+        if self.controller is not None:  # keyed by object name, like every per-object field
+            names = [str(getattr(o, "name", f"object{j}")) for j, o in enumerate(spec.objects)]
+            extra["waypoints_reached_s"] = {
+                name: list(oc.reached_at)
+                for name, oc in zip(names, self.controller.objects, strict=True)
+            }
         if spec.walls:  # the fixed walls' pieces, world frame (plots, animation, summary)
             extra["walls"] = [np.asarray(w.vertices).tolist() for w in spec.walls]
         extra.update(self.extra)
+        if self.stop_reason == "at_target":  # every object is at its target: say so
+            status = ["at_target" if st == "moving" else st for st in status]
         targets = [list(g) if len(g) != 1 else g[0] for g in spec.waypoints]
         return RunResult(
             scenario=spec.name,
@@ -357,6 +375,12 @@ class RunState:
             network=network,
             localisation=localisation,
             extra=extra,
+            firmware_errors=list(self.firmware_errors),
+            frames=self.frames,
+            cell_events=self.cell_events,
+            fault_windows=[
+                (f.kind, f.start, f.end, tuple(getattr(f, "cells", ()) or ())) for f in spec.faults
+            ],
         )
 
 

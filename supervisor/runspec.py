@@ -59,6 +59,8 @@ class RunSpec:
     alpha: float = 1.0
     v_max: float | None = None
     control_rate: float = 30.0
+    control_start: str = "localised"  # | "immediately" ([control] start)
+    start_timeout: float = 5.0  # s: start anyway after this long ([control] start_timeout)
     tolerance: tuple[float, float] = (0.005, 0.02)  # position m, angle rad
     rest_speed: float = 0.005  # CM speed (m/s) below which an object counts as at rest
     hold: float = 0.5  # s an object must stay at its target before the run stops
@@ -75,11 +77,19 @@ class RunSpec:
     gateway_baud: float | None = None
     faults: list[Any] = _field(default_factory=list)
     firmware: str | None = None  # "module:Class"
+    firmware_path: str | None = None  # a folder to import the firmware from (the scenario's)
+    params: dict[str, Any] = _field(default_factory=dict)  # [cell] params (plain data)
+    on_error: str = "abort"  # | "reset" | "halt": what a handler error does
     rti_period: float | None = None
     # how the cells' ticks are run (supervisor.emulated): "tasks" = one trio task per cell
     # woken by the shared tick (docs/architecture.md, Time); "direct" = the world task runs every
     # cell's tick itself, in cell order (same results, no per-cell scheduling cost)
     cell_executor: str = "tasks"
+    # the event log (frames.csv, cell_events.csv): on/off and its filters (cell indices of
+    # the layout, message type names; empty: no filter)
+    events: bool = False
+    events_cells: list[tuple[int, int]] = _field(default_factory=list)
+    events_types: list[str] = _field(default_factory=list)
     scenario: Any = None  # the source Scenario, if any
 
     def __post_init__(self) -> None:
@@ -94,9 +104,15 @@ class RunSpec:
 
     @classmethod
     def from_scenario(
-        cls, scenario: Any, *, seed: int | None = None, duration: float | None = None
+        cls,
+        scenario: Any,
+        *,
+        seed: int | None = None,
+        duration: float | None = None,
+        firmware_path: str | None = None,
     ) -> RunSpec:
-        """Flatten a ``supervisor.scenario.Scenario`` (CLI overrides ``seed``/``duration``)."""
+        """Flatten a ``supervisor.scenario.Scenario`` (CLI overrides ``seed``/``duration``;
+        ``firmware_path``: the scenario file's folder, from which its firmware imports)."""
         if (seed is not None or duration is not None) and hasattr(scenario, "with_overrides"):
             scenario = scenario.with_overrides(seed=seed, duration=duration)
         run, plant, control = scenario.run, scenario.plant, scenario.control
@@ -137,6 +153,8 @@ class RunSpec:
             alpha=float(control.alpha),
             v_max=None if control.v_max is None else float(control.v_max),
             control_rate=float(control.rate),
+            control_start=str(_get(control, "start", "localised")),
+            start_timeout=float(_get(control, "start_timeout", 5.0)),
             tolerance=(float(tol.position), float(tol.theta)),
             rest_speed=float(_get(tol, "speed", 0.005)),
             waypoints=[[_pose3(p) for p in g] for g in scenario.goals()],
@@ -150,8 +168,14 @@ class RunSpec:
             gateway_baud=float(_get(network, "gateway_baud", network.baud)),
             faults=list(scenario.faults),
             firmware=str(cell.firmware),
+            firmware_path=None if firmware_path is None else str(firmware_path),
+            params=dict(_get(cell, "params", {})),
+            on_error=str(_get(cell, "on_error", "abort")),
             rti_period=float(cell.rti_period),
             cell_executor=str(_get(cell, "executor", "tasks")),
+            events=bool(_get(run, "events", False)),
+            events_cells=[(int(r), int(c)) for r, c in _get(run, "events_cells", [])],
+            events_types=[str(t) for t in _get(run, "events_types", [])],
             scenario=scenario,
         )
         if seed is not None:

@@ -1,10 +1,16 @@
-"""``mdms validate SCENARIO.toml``: check a scenario file and report every problem.
+"""``mdms validate SCENARIO.toml [--strict]``: check a scenario file and report every problem.
 
 Theory of operation: :func:`supervisor.scenario.validate_file` collects every problem of the
 file (TOML syntax, types, ranges, unknown keys with a suggestion, physical nonsense, checks
-across sections) as one line each, ``key.path[0].sub: what is wrong``. This handler prints
-them on stdout, one per line, and returns exit code 2; a valid file prints ``ok: <name>``
-and returns 0. It never raises for a bad file, so no traceback is ever printed.
+across sections) as one line each, ``key.path[0].sub: what is wrong``. For a file that
+passes, the firmware of an emulated run is imported the way ``mdms run`` imports it (the
+scenario's folder importable) and checked (``firmware.api.load_firmware``: the module
+imports, the class is a ``CellFirmware``, no ``async def`` handler) — a problem naming
+``cell.firmware``. Problems go to stdout, one per line, with exit code 2. Then the
+scenario's warnings (``Scenario.warnings``: faults that do nothing, keys the run does not
+use) go to stderr as ``warning: key.path: why``; they do not fail the file unless
+``--strict`` (exit 2). A valid file prints ``ok: <name>`` and returns 0. It never raises for
+a bad file, so no traceback is ever printed.
 """
 
 from __future__ import annotations
@@ -12,12 +18,33 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from supervisor.scenario import validate_file
+from supervisor.scenario import load_scenario, validate_file
+
+
+def _firmware_problems(scenario, folder: Path) -> list[str]:
+    if scenario.plant.actuators != "emulated":
+        return []
+    from firmware.api import load_firmware
+
+    try:
+        load_firmware(scenario.cell.firmware, search_path=folder)
+    except ValueError as exc:
+        return [f"cell.firmware: {exc}"]
+    return []
 
 
 def main(args) -> int:
     path = Path(args.scenario)
     problems = validate_file(path)
+    warnings: list[str] = []
+    if not problems:
+        scenario = load_scenario(path)
+        problems = _firmware_problems(scenario, path.resolve().parent)
+        warnings = scenario.warnings()
+    for line in warnings:
+        print(f"warning: {line}", file=sys.stderr)
+    if getattr(args, "strict", False):
+        problems = problems + [f"{w} (a warning; --strict)" for w in warnings]
     if problems:
         for line in problems:
             print(line)

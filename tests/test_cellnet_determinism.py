@@ -86,11 +86,12 @@ def test_log_hash_independent_of_scheduler_shuffle_and_seed_sensitive():
     fates = Counter(fate for *_, fate in net.delivery_log)
     assert all(type(f) is Fate for f in fates)
     assert fates[Fate.CORRUPTED] == c["crc_rejected"] and fates[Fate.SUPPRESSED] == c["suppressed"]
-    assert fates[Fate.DROPPED] + fates[Fate.LINK_DOWN] <= c["dropped"]  # crashes cancel too
+    assert fates[Fate.DROPPED] <= c["dropped"]  # crashes cancel too
+    assert fates[Fate.LINK_DOWN] == c["link_down"] > 0  # a partition is not a plain drop
     delivered = fates[Fate.DELIVERED] + fates[Fate.SUPPRESSED] + fates[Fate.NO_ROUTE]
     assert delivered == c["delivered"]  # (a suppressed or unroutable frame was received)
     # every frame copy is accounted for
-    lost = sum(c[k] for k in ("dropped", "delivered", "crc_rejected", "overruns"))
+    lost = sum(c[k] for k in ("dropped", "link_down", "delivered", "crc_rejected", "overruns"))
     lost += c["decode_errors"] + c["receiver_down"] + net.in_flight()
     assert c["sent"] + c["duplicated"] == lost
     assert emulate(6, sched_seed=1)[0] != h1  # another network seed changes it

@@ -168,9 +168,9 @@ def test_partition_blocks_every_frame_across_the_cut_and_nothing_else(links):
         if name.startswith("gateway"):
             continue
         if name in across:
-            assert c["dropped"] == c["sent"] == 20 and c["delivered"] == 0
+            assert c["link_down"] == c["sent"] == 20 and c["delivered"] == c["dropped"] == 0
         else:
-            assert c["dropped"] == 0 and c["delivered"] == c["sent"] == 20
+            assert c["link_down"] == 0 and c["delivered"] == c["sent"] == 20
     # healed at end
     net._t = 5.0
     net.endpoint(topo.cell_at(0, 1)).send(Port.E, MSG)

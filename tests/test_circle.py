@@ -303,6 +303,7 @@ def test_cli_json_and_png(tmp_path, capsys):
             "--out",
             str(out),
             "--json",
+            "--plot",
         ]
     )
     assert code == 0

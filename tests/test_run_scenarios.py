@@ -116,10 +116,12 @@ def check_localisation_faults(sc, res):
 
 def check_two_boxes_paths(sc, res):
     assert res.stop_reason == "at_target" and res.sim_time_s < 60.0
-    reached = res.extra["waypoints_reached_s"]
+    reached = res.extra["waypoints_reached_s"]  # keyed by object name
+    assert list(reached) == [o.name for o in sc.objects]
     for j, goals in enumerate(sc.goals()):
-        assert len(reached[j]) == len(goals) - 1  # every intermediate waypoint, in order
-        assert reached[j] == sorted(reached[j])
+        times = reached[sc.objects[j].name]
+        assert len(times) == len(goals) - 1  # every intermediate waypoint, in order
+        assert times == sorted(times)
         dpos, dth = pose_error(res, j, goals[-1])
         assert dpos <= 0.02 and dth <= 0.05
 

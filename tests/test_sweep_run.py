@@ -142,17 +142,20 @@ def test_failing_runs_are_rows_and_the_sweep_goes_on(tmp_path, monkeypatch):
     by_fw = {r["fw"]: r for r in res.rows}
     assert by_fw["firmware.builtin:BuiltinFirmware"]["status"] == "ok"
     bad = by_fw["sweep_firmware:RaisingFirmware"]
-    assert bad["status"] == "error" and "ValueError: boom from the test firmware" in bad["message"]
-    assert bad["network.dropped"] is None and bad["trace_sha256"] is None
+    # the firmware's error is contained (on_error = "abort"): the run stops with its outputs
+    assert bad["status"] == "firmware_error"
+    assert "on_tick at t=0.05: ValueError: boom from the test firmware" in bad["message"]
+    assert bad["network.dropped"] is not None and bad["trace_sha256"]
     assert by_fw["no_such_module:Fw"]["status"] == "error"
     assert "no_such_module" in by_fw["no_such_module:Fw"]["message"]
+    assert by_fw["no_such_module:Fw"]["trace_sha256"] is None
     rows = read_csv(tmp_path / "runs.csv")
-    assert [r["status"] for r in rows] == ["ok", "error", "error"]
+    assert [r["status"] for r in rows] == ["ok", "firmware_error", "error"]
     agg = [a for a in read_csv(tmp_path / "aggregate.csv") if a["metric"] == "network.dropped"]
     assert [(a["n_runs"], a["n"], a["n_missing"]) for a in agg] == [
         ("1", "1", "0"),  # the builtin firmware's run has a value
-        ("1", "0", "1"),  # the failed runs count as missing
-        ("1", "0", "1"),
+        ("1", "1", "0"),  # so has the run stopped by the firmware error
+        ("1", "0", "1"),  # the run that could not start counts as missing
     ]
 
 

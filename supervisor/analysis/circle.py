@@ -93,6 +93,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -823,36 +824,48 @@ def _from_args(args):
 def cli_main(args) -> int:
     """``mdms analyse circle [SCENARIO] --width --height --mass --mu --spacing``.
 
-    Writes ``nyquist.png`` to ``--out`` (atomically) and prints the result (JSON with
-    ``--json``). Bad input raises ``ValueError`` naming the argument (exit 2).
+    Prints the result (JSON with ``--json``) and writes ``nyquist.png`` to ``--out``
+    (atomically) — with ``--json`` only if ``--plot`` asks for it. Exit code 1 when the
+    sweep of the configuration space did not converge (the bounds are then not reliable),
+    0 otherwise. Bad input raises ``ValueError`` naming the argument (exit 2).
     """
     obj, spacing, mu, alpha = _from_args(args)
     grid = getattr(args, "grid", None)
     grid = 12 if grid is None else grid
     if not isinstance(grid, int) or grid < 1:
         raise ValueError(f"--grid: must be a positive integer, got {grid!r}")
+    as_json = bool(getattr(args, "json", False))
+    picture = bool(getattr(args, "plot", False)) or not as_json
     res = circle_criterion(obj, spacing, mu, alpha=alpha, grid=grid)
     out = Path(getattr(args, "out", None) or "mdms-out")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"--out: cannot create {str(out)!r}: {exc.strerror}") from None
-    import matplotlib
+    if picture:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"--out: cannot create {str(out)!r}: {exc.strerror}") from None
+        import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 5.5))
-    res.plot(ax)
-    fig.tight_layout()
-    with atomic.atomic_open(out / "nyquist.png", "wb") as fh:
-        fig.savefig(fh, format="png", dpi=120)
-    plt.close(fig)
-    if getattr(args, "json", False):
+        fig, ax = plt.subplots(figsize=(7, 5.5))
+        res.plot(ax)
+        fig.tight_layout()
+        with atomic.atomic_open(out / "nyquist.png", "wb") as fh:
+            fig.savefig(fh, format="png", dpi=120)
+        plt.close(fig)
+    if as_json:
         d = res.to_dict()
-        d["nyquist_png"] = str(out / "nyquist.png")
+        d["nyquist_png"] = str(out / "nyquist.png") if picture else None
         print(json.dumps(d, indent=2))
     else:
         print(res)
         print(f"  wrote {out / 'nyquist.png'}")
+    if not res.sector.converged:
+        print(
+            "mdms analyse circle: the sweep of the configuration space did NOT converge "
+            f"(relative change {res.sector.rel_change:.3g}); raise --grid",
+            file=sys.stderr,
+        )
+        return 1
     return 0

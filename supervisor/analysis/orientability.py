@@ -96,6 +96,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -311,6 +312,11 @@ class OrientabilityResult:
     def supported(self) -> bool:
         """True if every orientation's supports can carry the object."""
         return bool(np.all(np.isfinite(self.c)))
+
+    @property
+    def carried_somewhere(self) -> bool:
+        """True if at least one orientation's supports can carry the object."""
+        return bool(np.any(np.isfinite(self.c)))
 
     @property
     def locally_stable(self) -> bool:
@@ -891,10 +897,21 @@ def stability_flags(width: float, height: float, offset=(0.0, 0.0)) -> tuple[boo
 
 
 def cli_main(args) -> int:
-    """``mdms analyse orientability --width W --height H [--offset OX OY] [--json]``."""
+    """``mdms analyse orientability --width W --height H [--offset OX OY] [--json]``.
+
+    Exit code 1 (after the result, with a one-line message on stderr) when no orientation
+    of the rectangle can be carried by the array: the analysis has nothing to say then."""
     res = orientability(args.width, args.height, tuple(getattr(args, "offset", (0.0, 0.0))))
     if getattr(args, "json", False):
         print(res.to_json(indent=2))
     else:
         print(res)
+    if not res.carried_somewhere:
+        print(
+            f"mdms analyse orientability: no orientation of a {args.width:g} x {args.height:g} "
+            "rectangle can be carried by the array (every one has fewer than three supports, "
+            "colinear supports or its CM outside their hull)",
+            file=sys.stderr,
+        )
+        return 1
     return 0

@@ -85,6 +85,17 @@ class ControlSection(Section):
     velocity: Vec2 | None = Field(
         None, description="open-loop uniform field: wheel velocity [vx, vy], m/s (required)"
     )
+    start: Literal["localised", "immediately"] = Field(
+        "localised",
+        description="closed loop, emulated actuators: when the supervisor starts sending "
+        'commands — "localised" once every cell\'s localisation result is in (or after '
+        'start_timeout), "immediately" from the first control instant',
+    )
+    start_timeout: PosFloat = Field(
+        5.0,
+        description='with start = "localised": start anyway after this long, s, with the '
+        "cells known by then (a cell that never reports must not stall the run)",
+    )
 
     @model_validator(mode="before")
     @classmethod

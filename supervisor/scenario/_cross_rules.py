@@ -4,7 +4,9 @@ Rules of this module: everything that decides whether the sections of a scenario
 together lives here — the gateway is a cell, objects, targets and waypoints lie over the
 array (inside the bounding box of the cell positions, docs/architecture.md geometry), each object is
 carried at its initial pose (eq. 8-13), a closed-loop run has a goal for every object, and
-no rate is faster than the plant step. The rules have the form of ``_rules.py``; their
+no rate is faster than the plant step. :data:`WARNING_RULES`, in the same form, find what
+is valid but will have no effect (a fault that never acts, a key the run does not use):
+``mdms validate`` prints them as warnings. The rules have the form of ``_rules.py``; their
 parameters name the sections (``objects`` and ``faults`` are lists of ``(index, section)``
 pairs) and their problems carry absolute key paths. :class:`~supervisor.scenario.Scenario`
 runs :data:`CROSS_RULES` once every section validated; loading runs them on the sections
@@ -23,7 +25,7 @@ from supervisor.scenario import _convert
 from supervisor.scenario._errors import Problem
 from supervisor.scenario._rules import Table
 
-__all__ = ["CROSS_RULES"]
+__all__ = ["CROSS_RULES", "WARNING_RULES"]
 
 
 @dataclass(frozen=True)
@@ -257,6 +259,14 @@ def wall_names_unique(walls) -> Iterator[Problem]:
         seen.setdefault(w.name, j)
 
 
+def events_cells_are_cells(array, run) -> Iterator[Problem]:
+    """The cells the event log is filtered on are cells of the array."""
+    cells = _cell_set(array)
+    for j, rc in enumerate(run.events_cells):
+        if tuple(rc) not in cells:
+            yield ("run", "events_cells", j), f"{list(rc)} is not a cell of the array"
+
+
 CROSS_RULES: Table = (
     (
         objects_over_array,
@@ -275,6 +285,110 @@ CROSS_RULES: Table = (
         wheels_within_half_a_cell,
         nothing_overlaps_at_the_start,
         wall_names_unique,
+        events_cells_are_cells,
+    ),
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# Warnings: a valid scenario with a key that will have no effect (``mdms validate`` prints
+# them on stderr and exits 0; ``--strict`` makes them problems). Same form as the rules.
+
+
+def faults_need_the_network(plant, faults) -> Iterator[Problem]:
+    """Faults act on the network and the cells: ideal actuators have neither."""
+    if plant.actuators == "ideal":
+        for i, f in faults:
+            yield (
+                ("faults", i, "kind"),
+                f"'{f.kind}' does nothing with plant.actuators = 'ideal' (no network, no cells)",
+            )
+
+
+def fault_window_in_the_run(run, faults) -> Iterator[Problem]:
+    """A fault window opens before the run ends."""
+    for i, f in faults:
+        if f.start >= run.duration:
+            yield (
+                ("faults", i, "start"),
+                f"{f.start:g} s is not before the end of the run (run.duration = "
+                f"{run.duration:g} s): the fault never acts",
+            )
+
+
+def fault_cut_crosses_a_link(array, faults) -> Iterator[Problem]:
+    """A cut crosses at least one link of the array (else the fault acts on no link)."""
+    cuts = [(i, f) for i, f in faults if isinstance(f.links, dict)]
+    if not cuts:
+        return
+    from cellnet.faults import Cut
+
+    cells = _cell_set(array)
+    links = [(a, b) for a in cells for b in ((a[0] + 1, a[1]), (a[0], a[1] + 1)) if b in cells]
+    for i, f in cuts:
+        cut = Cut(*f.links["cut"])
+        if not any(cut.cuts(a, b) for a, b in links):
+            p0, p1 = f.links["cut"]
+            yield (
+                ("faults", i, "links"),
+                f"the cut through {list(p0)} and {list(p1)} (row, col) crosses no link of the "
+                "array: the fault acts on nothing",
+            )
+
+
+def fault_can_fire(faults) -> Iterator[Problem]:
+    """A fault with a probability can fire: p > 0; a gilbert_elliott drop loses frames in
+    a state it can reach."""
+    for i, f in faults:
+        uses_p = f.kind in ("duplicate", "reorder", "corrupt") or (
+            f.kind == "drop" and f.model == "bernoulli"
+        )
+        if uses_p and f.p == 0:
+            yield ("faults", i, "p"), f"p = 0: the '{f.kind}' fault never fires"
+        if f.kind == "drop" and f.model == "gilbert_elliott":
+            bad_reachable = f.p_gb > 0
+            if f.loss_good == 0 and (f.loss_bad == 0 or not bad_reachable):
+                yield (
+                    ("faults", i, "loss_good"),
+                    "no reachable state of the gilbert_elliott chain loses frames: the fault "
+                    "never fires",
+                )
+
+
+def cell_keys_need_emulation(plant, cell, run) -> Iterator[Problem]:
+    """[cell] settings and the event log act only on emulated cells and their network."""
+    if plant.actuators != "ideal":
+        return
+    for key in ("firmware", "params", "on_error", "rti_period", "executor"):
+        if key in cell.model_fields_set:
+            yield ("cell", key), "is not used with plant.actuators = 'ideal' (no cells run)"
+    if run.events:
+        yield (
+            ("run", "events"),
+            "plant.actuators = 'ideal' has no network and no cells: frames.csv and "
+            "cell_events.csv are not written",
+        )
+
+
+def control_start_needs_emulation(plant, control) -> Iterator[Problem]:
+    """control.start waits for the cells' localisation: only emulated cells localise."""
+    if plant.actuators == "ideal":
+        for key in ("start", "start_timeout"):
+            if key in control.model_fields_set:
+                yield (
+                    ("control", key),
+                    "is not used with plant.actuators = 'ideal' (no localisation to wait for)",
+                )
+
+
+WARNING_RULES: Table = (
+    (
+        faults_need_the_network,
+        fault_window_in_the_run,
+        fault_cut_crosses_a_link,
+        fault_can_fire,
+        cell_keys_need_emulation,
+        control_start_needs_emulation,
     ),
 )
 

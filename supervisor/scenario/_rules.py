@@ -45,6 +45,7 @@ __all__ = [
     "elliptic_k_problem",
     "end_problem",
     "field_problem",
+    "params_problem",
     "traction_limit_problem",
 ]
 
@@ -102,6 +103,19 @@ def traction_limit_problem(limit: float | None, friction: str | None) -> str | N
             "coulomb friction is already limited by mu N_i on every wheel (eq. 24); "
             "traction_limit applies to friction = 'viscous' or 'no-slip'"
         )
+    return None
+
+
+def params_problem(params: dict) -> str | None:
+    """[cell] params are plain data: no dates or times, finite numbers."""
+    if not params:
+        return None
+    from firmware.api import plain_data_problem
+
+    for key, value in params.items():
+        bad = plain_data_problem(value, key)
+        if bad:
+            return bad
     return None
 
 

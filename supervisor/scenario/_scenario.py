@@ -19,8 +19,8 @@ from pydantic import Field, Strict, ValidationError, model_validator
 from supervisor.scenario import _convert
 from supervisor.scenario._array import ArraySection
 from supervisor.scenario._control import ControlSection
-from supervisor.scenario._cross_rules import CROSS_RULES
-from supervisor.scenario._errors import ScenarioError, format_errors, raise_problems
+from supervisor.scenario._cross_rules import CROSS_RULES, WARNING_RULES
+from supervisor.scenario._errors import ScenarioError, format_errors, format_loc, raise_problems
 from supervisor.scenario._faults import FaultSpec
 from supervisor.scenario._objects import ObjectSpec, default_object_names
 from supervisor.scenario._rules import check
@@ -89,6 +89,20 @@ class Scenario(Section):
             )
         )
         return self
+
+    def warnings(self) -> list[str]:
+        """What is valid but will have no effect — a fault that never acts, a key the run
+        does not use — one line each, ``key.path: why`` (:data:`WARNING_RULES`)."""
+        problems = check(
+            WARNING_RULES,
+            run=self.run,
+            array=self.array,
+            plant=self.plant,
+            control=self.control,
+            faults=list(enumerate(self.faults)),
+            cell=self.cell,
+        )
+        return [f"{format_loc(loc)}: {msg}" for loc, msg in problems]
 
     # -- conveniences for the orchestrator and the outputs
 

@@ -16,14 +16,26 @@ from pydantic import Field, Strict, ValidationInfo, field_validator, model_valid
 
 from supervisor.scenario import _convert
 from supervisor.scenario._errors import refuse
-from supervisor.scenario._rules import traction_limit_problem
-from supervisor.scenario._types import Index, NonNegFloat, NonNegInt, PosFloat, PosInt, Section
+from supervisor.scenario._rules import params_problem, traction_limit_problem
+from supervisor.scenario._types import (
+    Choices,
+    Index,
+    NonNegFloat,
+    NonNegInt,
+    PosFloat,
+    PosInt,
+    Section,
+)
 
 __all__ = ["CellSection", "NetworkSection", "PlantSection", "RunSection", "SensingSection"]
 
 
+#: an application message type of frames.csv (cellnet's names)
+MessageType = Annotated[str, Choices(owner="cellnet.frame_log:MESSAGE_TYPE_NAMES")]
+
+
 class RunSection(Section):
-    """``[run]``: how long, which seed, how often the trace is sampled."""
+    """``[run]``: how long, which seed, how often the trace is sampled, the event log."""
 
     duration: PosFloat = Field(20.0, description="simulated run time limit, s")
     seed: NonNegInt = Field(
@@ -31,6 +43,21 @@ class RunSection(Section):
     )
     trace_rate: PosFloat = Field(
         100.0, description="trace.csv sampling rate, Hz (at most 1/plant.dt)"
+    )
+    events: Annotated[bool, Strict()] = Field(
+        False,
+        description="write the event log: frames.csv (every frame event) and cell_events.csv "
+        "(emulated actuators only; the same as mdms run --events)",
+    )
+    events_cells: list[Index] = Field(
+        default_factory=list,
+        description="frames.csv keeps only frames sent or received by these cells "
+        "[row, col]; default every cell",
+    )
+    events_types: list[MessageType] = Field(
+        default_factory=list,
+        description='frames.csv keeps only these message types (e.g. "Command", '
+        '"LocResult"); default every type',
     )
 
 
@@ -122,6 +149,24 @@ class CellSection(Section):
         'shared RTI tick; "direct" = the world task runs every cell\'s tick itself in cell '
         "order (same results without a task switch per cell, which pays on large arrays)",
     )
+    params: dict[str, Any] = Field(
+        default_factory=dict,
+        description="settings for the firmware, plain TOML data (numbers, strings, booleans, "
+        "arrays, tables); the firmware reads them as ctx.params",
+    )
+    on_error: Literal["abort", "reset", "halt"] = Field(
+        "abort",
+        description='a handler that raises: "abort" ends the run (stop_reason '
+        'firmware_error, the traceback in firmware_error.txt); "reset" reboots the cell like '
+        'the watchdog (on_boot with reset_cause "watchdog") and the run goes on; "halt" '
+        "stops the cell for the rest of the run",
+    )
+
+    @field_validator("params")
+    @classmethod
+    def _params_plain(cls, v: dict[str, Any]) -> dict[str, Any]:
+        refuse(params_problem(v))
+        return v
 
     @field_validator("firmware")
     @classmethod

@@ -13,7 +13,9 @@ code awaiting conditions) see consistent time. At each plant-step boundary ``t_i
 2. RTI boundary (every ``rti_period``): :meth:`EmulatedArray.fire_tick` — the network is
    advanced to ``t_i`` (arrivals strictly before ``t_i``), the hardware latched (encoder
    counts and presence bits in, the previous tick's duty applied), the shared tick fired,
-   and the world waits until every cell has run it;
+   and the world waits until every cell has run it; a handler that raised under
+   ``[cell] on_error = "abort"`` (``array.log.aborted``) stops the run at this boundary
+   (stop reason ``firmware_error``);
 3. camera: expose / deliver frames (sans-io, :mod:`supervisor.camera`);
 4. supervisor control instant (every ``1/control.rate``): :meth:`SupervisorPC.supervise`;
 5. record the trace sample / wheel snapshot if due; check the stop conditions
@@ -100,6 +102,7 @@ async def emulated_world(
     stop = rs.stop
     hook = rs.hook
     progress = rs.progress
+    log = arr.log
     i = 0
     next_tick = 0
     next_control = control.next_step
@@ -115,6 +118,8 @@ async def emulated_world(
             if i == next_tick:
                 await arr.fire_tick(t)
                 next_tick += tick_steps
+                if log.aborted is not None:
+                    stop.set("firmware_error")
             if sensor is not None and (frame_time is None or t + 1e-12 >= frame_time()):
                 sensor.observe(t, np.array(rows) if k else empty)
             if i >= next_control:
@@ -146,12 +151,21 @@ async def emulated_world(
     finally:
         sync_hardware()
         rs.network = {key: int(v) for key, v in arr.network.counters.items()}
+        rs.network.update(arr.network_health(arr.now))
         rs.localisation = arr.localisation_summary()
+        rs.firmware_errors = list(log.errors)
+        if log.events is not None:
+            rs.cell_events = log.event_rows()
+        if arr.frame_log is not None:
+            rs.frames = arr.frame_log.rows()
         rs.extra.update(
             {
                 "commands_sent": pc.commands_sent,
                 "commands_refused": pc.commands_refused,
                 "rti_period": arr.rti_period,
                 "reports_received": len(pc.reports),
+                "firmware_errors": [e.record() for e in log.errors],
+                "firmware_errors_total": log.errors_total,
+                "on_error": spec.on_error,
             }
         )
