@@ -262,17 +262,20 @@ class CellContext:
         self._location = None
 
     # --- the report upward ---------------------------------------------------------------------
-    def report_location(self, epoch: int = LOCALISATION_EPOCH) -> bool:
+    def report_location(self, epoch: int = LOCALISATION_EPOCH, via=None) -> bool:
         """Send the declared location to the supervisor as ``LocResult(cell, coord, heading,
         epoch)`` — ``epoch``: the round the supervisor's seed or poll carried. By the
         reliable relay (``ctx.uplink``: hop by hop, acknowledged, retried until the parent
         has it) unless the firmware runs its own; else by one best-effort convergecast
-        (``send_up``). False if the report could not leave (no network, no route yet)."""
+        (``send_up``). ``via``: the own port to relay on while no flood has given the cell a
+        parent port (e.g. the port the location was learnt from; without it the report
+        waits for the supervisor's next poll flood). False if the report could not leave
+        (no network, no route yet)."""
         loc = self._location
         if loc is None:
             raise ValueError("report_location: no location declared (call declare_location)")
         if self.uplink is not None:
-            self.uplink.submit(self.config.cell, loc.coord, loc.heading, int(epoch), self.now)
+            self.uplink.submit(self.config.cell, loc.coord, loc.heading, int(epoch), self.now, via)
             return True
         from cellnet.messages import LocResult
 

@@ -16,7 +16,8 @@ parent's ``LocResultAck`` / ``LocResultsAck``: settled) and says whether it was 
 :meth:`ResultUplink.send` sends the due frames to the parent port — the flood tree's
 ``endpoint.parent_port`` (``GATEWAY`` at the gateway cell, where the supervisor's
 ``LocalisationDriver`` acknowledges the last hop), or before any flood was heard the
-caller's ``fallback`` port — one after another while the transmit queue is empty, holding
+caller's ``fallback`` port (or the ``via`` port given to :meth:`ResultUplink.submit`, e.g. the
+port the cell learnt its location from) — one after another while the transmit queue is empty, holding
 the rest back while a frame waits for the line (so results that meet at a cell leave
 together in one batch). :attr:`ResultUplink.next_due` is when :meth:`send` has work next.
 """
@@ -38,15 +39,20 @@ class ResultUplink:
     ``base``, ``cap``: bounds of the relay's retransmission timeout [s]
     (``CellConfig.loc_base_interval``, ``loc_max_interval``)."""
 
-    __slots__ = ("next_due", "relay")
+    __slots__ = ("next_due", "relay", "via")
 
     def __init__(self, base: float, cap: float) -> None:
         self.relay = ResultRelay(base, cap)
         #: when :meth:`send` has something to do next (``inf``: nothing pending)
         self.next_due = math.inf
+        #: the port to send on while no flood has given the cell a parent port (None: wait)
+        self.via = None
 
-    def submit(self, cell: int, coord, heading: int, epoch: int, now: float) -> None:
-        """Queue cell ``cell``'s result towards the supervisor (due at once)."""
+    def submit(self, cell: int, coord, heading: int, epoch: int, now: float, via=None) -> None:
+        """Queue cell ``cell``'s result towards the supervisor (due at once); ``via``: the
+        port to send on until a flood gives the cell a parent port (None: keep the last)."""
+        if via is not None:
+            self.via = via
         self.relay.submit(cell, coord, heading, epoch, now)
         self.next_due = self.relay.next_due()
 
@@ -74,7 +80,7 @@ class ResultUplink:
         ep = ctx.endpoint
         parent = getattr(ep, "parent_port", None) if ep is not None else None
         if parent is None:
-            parent = fallback
+            parent = fallback if fallback is not None else self.via
         relay = self.relay
         if parent is not None:
             while relay.due(now):
