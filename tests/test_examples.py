@@ -18,7 +18,7 @@ EXAMPLES = ROOT / "examples"
 
 def _readme_fixture_example() -> str:
     text = (ROOT / "README.md").read_text()
-    block = re.search(r"```python\n(import pytest\n\n@pytest.mark.trio\n.*?)```", text, re.S)
+    block = re.search(r"```python\n(import pytest\n+@pytest.mark.trio\n.*?)```", text, re.S)
     assert block, "README: the mdms_array example is missing"
     code = block.group(1)
     assert '"mypkg.fw:MyFirmware"' in code
