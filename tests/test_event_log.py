@@ -1,0 +1,159 @@
+"""The frame-level event log (``frames.csv``, ``cell_events.csv``) and the network health
+of ``summary.json``: per-fate row counts equal the network's counters, ``delay`` and
+``reorder`` are counted, link utilisation agrees with an independent sum over the rows,
+the files are deterministic whichever cell executor ran the cells."""
+
+from __future__ import annotations
+
+import collections
+import csv
+import io
+import json
+
+import pytest
+
+from supervisor import orchestrator
+from supervisor.outputs import cell_events_bytes, frames_bytes, write_outputs
+from supervisor.runspec import RunSpec, fault_records
+from supervisor.scenario import SCENARIO_DIR, load_scenario
+
+#: fate in frames.csv -> the summary counter of the same meaning (cellnet/frame_log.py)
+COUNTER = {"corrupted": "crc_rejected", "overrun": "overruns", "decode_error": "decode_errors"}
+TERMINAL = {
+    "delivered",
+    "corrupted",
+    "decode_error",
+    "overrun",
+    "receiver_down",
+    "dropped",
+    "link_down",
+}
+
+
+def _spec(name: str, duration: float, **changes) -> RunSpec:
+    spec = RunSpec.from_scenario(load_scenario(SCENARIO_DIR / name), duration=duration)
+    spec.events = True
+    for k, v in changes.items():
+        setattr(spec, k, v)
+    return spec
+
+
+def _rows(result) -> list[dict[str, str]]:
+    return list(csv.DictReader(io.StringIO(frames_bytes(result).decode())))
+
+
+def _assert_counts_match(result) -> collections.Counter:
+    fates = collections.Counter(r["fate"] for r in _rows(result))
+    for fate, n in fates.items():
+        assert result.network[COUNTER.get(fate, fate)] == n, fate
+    for fate in ("dropped", "duplicated", "delayed", "reordered", "link_down", "queue_full"):
+        assert fates.get(fate, 0) == result.network[fate], fate
+    return fates
+
+
+SHIPPED_WITH_FAULTS = sorted(
+    p.name
+    for p in SCENARIO_DIR.glob("*.toml")
+    if load_scenario(p).faults and load_scenario(p).plant.actuators == "emulated"
+)
+
+
+@pytest.mark.parametrize("name", SHIPPED_WITH_FAULTS)
+def test_frames_counts_equal_the_summary_on_shipped_scenarios(name, tmp_path):
+    result = orchestrator.run(_spec(name, 4.0), progress=False)
+    fates = _assert_counts_match(result)
+    assert fates["dropped"] and fates["duplicated"] and fates["corrupted"] and fates["link_down"]
+    # what summary.json says is what frames.csv says
+    write_outputs(result, tmp_path)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    with open(tmp_path / "frames.csv", newline="") as f:
+        on_disk = collections.Counter(r["fate"] for r in csv.DictReader(f))
+    assert on_disk == fates
+    for fate, n in on_disk.items():
+        assert summary["network"][COUNTER.get(fate, fate)] == n
+
+
+def test_delay_and_reorder_are_counted_and_logged():
+    faults = fault_records(
+        [
+            {"kind": "delay", "delay": 0.004, "links": "all", "start": 0.0},
+            {"kind": "reorder", "p": 0.2, "delay": 0.006, "links": "all", "start": 0.0},
+        ]
+    )
+    spec = _spec("mdms18_closed_loop.toml", 2.0, faults=faults)
+    result = orchestrator.run(spec, progress=False)
+    fates = _assert_counts_match(result)
+    assert fates["delayed"] > 0 and fates["reordered"] > 0
+    rows = _rows(result)
+    delayed = [r for r in rows if r["fate"] == "delayed"]
+    # a fixed 4 ms delay, plus the hold-back when the same copy was also reordered
+    assert all(
+        float(r["delay_s"]) in (pytest.approx(0.004, abs=1e-9), pytest.approx(0.010, abs=1e-9))
+        for r in delayed
+    )
+    # the arrival row of a delayed copy says when it arrived: its delay after its line time
+    arrivals = {(r["link"], r["seq"]): r for r in rows if r["fate"] == "delivered"}
+    for r in delayed:
+        a = arrivals.get((r["link"], r["seq"]))
+        if a is not None:
+            baud = spec.gateway_baud if r["link"].startswith("gateway") else spec.baud
+            line = 10.0 * int(a["bytes"]) / baud
+            assert float(a["t_end"]) - float(a["t_start"]) >= line + 0.004 - 1e-9
+
+
+def test_utilisation_is_the_line_time_of_the_logged_copies():
+    spec = _spec("localisation_faults.toml", 3.0)
+    result = orchestrator.run(spec, progress=False)
+    rows = _rows(result)
+    busy = collections.defaultdict(float)
+    for r in rows:  # every copy on the line ends in exactly one terminal row
+        if r["fate"] in TERMINAL and r["bytes"]:
+            baud = spec.gateway_baud if r["link"].startswith("gateway") else spec.baud
+            busy[r["link"]] += 10.0 * int(r["bytes"]) / baud
+    links = result.network["links"]
+    duration = result.sim_time_s
+    exact = 0
+    for name, entry in links.items():
+        # the rows miss only the copies still on the wire at the end (at most a frame or
+        # two per link direction: the line carries one copy at a time)
+        baud = spec.gateway_baud if name.startswith("gateway") else spec.baud
+        gap = entry["utilisation"] * duration - busy.get(name, 0.0)
+        assert -1e-9 <= gap <= 2 * 10.0 * 80 / baud, name
+        exact += abs(gap) < 1e-9
+    assert exact >= len(links) // 2
+    u = result.network["utilisation"]
+    fractions = [e["utilisation"] for e in links.values()]
+    assert u["max"] == max(fractions) and u["mean"] == pytest.approx(sum(fractions) / len(links))
+    assert links[u["busiest"]]["utilisation"] == u["max"] and 0 < u["max"] <= 1.0
+
+
+def test_command_age_is_at_least_the_camera_latency():
+    spec = _spec("mdms18_closed_loop.toml", 3.0)
+    result = orchestrator.run(spec, progress=False)
+    age = result.network["command_age_s"]
+    assert age["count"] > 0
+    # a command is computed from a camera frame `latency` old and then crosses the bus
+    assert spec.camera_latency <= age["p50"] <= age["p95"] <= age["max"] < 1.0
+    events = list(csv.DictReader(io.StringIO(cell_events_bytes(result).decode())))
+    firsts = [r for r in events if r["event"] == "first_command"]
+    assert len(firsts) == len(spec.layout.indices)  # every cell got a command
+    assert {r["event"] for r in events} >= {"boot", "localised", "first_command"}
+
+
+def test_event_files_are_deterministic_across_cell_executors():
+    out = {}
+    for executor in ("tasks", "direct"):
+        result = orchestrator.run(
+            _spec("localisation_faults.toml", 2.0, cell_executor=executor), progress=False
+        )
+        out[executor] = (frames_bytes(result), cell_events_bytes(result))
+    assert out["tasks"] == out["direct"]
+
+
+def test_filters_keep_only_the_asked_cells_and_types():
+    spec = _spec("localisation_faults.toml", 2.0, events_cells=[(1, 1)], events_types=["LocAck"])
+    result = orchestrator.run(spec, progress=False)
+    rows = _rows(result)
+    cell = spec.layout.cell_at(1, 1)
+    assert rows and all(r["type"] == "LocAck" for r in rows)
+    assert all(str(cell) in (r["src"], r["dst"]) for r in rows)
