@@ -297,16 +297,19 @@ class Network:
     def link_health(self) -> list[dict[str, Any]]:
         """Per link direction, in id order: ``name``, ``src`` and ``dst`` (cell indices,
         None for the supervisor), ``baud``, ``busy_s`` (seconds its copies occupied the
-        line: ``10 * wire bytes / baud``) and ``counts`` (its counters)."""
+        line up to now: ``10 * wire bytes / baud`` less the line time already scheduled
+        after now — copies are scheduled back to back behind ``busy_until``, so that part
+        is one busy stretch) and ``counts`` (its counters)."""
         q = self._queue
-        q.advance(q.now())
+        now = q.now()
+        q.advance(now)
         return [
             {
                 "name": d.name,
                 "src": getattr(d.src, "cell", None),
                 "dst": getattr(d.dst, "cell", None),
                 "baud": d.baud,
-                "busy_s": 10.0 * d.wire_bytes / d.baud,
+                "busy_s": max(0.0, 10.0 * d.wire_bytes / d.baud - max(0.0, d.busy_until - now)),
                 "counts": dict(d.counts),
             }
             for d in self._dirs

@@ -114,11 +114,11 @@ def test_utilisation_is_the_line_time_of_the_logged_copies():
     duration = result.sim_time_s
     exact = 0
     for name, entry in links.items():
-        # the rows miss only the copies still on the wire at the end (at most a frame or
-        # two per link direction: the line carries one copy at a time)
+        # they differ by at most the copy on the wire at the end, of which the utilisation
+        # counts the part sent so far (the rows: all of a lost one, none of one arriving)
         baud = spec.gateway_baud if name.startswith("gateway") else spec.baud
         gap = entry["utilisation"] * duration - busy.get(name, 0.0)
-        assert -1e-9 <= gap <= 2 * 10.0 * 80 / baud, name
+        assert abs(gap) <= 10.0 * 80 / baud, name
         exact += abs(gap) < 1e-9
     assert exact >= len(links) // 2
     u = result.network["utilisation"]
