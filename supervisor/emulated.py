@@ -221,7 +221,7 @@ class EmulatedArray:
     def network_health(self, duration: float) -> dict[str, Any]:
         """The summary's network health over ``duration`` seconds of run: ``links`` (per
         link direction: its non-zero counters and ``utilisation``, the fraction of the run
-        its line was busy), ``utilisation`` (``max``, ``mean`` over the link directions, and
+        its line was busy, and ``cells``: sender and receiver), ``utilisation`` (``max``, ``mean`` over the link directions, and
         the busiest one), ``command_age_s`` (age of the commands delivered to the cells:
         ``count``, ``p50``, ``p95``, ``max``, ``mean``; ``firmware.cell_log``)."""
         links = {}
@@ -231,6 +231,7 @@ class EmulatedArray:
             fractions.append((u, d["name"]))
             entry = {k: v for k, v in d["counts"].items() if v}
             entry["utilisation"] = u
+            entry["cells"] = [d["src"], d["dst"]]  # sender, receiver (None: the supervisor)
             links[d["name"]] = entry
         top = max(fractions) if fractions else (0.0, None)
         return {

@@ -208,10 +208,36 @@ def plot_timeseries(result: RunResult, fig: Any = None, title: str | None = None
     for a in range(3):
         axes[a].set_ylabel(labels[a])
         axes[a].grid(True, alpha=0.3)
+        _mark_events(axes[a], result, legend=a == 0)
     axes[-1].set_xlabel("t (s)")
     axes[0].legend(loc="upper right", fontsize=8)
     fig.suptitle(title if title is not None else f"{result.scenario}: pose of the CM against time")
     return fig
+
+
+def _mark_events(ax: Any, result: RunResult, legend: bool) -> None:
+    """Localisation done and control start (vertical lines), fault windows (shaded; crash
+    windows of cells in red) on a time axis."""
+    loc = result.localisation or {}
+    end = float(result.sim_time_s)
+    for key, style, label in (
+        ("converged_at_s", ":", "localised"),
+        ("control_started_at_s", "-.", "control starts"),
+    ):
+        t = loc.get(key)
+        if t is not None and np.isfinite(t):
+            ax.axvline(t, color="0.3", ls=style, lw=0.9, label=label if legend else None)
+    seen = set()
+    for kind, start, stop, _cells in result.fault_windows:
+        t1 = end if stop is None or not np.isfinite(stop) else min(float(stop), end)
+        if float(start) >= end:
+            continue
+        colour = "tab:red" if kind == "crash" else "0.6"
+        label = None
+        if legend and kind not in seen:
+            seen.add(kind)
+            label = f"{kind} fault" if kind != "crash" else "crashed cells"
+        ax.axvspan(float(start), t1, color=colour, alpha=0.08, lw=0, label=label)
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -221,7 +247,8 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def save_plots(result: RunResult, out_dir: str | Path, scenario: Any = None) -> list[Path]:
-    """Write ``overhead.png`` and ``timeseries.png`` to ``out_dir`` atomically."""
+    """Write ``overhead.png``, ``timeseries.png`` and, for a full emulation, ``network.png``
+    (:mod:`supervisor.network_plot`) to ``out_dir`` atomically."""
     _check(result)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -239,4 +266,8 @@ def save_plots(result: RunResult, out_dir: str | Path, scenario: Any = None) -> 
     fig2 = plot_timeseries(result)
     fig2.tight_layout()
     paths.append(_save(fig2, out / "timeseries.png"))
+    if (result.network or {}).get("links"):  # a full emulation: its network health
+        from supervisor.network_plot import save_network_plot
+
+        paths.append(save_network_plot(result, out))
     return paths

@@ -42,6 +42,8 @@ class RunResult:
     frames: list[tuple] | None = None
     cell_events: list[tuple] | None = None
     fault_windows: list[tuple] = field(default_factory=list)
+    # per cell (commands applied, mean age s, max age s) (network.png; None: no command)
+    cell_command_age: list[tuple] = field(default_factory=list)
 
     @property
     def interrupted(self) -> bool:

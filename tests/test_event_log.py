@@ -157,3 +157,17 @@ def test_filters_keep_only_the_asked_cells_and_types():
     cell = spec.layout.cell_at(1, 1)
     assert rows and all(r["type"] == "LocAck" for r in rows)
     assert all(str(cell) in (r["src"], r["dst"]) for r in rows)
+
+
+def test_plot_adds_network_png_for_a_full_emulation_only(tmp_path):
+    result = orchestrator.run(_spec("localisation_faults.toml", 1.0), progress=False)
+    written = write_outputs(result, tmp_path / "emulated", plot=True)
+    png = tmp_path / "emulated" / "network.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png in written.values()
+    assert len(result.cell_command_age) == len(result.layout.indices)
+    ideal = RunSpec.from_scenario(
+        load_scenario(SCENARIO_DIR / "open_loop_squeeze.toml"), duration=0.2
+    )
+    write_outputs(orchestrator.run(ideal, progress=False), tmp_path / "ideal", plot=True)
+    assert (tmp_path / "ideal" / "timeseries.png").exists()
+    assert not (tmp_path / "ideal" / "network.png").exists()

@@ -154,6 +154,7 @@ async def emulated_world(
         rs.network.update(arr.network_health(arr.now))
         rs.localisation = arr.localisation_summary()
         rs.firmware_errors = list(log.errors)
+        rs.cell_command_age = log.cell_command_age()
         if log.events is not None:
             rs.cell_events = log.event_rows()
         if arr.frame_log is not None:
