@@ -42,16 +42,24 @@ def add_parser(sub) -> None:
         "--jobs", type=int, help="worker processes of the local pool (default: every core)"
     )
     sw.add_argument("--out", help="output folder (default: mdms-out/sweeps/<name>/)")
-    sw.add_argument("--keep-runs", action="store_true", help="keep every run's own folder in runs/")
+    sw.add_argument(
+        "--keep-runs",
+        action="store_true",
+        help="keep every run's own folder in runs/ (default: off)",
+    )
     sw.add_argument(
         "--retry-failed",
         action="store_true",
-        help="run again the runs that ended in error or timeout in an earlier invocation",
+        help="run again the runs that ended in error or timeout in an earlier invocation (default: off)",
     )
     sw.add_argument(
-        "--dry-run", action="store_true", help="validate and list the plan; run nothing"
+        "--dry-run",
+        action="store_true",
+        help="validate and list the plan; run nothing (default: off)",
     )
-    sw.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    sw.add_argument(
+        "--quiet", action="store_true", help="no progress bar and no summary line (default: off)"
+    )
 
 
 def _plan_text(plan) -> str:
