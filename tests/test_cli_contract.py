@@ -174,3 +174,12 @@ def test_the_watchdog_names_a_stuck_handler_and_ctrl_c_writes_the_outputs(tmp_pa
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stop_reason"] == "interrupted" and summary["watchdog"]["cell"] == 2
     assert (out / "trace.csv").read_text().count("\n") > 10
+
+
+def test_circle_json_writes_no_picture_and_exits_1_when_not_converged(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = cli.main(["analyse", "circle", "--json", "--grid", "1", "--out", str(out)])
+    cap = capsys.readouterr()
+    d = json.loads(cap.out)
+    assert code == 1 and "NOT converge" in cap.err
+    assert d["nyquist_png"] is None and not out.exists()
