@@ -100,3 +100,39 @@ async def test_the_fixture_leaves_the_collector_alone(mdms_array, autojump_clock
     arr = await mdms_array(SCENARIO_DIR / "mdms18_closed_loop.toml")
     await arr.run_for(0.2)
     assert (gc.get_threshold(), gc.get_freeze_count()) == before
+
+
+class RaisesAtHalfASecond(CellFirmware):
+    """Declares a (wrong) location at boot and raises in cell 3's tick from t = 0.5 s."""
+
+    def on_boot(self, ctx):
+        ctx.declare_location((9, 9), 0)
+
+    def on_tick(self, ctx):
+        if ctx.cell == 3 and ctx.now >= 0.5:
+            raise KeyError("no such neighbour")
+
+
+async def test_a_raising_handler_ends_the_array_with_a_firmware_error(mdms_array, autojump_clock):
+    from supervisor.pytest_plugin import FirmwareError
+
+    arr = await mdms_array(rows=2, cols=3, firmware=RaisesAtHalfASecond, supervise=False)
+    states = arr.cell_states()  # the declared location, whichever firmware: here a wrong one
+    assert all(s["localised"] and s["coord"] == (9, 9) and not s["correct"] for s in states)
+    with pytest.raises(FirmwareError, match=r"cell 3: on_tick raised KeyError") as exc:
+        await arr.wait_until(lambda: False, timeout=2.0)
+    assert isinstance(exc.value.__cause__, KeyError)
+    assert exc.value.error.t == pytest.approx(0.5)
+
+
+async def test_reset_keeps_the_array_running_and_lists_the_errors(mdms_array, autojump_clock):
+    arr = await mdms_array(
+        rows=2, cols=3, firmware=RaisesAtHalfASecond, supervise=False, on_error="reset"
+    )
+    await arr.run_for(0.55)
+    errs = arr.firmware_errors
+    assert errs and {e.cell for e in errs} == {3} and errs[0].handler == "on_tick"
+    # every tick from 0.5 s raises (RTI 0.01 s: 0.50, 0.51, ... 0.55) and the watchdog
+    # reboots the cell at the next tick, which runs its on_tick again
+    assert [round(e.t, 3) for e in errs] == [0.5, 0.51, 0.52, 0.53, 0.54, 0.55]
+    assert arr.cell_states()[3]["crashed"] or arr.cell_states()[3]["localised"]
