@@ -38,6 +38,16 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+def _flag(parser: argparse.ArgumentParser, name: str, help: str) -> None:
+    """An on/off option (off by default: its help says what "on" does and its default)."""
+    parser.add_argument(name, action="store_true", help=help)
+
+
+def _pair(parser: argparse.ArgumentParser, name: str, default, metavar, help: str) -> None:
+    """A pair of numbers (a range, an offset)."""
+    parser.add_argument(name, type=float, nargs=2, default=default, metavar=metavar, help=help)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mdms",
@@ -59,24 +69,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--duration", type=float, help="override [run] duration, s (default: the scenario's)"
     )
-    run.add_argument(
-        "--realtime", action="store_true", help="run on the wall clock (default: virtual time)"
-    )
-    run.add_argument(
-        "--plot",
-        action="store_true",
-        help="write overhead.png, timeseries.png and network.png (default: off)",
-    )
-    run.add_argument(
-        "--animate", action="store_true", help="write run.gif (run.mp4 with ffmpeg) (default: off)"
-    )
-    run.add_argument(
-        "--quiet", action="store_true", help="no progress bar or summary line (default: off)"
-    )
-    run.add_argument(
+    _flag(run, "--realtime", "run on the wall clock (default: virtual time)")
+    _flag(run, "--plot", "write overhead.png, timeseries.png and network.png (default: off)")
+    _flag(run, "--animate", "write run.gif (run.mp4 with ffmpeg) (default: off)")
+    _flag(run, "--quiet", "no progress bar or summary line (default: off)")
+    _flag(
+        run,
         "--events",
-        action="store_true",
-        help="write frames.csv and cell_events.csv, the event log (default: [run] events, off)",
+        "write frames.csv and cell_events.csv, the event log (default: [run] events, off)",
     )
     run.add_argument(
         "--events-cell",
@@ -103,10 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check a scenario file; exit 2 on any problem")
     val.add_argument("scenario", help="scenario TOML file (required)")
-    val.add_argument(
+    _flag(
+        val,
         "--strict",
-        action="store_true",
-        help="treat warnings (faults that do nothing, ...) as problems: exit 2 (default: off)",
+        "treat warnings (faults that do nothing, ...) as problems: exit 2 (default: off)",
     )
 
     from supervisor.sweep.cli import add_parser as add_sweep_parser
@@ -126,43 +126,35 @@ def build_parser() -> argparse.ArgumentParser:
     ori.add_argument(
         "--height", type=float, required=True, help="height H in cell spacings (required)"
     )
-    ori.add_argument(
+    _pair(
+        ori,
         "--offset",
-        type=float,
-        nargs=2,
-        default=(0.0, 0.0),
-        metavar=("OX", "OY"),
-        help="equilibrium offset from a lattice cell, in cell spacings (default: 0 0)",
+        (0.0, 0.0),
+        ("OX", "OY"),
+        "equilibrium offset from a lattice cell, in cell spacings (default: 0 0)",
     )
-    ori.add_argument("--json", action="store_true", help="print the result as JSON (default: text)")
+    _flag(ori, "--json", "print the result as JSON (default: text)")
 
     smap = asub.add_parser("stability-map", help="rotational stability map of Fig. 13 (CSV + PNG)")
-    smap.add_argument(
-        "--width",
-        type=float,
-        nargs=2,
-        default=(1.0, 6.0),
-        metavar=("MIN", "MAX"),
-        help="range of widths, cell spacings (default: 1 6)",
+    _pair(
+        smap, "--width", (1.0, 6.0), ("MIN", "MAX"), "range of widths, cell spacings (default: 1 6)"
     )
-    smap.add_argument(
+    _pair(
+        smap,
         "--height",
-        type=float,
-        nargs=2,
-        default=(1.0, 6.0),
-        metavar=("MIN", "MAX"),
-        help="range of heights, cell spacings (default: 1 6)",
+        (1.0, 6.0),
+        ("MIN", "MAX"),
+        "range of heights, cell spacings (default: 1 6)",
     )
     smap.add_argument(
         "--step", type=float, default=0.05, help="grid step in cell spacings (default: 0.05)"
     )
-    smap.add_argument(
+    _pair(
+        smap,
         "--offset",
-        type=float,
-        nargs=2,
-        default=(0.0, 0.0),
-        metavar=("OX", "OY"),
-        help="equilibrium offset from a lattice cell, in cell spacings (default: 0 0)",
+        (0.0, 0.0),
+        ("OX", "OY"),
+        "equilibrium offset from a lattice cell, in cell spacings (default: 0 0)",
     )
     smap.add_argument("--out", default="mdms-out", help="output directory (default: mdms-out/)")
 
@@ -192,16 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
     circ.add_argument(
         "--out", default="mdms-out", help="output directory for nyquist.png (default: mdms-out/)"
     )
-    circ.add_argument(
+    _flag(
+        circ,
         "--json",
-        action="store_true",
-        help="print the result as JSON and write no picture unless --plot (default: text)",
+        "print the result as JSON and write no picture unless --plot (default: text)",
     )
-    circ.add_argument(
-        "--plot",
-        action="store_true",
-        help="write nyquist.png (default: on, off with --json)",
-    )
+    _flag(circ, "--plot", "write nyquist.png (default: on, off with --json)")
     circ.add_argument(
         "--alpha",
         type=float,
