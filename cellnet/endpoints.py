@@ -423,6 +423,12 @@ class SupervisorEndpoint(_Endpoint):
         self.next_seq = (self.next_seq + 1) & 0xFFFFFFFF
         return self._out[GATEWAY].submit(now, frame(encode(fl)), fl)
 
+    def tx_pending(self) -> int:
+        """Frames queued on the gateway link whose transmission has not started yet (the
+        frame on the line is not counted)."""
+        queue = self._queue
+        return self._out[GATEWAY].queued(queue.now())
+
     def send(self, msg: Message) -> bool:
         """Send ``msg`` to the gateway cell only (it receives it on port ``GATEWAY``)."""
         _application_message(msg)

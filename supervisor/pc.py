@@ -18,8 +18,9 @@ except for its cellnet endpoint, driven by the world task at every control insta
    run); ``"immediately"``: at the first control instant — the
    :class:`~supervisor.controller.Controller` runs on the latest camera frame and one
    ``Command`` per object is broadcast through the gateway — no faster than the gateway
-   link can carry them (a new set only once the previous set has left the link; queued
-   commands would only grow stale).
+   link can carry them (a new set only once the previous set's airtime has passed *and*
+   no frame waits for the gateway link — a duplicate copy, an acknowledgement, a poll:
+   ``SupervisorEndpoint.tx_pending``; queued commands would only grow stale).
 
 The camera (:func:`supervisor.camera.sensor_for`) is fed by the world task at plant-step
 boundaries; everything here runs inside the world task, so it is deterministic.
@@ -99,8 +100,9 @@ class SupervisorPC:
         if frame is None:
             return
         commands = self.controller.step(t, frame.poses)
-        if t + 1e-12 < self._next_free:
-            return  # the gateway link is still busy with the previous commands
+        if t + 1e-12 < self._next_free or self.endpoint.tx_pending():
+            return  # the gateway link is still busy with the previous commands (or other
+            # frames wait for it: a duplicate copy, acknowledgements, polls)
         from cellnet.messages import Command
 
         for cmd in commands:

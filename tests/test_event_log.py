@@ -30,8 +30,8 @@ TERMINAL = {
 }
 
 
-def _spec(name: str, duration: float, **changes) -> RunSpec:
-    spec = RunSpec.from_scenario(load_scenario(SCENARIO_DIR / name), duration=duration)
+def _spec(name: str, duration: float, seed: int | None = None, **changes) -> RunSpec:
+    spec = RunSpec.from_scenario(load_scenario(SCENARIO_DIR / name), duration=duration, seed=seed)
     spec.events = True
     for k, v in changes.items():
         setattr(spec, k, v)
@@ -171,3 +171,16 @@ def test_plot_adds_network_png_for_a_full_emulation_only(tmp_path):
     write_outputs(orchestrator.run(ideal, progress=False), tmp_path / "ideal", plot=True)
     assert (tmp_path / "ideal" / "timeseries.png").exists()
     assert not (tmp_path / "ideal" / "network.png").exists()
+
+
+def test_the_supervisor_never_queues_commands_behind_frames_on_the_gateway_link():
+    # the case: the demo with duplicate p = 0.3, seed 5. Pacing on airtime alone
+    # (one copy per command) let duplicate copies and acknowledgements pile up on the
+    # gateway link: command sets refused there (queue_full) and stale commands queued
+    faults = fault_records([{"kind": "duplicate", "p": 0.3, "links": "all", "start": 0.0}])
+    spec = _spec("mdms18_closed_loop.toml", 8.0, faults=faults, seed=5)
+    result = orchestrator.run(spec, progress=False)
+    assert result.stop_reason == "duration"  # the box stays on the array
+    down = result.network["links"]["gateway:down"]
+    assert down.get("queue_full", 0) == 0 and result.extra["commands_refused"] == 0
+    assert down["duplicated"] > 0 and result.extra["commands_sent"] > 100
