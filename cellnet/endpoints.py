@@ -293,6 +293,8 @@ class CellEndpoint(_Endpoint):
         if d is None:
             return True
         if not d.admit(now):  # refused before the frame is built
+            if queue.log is not None:
+                d.refused(now, msg, None)
             return False
         return d.enqueue(now, make_wire(), msg)
 
@@ -310,6 +312,8 @@ class CellEndpoint(_Endpoint):
         d = self._out.get(self.parent_port) if self.parent_port is not None else None
         if d is None:
             self._no_route += 1
+            if queue.log is not None:
+                queue.log.unroutable(self, now, msg)
             return False
         up = Upcast(self.cell, 0, msg)
         return d.submit(now, frame(encode_wrapper(up, self._cache.encoded(msg))), up)
@@ -425,6 +429,12 @@ class SupervisorEndpoint(_Endpoint):
         fl = Flood(SUPERVISOR, self.next_seq, 0, msg)
         self.next_seq = (self.next_seq + 1) & 0xFFFFFFFF
         return self._out[GATEWAY].submit(now, frame(encode(fl)), fl)
+
+    def tx_pending(self) -> int:
+        """Frames queued on the gateway link whose transmission has not started yet (the
+        frame on the line is not counted)."""
+        queue = self._queue
+        return self._out[GATEWAY].queued(queue.now())
 
     def send(self, msg: Message) -> bool:
         """Send ``msg`` to the gateway cell only (it receives it on port ``GATEWAY``)."""
