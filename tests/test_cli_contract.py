@@ -138,8 +138,12 @@ from firmware.builtin import BuiltinFirmware
 
 class Stuck(BuiltinFirmware):
     def on_tick(self, ctx):
-        while ctx.cell == 2 and ctx.now >= 0.3:
-            pass
+        if ctx.cell == 2 and ctx.now >= 0.3:
+            # the tick it sticks in (the built-in firmware's WAI may have skipped a few)
+            with open(__file__ + ".stuck_at", "w") as f:
+                f.write(f"{ctx.now:.3f}")
+            while True:
+                pass
         super().on_tick(ctx)
 """
 
@@ -165,7 +169,8 @@ def test_the_watchdog_names_a_stuck_handler_and_ctrl_c_writes_the_outputs(tmp_pa
     )
     line = proc.stderr.readline()  # blocks until the watchdog speaks
     assert "watchdog" in line and "cell 2" in line and "on_tick" in line, line
-    assert "t = 0.300 s" in line
+    stuck_at = (tmp_path / "fw_stuck.py.stuck_at").read_text()
+    assert float(stuck_at) >= 0.3 and f"t = {stuck_at} s" in line, (stuck_at, line)
     time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
