@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 from cellnet.messages import (
     GATEWAY,
@@ -174,6 +175,16 @@ class BuiltinFirmware(CellFirmware):
     """
 
     relays_results = True  # its uplink runs at its own point of the tick (see on_tick)
+    #: whether the idle path sleeps (``ctx.wai``): only while ``on_tick`` is this class's own
+    #: — a subclass that overrides it may have work of its own at times this one cannot
+    #: know, so it keeps ticking every RTI unless it calls ``ctx.wai`` itself, or declares
+    #: ``sleeps = True`` in its body (its ``on_tick`` adds nothing that depends on time)
+    sleeps: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if "sleeps" not in cls.__dict__ and cls.on_tick is not BuiltinFirmware.on_tick:
+            cls.sleeps = False
 
     def __init__(self, config: CellConfig) -> None:
         super().__init__(config)
@@ -313,7 +324,8 @@ class BuiltinFirmware(CellFirmware):
             duty[i + 1] = 0
             # the same again every tick until a message, a sensor edge, an encoder change
             # or the next housekeeping time: sleep (WAI)
-            ctx.wai(self._due)
+            if self.sleeps:
+                ctx.wai(self._due)
             return
         # FixedPI output is within ±duty_max <= DUTY_MAX: no further saturation needed
         duty[i] = qx.update(self._rqx, dx)

@@ -30,6 +30,8 @@ def recording(array: EmulatedArray) -> list[int]:
     base = array.runtimes[0].firmware_cls
 
     class Recording(base):
+        sleeps = True  # it only records: nothing of its own depends on time
+
         def on_tick(self, ctx) -> None:
             ran.append(ctx.cell)
             super().on_tick(ctx)
@@ -50,6 +52,35 @@ def run_ticks(array: EmulatedArray, first: int, last: int, between=None) -> None
             nursery.cancel_scope.cancel()
 
     trio.run(go)
+
+
+def test_a_builtin_subclass_that_overrides_on_tick_keeps_ticking_unless_it_says_so():
+    from firmware.builtin import BuiltinFirmware
+
+    at: list[float] = []
+
+    class Timed(BuiltinFirmware):  # work of its own at t >= 0.05 s, which WAI must not skip
+        def on_tick(self, ctx) -> None:
+            super().on_tick(ctx)
+            if ctx.now >= 0.05 and not at:
+                at.append(ctx.now)
+
+    class Quiet(BuiltinFirmware):
+        sleeps = True
+
+        def on_tick(self, ctx) -> None:
+            super().on_tick(ctx)
+
+    class Plain(BuiltinFirmware):
+        pass
+
+    assert BuiltinFirmware.sleeps and Plain.sleeps and Quiet.sleeps and not Timed.sleeps
+    array = EmulatedArray(idle_spec(), supervise=False, control=False)
+    for rt in array.runtimes:
+        rt.firmware_cls = Timed
+    run_ticks(array, 0, 10)
+    assert array.sleepers.count == 0  # nobody slept
+    assert at == [pytest.approx(0.05)]  # the first tick at or after 0.05 s ran
 
 
 def test_idle_cells_sleep_and_each_interrupt_wakes_only_its_cell():
