@@ -33,7 +33,7 @@ from supervisor.camera import sensor_for
 from supervisor.controller import Controller
 from supervisor.runspec import RunSpec
 
-__all__ = ["LOCALISATION_TIMEOUT", "SupervisorPC"]
+__all__ = ["LOCALISATION_TIMEOUT", "SupervisorPC", "command_airtime"]
 
 #: The default of ``[control] start_timeout``: if the supervisor has not heard from every
 #: cell after this long (s), control starts anyway with what it knows.
@@ -69,16 +69,23 @@ class SupervisorPC:
         self.control_started_at: float | None = None
         self.controller: Controller | None = None
         self.sensor = None
+        self._cells = None  # the sensor fed by the cells' reports, if it is one
         if control and spec.objects and spec.closed_loop:
             self.controller = Controller.from_spec(spec)
-            self.sensor = sensor_for(spec)
+            if spec.sensing == "cells":  # the cells' presence reports (docs/sensing.md)
+                from supervisor.sensing.cells import cell_sensor_for
+
+                self.sensor = cell_sensor_for(spec)
+                self._cells = self.sensor
+            else:
+                self.sensor = sensor_for(spec)
         self.start = spec.control_start
         self.start_timeout = float(spec.start_timeout)
         self.commands_sent = 0
         self.commands_refused = 0
         self._cmd_seq = 0
         self._next_free = 0.0
-        self._airtime = _command_airtime(spec.gateway_baud or spec.baud)
+        self._airtime = command_airtime(spec.gateway_baud or spec.baud)
 
     def supervise(self, t: float) -> None:
         """The supervisor's control instant at ``t`` (reports, localisation, commands)."""
@@ -86,8 +93,11 @@ class SupervisorPC:
         # poll (it builds the convergecast tree), then the seed goes to the gateway with
         # backoff; every result is fed to the tracker and acknowledged; missing cells are
         # polled. Other reports (presence, user) come back to us.
+        cells = self._cells
         for info in self.driver.step(t):
             self.reports.append(info)
+            if cells is not None:
+                cells.received(info, t)
         if self.controller is None:
             return
         if self.control_started_at is None:
@@ -119,6 +129,8 @@ class SupervisorPC:
             else:
                 self.commands_refused += 1
         self._next_free = t + len(commands) * self._airtime
+        if cells is not None:
+            cells.commanded(t, commands)
 
     def messages(self) -> list:
         """Messages received that are not localisation traffic (presence reports as
@@ -126,7 +138,7 @@ class SupervisorPC:
         return list(self.reports)
 
 
-def _command_airtime(baud: float) -> float:
+def command_airtime(baud: float) -> float:
     """Seconds one flooded Command occupies a link at ``baud`` (8N1: 10 bits per byte)."""
     from cellnet import Command, Flood, encode, frame
     from cellnet.messages import SUPERVISOR

@@ -168,6 +168,15 @@ def camera_not_faster_than_step(plant, sensing) -> Iterator[Problem]:
         yield from _rate_problem(("sensing", "rate"), sensing.rate, plant.dt)
 
 
+def cells_sensing_needs_cells(plant, sensing) -> Iterator[Problem]:
+    """Sensing on the cells' presence reports needs the emulated cells and network."""
+    if sensing.source == "cells" and plant.actuators != "emulated":
+        yield (
+            ("sensing", "source"),
+            '"cells" needs plant.actuators = "emulated" (the cells report their sensors)',
+        )
+
+
 def tick_not_shorter_than_step(plant, cell) -> Iterator[Problem]:
     """Emulated cells tick at most once per plant step."""
     if plant.actuators == "emulated" and cell.rti_period < plant.dt * (1 - 1e-9):
@@ -280,6 +289,7 @@ CROSS_RULES: Table = (
         trace_not_faster_than_step,
         control_not_faster_than_step,
         camera_not_faster_than_step,
+        cells_sensing_needs_cells,
         tick_not_shorter_than_step,
         step_size_safe,
         wheels_within_half_a_cell,

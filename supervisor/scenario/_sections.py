@@ -103,10 +103,11 @@ class PlantSection(Section):
 class SensingSection(Section):
     """``[sensing]``: how the supervisor sees the objects."""
 
-    source: Literal["camera", "ideal"] = Field(
+    source: Literal["camera", "ideal", "cells"] = Field(
         "camera",
         description="camera: emulated overhead camera (rate, latency, noise); ideal: the true "
-        "pose at every plant step with no latency",
+        "pose at every plant step with no latency; cells: estimated from the cells' presence "
+        "reports over the network (docs/sensing.md; full emulation only)",
     )
     rate: PosFloat = Field(30.0, description="camera frame rate, Hz (at most 1/plant.dt)")
     latency: NonNegFloat = Field(0.02, description="camera latency, s")

@@ -169,3 +169,6 @@ async def emulated_world(
                 "on_error": spec.on_error,
             }
         )
+        figures = getattr(pc.sensor, "figures", None)  # [sensing] source = "cells"
+        if figures is not None:
+            rs.extra["estimator"] = figures()
