@@ -94,6 +94,9 @@ class CellSensor:
         self._motion = [((0.0, 0.0), 0.0, (0.0, 0.0)) for _ in self.objects]
         self._k = 0
         self.latencies: list[float] = []
+        self.default_lag = 0.1
+        self._lag_n = 0
+        self._lag = self.default_lag
         self.history: list[tuple[float, np.ndarray]] = []  # (t, estimates (k, 3))
         self.truth: list[tuple[float, np.ndarray]] = []  # (t, true poses) — figures only
         self.frames = 0
@@ -176,12 +179,23 @@ class CellSensor:
                 if owner[k] in (-1, j):
                     e.edge(c, self.points[c], te)
             mine = (owner == j) | ~cov
-            e.levels(cells[mine], pts[mine], cov[mine])
+            e.levels(cells[mine], pts[mine], cov[mine], at=t - self.level_lag())
         self._new_edges.clear()
         poses = np.array([e.estimate() for e in ests])
         self.history.append((float(t), poses))
         self.frames += 1
         return Frame(t=float(t), poses=poses, delivered=float(t))
+
+    def level_lag(self) -> float:
+        """How old the current readings are taken to be: the median sensing latency of the
+        edges so far (``default_lag`` before the first)."""
+        lat = self.latencies
+        if not lat:
+            return self.default_lag
+        if len(lat) != self._lag_n:
+            self._lag_n = len(lat)
+            self._lag = float(np.median(lat))
+        return self._lag
 
     def _advance(self, t: float) -> None:
         """Move the estimators to ``t`` under the commands in force (and those that took

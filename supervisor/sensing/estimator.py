@@ -29,11 +29,12 @@ particles ``(x, y, theta)`` of the CM pose *now*.
   cells near the object; each particle is weighted by ``1 - eps`` for each agreeing and
   ``eps`` for each contradicting cell (a soft constraint: one wrong sensor costs a factor,
   it does not empty the set).
-* **Robustness**: each cell keeps a contradiction score — the weighted fraction of the
-  particles that contradict its current reading, smoothed over time. A cell whose reading
-  contradicts the consistent set persistently (score above ``suspect_level`` for longer
-  than ``suspect_time``) is discounted: its levels and edges are ignored until the cloud
-  agrees with it again. This is how a stuck sensor is tolerated.
+* **Recovery and robustness**: when almost no particle agrees with every reading (the
+  cloud has drifted, or a sensor lies), the cloud is drawn again from broad candidates
+  around the estimate, weighted by every reading and every edge kept in the horizon. If
+  even the best candidates all contradict one cell, that cell is *blamed*; a cell blamed
+  for ``suspect_time`` is discounted (its levels and edges ignored from then on). This is how a stuck sensor is
+  tolerated.
 * **Resampling**: systematic, when the effective sample size falls below half, with a
   small jitter. The estimate is the weighted mean; ``theta`` is kept continuous (no
   wrapping), so the estimate is continuous in time; the outline's rotational symmetry
@@ -132,10 +133,12 @@ class EstimatorSettings:
     edge_sigma: float = 0.04  # spacing: how exactly an edge pins the outline
     motion_noise: float = 0.03  # per unit distance moved (fraction), and per rad turned
     floor_noise: float = 0.002  # spacing per update
-    jitter: float = 0.01  # spacing, at resampling
+    jitter: float = 0.03  # spacing, at resampling
     horizon: float = 3.0  # s: edges older than this are forgotten
-    suspect_level: float = 0.8
-    suspect_time: float = 0.5  # s
+    recover_level: float = 0.05  # weight of the fully consistent particles below which
+    recover_particles: int = 3000  # the cloud is drawn again from this many candidates
+    recover_angle: float = 0.35  # rad, half-width of their angle range
+    suspect_time: float = 1.0  # s a cell must be blamed before it is discounted
     level_radius: float = 1.5  # spacing beyond the outline's radius: cells that count
 
 
@@ -162,8 +165,12 @@ class PoseEstimator:
         #: segments of held commands (t0, flow from 0 to t0, v, omega, origin), for mapping
         #: edges forward
         self._flows: deque = deque()
-        self._suspect: dict[int, list[float]] = {}  # cell -> [score, since]
+        self._suspect: dict[int, float] = {}  # cell -> since when it is blamed
+        #: cells whose readings are ignored (persistently inconsistent: a faulty sensor)
         self.discounted: set[int] = set()
+        self._edges: deque = deque()  # (point, t_e) of the edges within the horizon
+        #: times the cloud was drawn again (:meth:`_recover`)
+        self.recoveries = 0
 
     # --- state -----------------------------------------------------------------------------
     @property
@@ -235,6 +242,8 @@ class PoseEstimator:
         self.t = float(t)
         while len(self._flows) > 1 and self._flows[1][0] < self.t - self.settings.horizon:
             self._flows.popleft()
+        while self._edges and self._edges[0][1] < self.t - self.settings.horizon:
+            self._edges.popleft()
         if self.particles is None:
             return
         p = self.particles
@@ -271,70 +280,105 @@ class PoseEstimator:
         return _compose(self._flow, _inverse(f_te))
 
     # --- measurements ----------------------------------------------------------------------
-    def edge(self, cell: int, point, t_e: float, sigma: float | None = None) -> None:
+    def edge(self, cell: int, point, t_e: float) -> None:
         """Cell ``cell`` at ``point`` changed state at time ``t_e`` (its centre was on the
         outline then)."""
         if self.particles is None or cell in self.discounted:
             return
         if t_e < self.t - self.settings.horizon:
             return
+        point = (float(point[0]), float(point[1]))
+        self._edges.append((point, float(t_e)))
+        self._reweight(self._edge_logw(self.particles, point, t_e))
+
+    def _edge_logw(self, poses, point, t_e: float) -> np.ndarray:
+        """Log-likelihood of an edge at ``point`` at ``t_e`` for each of ``poses`` (now)."""
         st = self.settings
         f = self.flow_since(t_e)
         q = _apply(f, np.asarray(point, dtype=float).reshape(1, 2))
         age = max(0.0, self.t - t_e)
         moved = math.hypot(f[1], f[2]) + abs(f[0]) * self.radius
-        sig = (st.edge_sigma if sigma is None else sigma) * self.spacing
+        sig = st.edge_sigma * self.spacing
         sig = math.hypot(sig, st.motion_noise * moved + st.floor_noise * self.spacing * age)
-        d = signed_distance(self.particles, q, self.normals, self.offsets)[:, 0]
-        self._reweight(-0.5 * (d / sig) ** 2)
+        d = signed_distance(poses, q, self.normals, self.offsets)[:, 0]
+        return -0.5 * (d / sig) ** 2
 
-    def levels(self, cells: np.ndarray, points: np.ndarray, covered: np.ndarray) -> None:
-        """The current readings: ``covered[i]`` of cell ``cells[i]`` at ``points[i]``. Only
-        cells near the particles count; discounted cells are skipped and their
-        contradiction scores are updated."""
+    def levels(self, cells, points, covered, at: float | None = None) -> None:
+        """The current readings: ``covered[i]`` of cell ``cells[i]`` at ``points[i]``, as
+        they were at time ``at`` (default now: a reading is known only as of the latency
+        of a change that would contradict it; the points are mapped forward by the flow
+        since ``at``). Only cells near the particles count, discounted cells are skipped.
+        When the cloud has (almost) no particle that agrees with every reading, it is
+        drawn again (:meth:`_recover`)."""
         if self.particles is None:
             return
         st = self.settings
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if at is not None and at < self.t:
+            pts = _apply(self.flow_since(at), pts)
         cov = np.asarray(covered, dtype=bool)
         cells = np.asarray(cells)
         m = self.estimate()
         near = np.hypot(pts[:, 0] - m[0], pts[:, 1] - m[1]) <= (
             self.radius + st.level_radius * self.spacing
         )
+        near &= ~np.isin(cells, list(self.discounted))
         if not near.any():
             return
         pts, cov, cells = pts[near], cov[near], cells[near]
         inside = signed_distance(self.particles, pts, self.normals, self.offsets) <= 0.0
         agree = inside == cov[None, :]
-        # contradiction score per cell: weighted fraction of particles that disagree
-        disagree = self.weights @ (~agree)
-        use = np.ones(len(cells), dtype=bool)
-        for k, cell in enumerate(cells.tolist()):
-            use[k] = self._track_suspect(cell, float(disagree[k]))
-        if not use.any():
-            return
-        a = agree[:, use]
+        if float(self.weights @ agree.all(axis=1)) < st.recover_level:
+            self._recover(cells, pts, cov)
+            inside = signed_distance(self.particles, pts, self.normals, self.offsets) <= 0.0
+            agree = inside == cov[None, :]
+            keep = ~np.isin(cells, list(self.discounted))
+            agree = agree[:, keep]
         le, lo = math.log(st.eps), math.log(1.0 - st.eps)
-        self._reweight(np.where(a, lo, le).sum(axis=1))
+        self._reweight(np.where(agree, lo, le).sum(axis=1))
 
-    def _track_suspect(self, cell: int, score: float) -> bool:
-        """Update ``cell``'s contradiction score; True if its reading is to be used."""
+    def _recover(self, cells, pts, cov) -> None:
+        """Draw the cloud again from a broad set of candidates around the estimate (and the
+        cloud itself), weighted by every reading and every edge kept in the horizon. A cell
+        that every best candidate contradicts, for ``suspect_time``, is discounted (a stuck
+        or lying sensor)."""
         st = self.settings
-        rec = self._suspect.get(cell)
-        if rec is None:
-            rec = self._suspect[cell] = [0.0, math.inf]
-        rec[0] = 0.7 * rec[0] + 0.3 * score
-        if rec[0] > st.suspect_level:
-            if rec[1] == math.inf:
-                rec[1] = self.t
-            if self.t - rec[1] >= st.suspect_time:
-                self.discounted.add(cell)
-        else:
-            rec[1] = math.inf
-            if rec[0] < 0.5 * st.suspect_level:
-                self.discounted.discard(cell)
-        return cell not in self.discounted
+        g = self.rng
+        s = self.spacing
+        m = np.asarray(self.estimate())
+        n = st.recover_particles
+        span = np.array([s, s, st.recover_angle])
+        cand = np.vstack([self.particles, m + g.uniform(-1.0, 1.0, (n, 3)) * span])
+        inside = signed_distance(cand, pts, self.normals, self.offsets) <= 0.0
+        wrong = inside != cov[None, :]
+        nwrong = wrong.sum(axis=1)
+        best = nwrong == nwrong.min()
+        blamed = wrong[best].all(axis=0) if nwrong.min() > 0 else np.zeros(len(cells), bool)
+        for cell, b in zip(cells.tolist(), blamed.tolist(), strict=True):
+            self._track_suspect(cell, b)
+        use = ~np.isin(cells, list(self.discounted))
+        le, lo = math.log(st.eps), math.log(1.0 - st.eps)
+        logw = np.where(wrong[:, use], le, lo).sum(axis=1)
+        for point, t_e in self._edges:
+            logw += self._edge_logw(cand, point, t_e)
+        w = np.exp(logw - logw.max())
+        w /= w.sum()
+        k = len(self.particles)
+        idx = _systematic(w, k, g)
+        self.particles = cand[idx] + self._noise(k, st.jitter, st.jitter)
+        self.weights = np.full(k, 1.0 / k)
+        self.recoveries += 1
+
+    def _track_suspect(self, cell: int, blamed: bool) -> None:
+        """``cell`` was (or was not) contradicted by every best candidate pose now."""
+        st = self.settings
+        if not blamed:
+            self._suspect.pop(cell, None)
+            self.discounted.discard(cell)
+            return
+        since = self._suspect.setdefault(cell, self.t)
+        if self.t - since >= st.suspect_time:
+            self.discounted.add(cell)
 
     def _level_logw(self, poses, covered, uncovered) -> np.ndarray:
         st = self.settings
