@@ -33,6 +33,10 @@ Kinds (parameters):
 - ``crash``: cell-level (``cells``: list of [r, c]); reserved for the firmware, which
   calls ``endpoint.up = False`` at ``start`` and ``endpoint.up = True`` at ``end``
   (:meth:`cellnet.network.Network.crash_schedule`); the network itself does not apply it.
+- ``sensor_stuck`` (``cells``, ``value`` 0 or 1) and ``sensor_flip`` (``p``, ``cells`` or
+  every cell): the presence sensors read ``value``, or each reading is inverted with
+  probability ``p``, in [start, end). Not network faults: the emulated hardware applies
+  them where the bits are read; the network ignores them.
 
 Decisions are taken when a frame starts transmission, from one random stream per
 (fault number, link direction) — ``rng(seed, f"fault:{i}:{direction name}")`` — and a
@@ -58,13 +62,27 @@ from .framing import frame_body
 __all__ = [
     "DELAY_DISTRIBUTIONS",
     "FAULT_KINDS",
+    "SENSOR_FAULT_KINDS",
     "Cut",
     "Fault",
     "LinkFaults",
     "corrupt_wire",
 ]
 
-FAULT_KINDS = ("drop", "delay", "duplicate", "reorder", "corrupt", "link_down", "crash")
+FAULT_KINDS = (
+    "drop",
+    "delay",
+    "duplicate",
+    "reorder",
+    "corrupt",
+    "link_down",
+    "crash",
+    "sensor_stuck",
+    "sensor_flip",
+)
+#: the kinds that act on the cells' presence sensors, not on the network
+#: (supervisor/sensing/sensor_faults.py applies them where the bits are read)
+SENSOR_FAULT_KINDS = ("sensor_stuck", "sensor_flip")
 DELAY_DISTRIBUTIONS = ("uniform", "exponential", "normal")
 DROP_MODELS = ("bernoulli", "gilbert_elliott")
 
@@ -154,6 +172,7 @@ class Fault:
     distribution: str = "uniform"
     bits: int = 1
     cells: tuple = field(default=())
+    value: int = 1
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -192,8 +211,10 @@ class Fault:
         if not isinstance(self.cells, (list, tuple)):
             raise ValueError(f"cells must be a list of [row, col], got {self.cells!r}")
         s(self, "cells", tuple(_rc(f"cells[{i}]", c) for i, c in enumerate(self.cells)))
-        if self.kind == "crash" and not self.cells:
-            raise ValueError("cells must list at least one [row, col] for a crash fault")
+        if self.kind in ("crash", "sensor_stuck") and not self.cells:
+            raise ValueError(f"cells must list at least one [row, col] for a {self.kind} fault")
+        if self.value not in (0, 1) or isinstance(self.value, float):
+            raise ValueError(f"value must be 0 or 1, got {self.value!r}")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Fault:
@@ -237,7 +258,11 @@ class LinkFaults:
     ``cellnet.links``)."""
 
     def __init__(self, entries: Sequence[tuple[Fault, np.random.Generator]]) -> None:
-        self.entries = [_Entry(f, g) for f, g in entries if f.kind != "crash"]
+        self.entries = [
+            _Entry(f, g)
+            for f, g in entries
+            if f.kind != "crash" and f.kind not in SENSOR_FAULT_KINDS
+        ]
         self.last_reason: Fate | None = None
         self.last_delay = 0.0
         self.last_hold = 0.0

@@ -57,6 +57,8 @@ __all__ = ["CELL_EXECUTORS", "ArrayTimer", "EmulatedArray"]
 #: (docs/architecture.md, Time; trio's scheduler picks their order, the results do not depend on it);
 #: ``"direct"``: the world task calls every cell's ``CellRuntime.step`` itself, in cell order.
 CELL_EXECUTORS = ("tasks", "direct")
+#: fault kinds the network does not apply (the cells' crash schedule, the sensors)
+_CELL_FAULTS = ("crash", "sensor_stuck", "sensor_flip")
 
 
 class ArrayTimer(Protocol):
@@ -135,7 +137,7 @@ class EmulatedArray:
         self.network = cellnet.Network(
             self.topology,
             baud=spec.baud,
-            faults=[f for f in self.faults if f.kind != "crash"],
+            faults=[f for f in self.faults if f.kind not in _CELL_FAULTS],
             seed=spec.seed,
             gateway=tuple(spec.gateway),
             gateway_baud=spec.gateway_baud,
@@ -292,7 +294,7 @@ class EmulatedArray:
         timer = self.timer
         w0 = time.perf_counter() if timer is not None else 0.0
         self.network.advance(t)  # every arrival strictly before t, in the network's order
-        self.hardware.latch()
+        self.hardware.latch(t)
         tick = self.tick
         if self.cell_executor == "direct":
             tick.fire(t)  # (for anyone else waiting on the tick)

@@ -70,6 +70,12 @@ class EmulatedHardware:
         self._present = np.zeros(n, dtype=bool)
         self._dt = float(spec.dt)
         self._V = None
+        #: the presence-sensor faults (supervisor.sensing.sensor_faults), or None
+        self.sensor_faults = None
+        if any(f.kind in ("sensor_stuck", "sensor_flip") for f in spec.faults):
+            from supervisor.sensing.sensor_faults import SensorFaults
+
+            self.sensor_faults = SensorFaults(spec.faults, layout, spec.seed)
         self._rho = [
             float(np.sqrt(((o.shape.vertices - o.cm) ** 2).sum(axis=1).max())) for o in self.objects
         ]
@@ -98,11 +104,16 @@ class EmulatedHardware:
             out |= presence(self.layout, [self.objects[j] for j in stopped], poses)
         return out.copy()
 
-    def latch(self) -> None:
-        """RTI boundary: sample the encoders and presence bits into the pending HAL inputs,
-        latch (the inputs become the firmware's, the duty written in the previous tick is
-        applied), and begin the period."""
+    def latch(self, t: float = 0.0) -> None:
+        """RTI boundary at ``t``: sample the encoders and presence bits (through the sensor
+        faults, if any) into the pending HAL inputs, latch (the inputs become the
+        firmware's, the duty written in the previous tick is applied), and begin the
+        period."""
         present = self.presence() if self.plant is not None else None
+        if self.sensor_faults is not None:
+            if present is None:
+                present = np.zeros(self.n_cells, dtype=bool)
+            present = self.sensor_faults.apply(t, present)
         self.sync()
         self.hal.write_inputs(self.wheels.encoder_counts, present)
         self.hal.latch()

@@ -394,7 +394,7 @@ RULE_CASES = [
         "cells_for_crash_only",
         "",
         '[[faults]]\nkind = "link_down"\ncells = [[0, 0]]\n',
-        ["faults[0].cells: only used by kind = 'crash'"],
+        ["faults[0].cells: only used by kind = 'crash', 'sensor_stuck', 'sensor_flip'"],
     ),
     (
         "delay_delays",

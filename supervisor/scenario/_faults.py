@@ -84,7 +84,9 @@ class FaultSpec(Section):
         ...,
         description="drop | delay | duplicate | reorder | corrupt (bits flipped; the CRC-16 "
         "rejects the frame) | link_down (links dead; a set of them, or a cut, is a partition) "
-        "| crash (cells off, firmware reboots at end)",
+        "| crash (cells off, firmware reboots at end) | sensor_stuck (the cells' presence "
+        "sensors read value) | sensor_flip (each presence reading inverted with probability p; "
+        "cells, or every cell)",
     )
     links: Any = Field(
         "all",
@@ -122,7 +124,12 @@ class FaultSpec(Section):
         1, description="corrupt: bits flipped within one 16-bit window (1..16)"
     )
     cells: list[Index] = Field(
-        default_factory=list, description="crash: the cells [row, col] that crash (required)"
+        default_factory=list,
+        description="crash: the cells [row, col] that crash (required); sensor_stuck: the "
+        "cells whose sensor is stuck (required); sensor_flip: the cells (default every cell)",
+    )
+    value: Annotated[int, Strict(), Field(ge=0, le=1)] = Field(
+        1, description="sensor_stuck: the value the sensors read, 0 or 1"
     )
 
     @field_validator("links", mode="before")

@@ -356,8 +356,9 @@ WALL_RULES: Table = ((wall_points_enough,), (wall_polygon_simple,))
 
 
 def p_where_needed(fault) -> Iterator[Problem]:
-    """duplicate, reorder, corrupt and a bernoulli drop need their probability p."""
-    needs_p = fault.kind in ("duplicate", "reorder", "corrupt") or (
+    """duplicate, reorder, corrupt, sensor_flip and a bernoulli drop need their
+    probability p."""
+    needs_p = fault.kind in ("duplicate", "reorder", "corrupt", "sensor_flip") or (
         fault.kind == "drop" and fault.model == "bernoulli"
     )
     if needs_p and fault.p is None:
@@ -365,11 +366,12 @@ def p_where_needed(fault) -> Iterator[Problem]:
 
 
 def cells_for_crash_only(fault) -> Iterator[Problem]:
-    """A crash names its cells; no other kind takes cells."""
-    if fault.kind == "crash" and not fault.cells:
-        yield ("cells",), "missing required key for kind = 'crash'"
-    if fault.kind != "crash" and fault.cells:
-        yield ("cells",), "only used by kind = 'crash'"
+    """A crash and a stuck sensor name their cells; a flipping sensor may; no other kind
+    takes cells."""
+    if fault.kind in ("crash", "sensor_stuck") and not fault.cells:
+        yield ("cells",), f"missing required key for kind = '{fault.kind}'"
+    if fault.kind not in ("crash", "sensor_stuck", "sensor_flip") and fault.cells:
+        yield ("cells",), "only used by kind = 'crash', 'sensor_stuck', 'sensor_flip'"
 
 
 def delay_delays(fault) -> Iterator[Problem]:

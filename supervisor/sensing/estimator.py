@@ -31,9 +31,11 @@ particles ``(x, y, theta)`` of the CM pose *now*.
   it does not empty the set).
 * **Recovery and robustness**: when almost no particle agrees with every reading (the
   cloud has drifted, or a sensor lies), the cloud is drawn again from broad candidates
-  around the estimate, weighted by every reading and every edge kept in the horizon. If
-  even the best candidates all contradict one cell, that cell is *blamed*; a cell blamed
-  for ``suspect_time`` is discounted (its levels and edges ignored from then on). This is how a stuck sensor is
+  around the estimate, weighted by every reading and every edge kept in the horizon and by
+  a continuity prior (a Gaussian around the current estimate). A cell whose reading is
+  more likely wrong than right under that posterior is *blamed*; a cell blamed at
+  ``suspect_count`` recoveries in a row over ``suspect_time`` is discounted (its levels
+  and edges ignored from then on: a sensor stuck only for a while stays discounted). This is how a stuck sensor is
   tolerated.
 * **Resampling**: systematic, when the effective sample size falls below half, with a
   small jitter. The estimate is the weighted mean; ``theta`` is kept continuous (no
@@ -138,7 +140,9 @@ class EstimatorSettings:
     recover_level: float = 0.05  # weight of the fully consistent particles below which
     recover_particles: int = 3000  # the cloud is drawn again from this many candidates
     recover_angle: float = 0.35  # rad, half-width of their angle range
+    recover_prior: float = 0.5  # spacing: standard deviation of the continuity prior
     suspect_time: float = 1.0  # s a cell must be blamed before it is discounted
+    suspect_count: int = 5  # and at this many recoveries in a row
     level_radius: float = 1.5  # spacing beyond the outline's radius: cells that count
 
 
@@ -165,7 +169,7 @@ class PoseEstimator:
         #: segments of held commands (t0, flow from 0 to t0, v, omega, origin), for mapping
         #: edges forward
         self._flows: deque = deque()
-        self._suspect: dict[int, float] = {}  # cell -> since when it is blamed
+        self._suspect: dict[int, list] = {}  # cell -> [blamed since, recoveries in a row]
         #: cells whose readings are ignored (persistently inconsistent: a faulty sensor)
         self.discounted: set[int] = set()
         self._edges: deque = deque()  # (point, t_e) of the edges within the horizon
@@ -339,9 +343,9 @@ class PoseEstimator:
 
     def _recover(self, cells, pts, cov) -> None:
         """Draw the cloud again from a broad set of candidates around the estimate (and the
-        cloud itself), weighted by every reading and every edge kept in the horizon. A cell
-        that every best candidate contradicts, for ``suspect_time``, is discounted (a stuck
-        or lying sensor)."""
+        cloud itself), weighted by every reading, every edge kept in the horizon and a
+        continuity prior. A cell whose reading is more likely wrong than right under that
+        posterior is blamed (:meth:`_track_suspect`)."""
         st = self.settings
         g = self.rng
         s = self.spacing
@@ -351,16 +355,23 @@ class PoseEstimator:
         cand = np.vstack([self.particles, m + g.uniform(-1.0, 1.0, (n, 3)) * span])
         inside = signed_distance(cand, pts, self.normals, self.offsets) <= 0.0
         wrong = inside != cov[None, :]
-        nwrong = wrong.sum(axis=1)
-        best = nwrong == nwrong.min()
-        blamed = wrong[best].all(axis=0) if nwrong.min() > 0 else np.zeros(len(cells), bool)
-        for cell, b in zip(cells.tolist(), blamed.tolist(), strict=True):
-            self._track_suspect(cell, b)
-        use = ~np.isin(cells, list(self.discounted))
-        le, lo = math.log(st.eps), math.log(1.0 - st.eps)
-        logw = np.where(wrong[:, use], le, lo).sum(axis=1)
+        logw = np.zeros(len(cand))
         for point, t_e in self._edges:
             logw += self._edge_logw(cand, point, t_e)
+        # continuity: a candidate far from the current estimate is less likely
+        d = (cand - m) / np.array([st.recover_prior * s, st.recover_prior * s, st.recover_angle])
+        logw -= 0.5 * (d**2).sum(axis=1)
+        le, lo = math.log(st.eps), math.log(1.0 - st.eps)
+        logw += np.where(wrong, le, lo).sum(axis=1)
+        # blame: the posterior probability that a cell's reading is wrong
+        w = np.exp(logw - logw.max())
+        w /= w.sum()
+        blamed = (w @ wrong) > 0.5
+        for cell, b in zip(cells.tolist(), blamed.tolist(), strict=True):
+            self._track_suspect(cell, b)
+        out = np.isin(cells, list(self.discounted))
+        if out.any():  # cells discounted now: their readings no longer count
+            logw -= np.where(wrong[:, out], le, lo).sum(axis=1)
         w = np.exp(logw - logw.max())
         w /= w.sum()
         k = len(self.particles)
@@ -370,14 +381,15 @@ class PoseEstimator:
         self.recoveries += 1
 
     def _track_suspect(self, cell: int, blamed: bool) -> None:
-        """``cell`` was (or was not) contradicted by every best candidate pose now."""
+        """``cell`` was (or was not) blamed at a recovery: discounted once it has been
+        blamed at ``suspect_count`` recoveries in a row spanning ``suspect_time``."""
         st = self.settings
         if not blamed:
             self._suspect.pop(cell, None)
-            self.discounted.discard(cell)
             return
-        since = self._suspect.setdefault(cell, self.t)
-        if self.t - since >= st.suspect_time:
+        rec = self._suspect.setdefault(cell, [self.t, 0])
+        rec[1] += 1
+        if rec[1] >= st.suspect_count and self.t - rec[0] >= st.suspect_time:
             self.discounted.add(cell)
 
     def _level_logw(self, poses, covered, uncovered) -> np.ndarray:
