@@ -187,8 +187,8 @@ def test_moving_closed_loop_tracks_the_true_pose(seed):
 
 def test_a_stuck_sensor_on_the_path_is_discounted_and_the_box_still_tracked():
     stuck = LAYOUT.cell_at(2, 3)  # at (0.36, 0.24): on the way from the start to the goal
-    t, truth, ests, est = simulate([0.22, 0.22, 0.4], 6.0, stuck=stuck, seed=3)
-    dp, da = errors(truth, ests)
+    _, truth, ests, est = simulate([0.22, 0.22, 0.4], 6.0, stuck=stuck, seed=3)
+    dp, _ = errors(truth, ests)
     # the stuck reading contradicts every consistent pose once the box has gone past it
     assert not covered_by(truth[-1], CELLS[[stuck]])[0, 0]
     assert stuck in est.discounted
