@@ -22,8 +22,9 @@ Theory of operation
   gives it the new edges of its object and the current levels, and returns a
   ``supervisor.camera.Frame`` of the estimates (None until every object was initialised).
   Several objects: a covered cell belongs to the object whose estimated outline it is
-  deepest in (at initialisation, the connected groups of covered cells, matched to the
-  objects in the order of their declared start positions); the other objects ignore it.
+  deepest in, an edge to the object whose outline passes nearest (at initialisation, the
+  connected groups of covered cells are matched to the objects by their declared start
+  positions); the other objects ignore them. An uncovered cell constrains every object.
 """
 
 from __future__ import annotations
@@ -173,11 +174,11 @@ class CellSensor:
                 self._new_edges.clear()
                 return None
         owner = self._owners(cells, pts, cov)
+        for c, te in self._new_edges:
+            j = self._edge_owner(self.points[c])
+            if j is not None:
+                ests[j].edge(c, self.points[c], te)
         for j, e in enumerate(ests):
-            for c, te in self._new_edges:
-                k = np.searchsorted(cells, c)
-                if owner[k] in (-1, j):
-                    e.edge(c, self.points[c], te)
             mine = (owner == j) | ~cov
             e.levels(cells[mine], pts[mine], cov[mine], at=t - self.level_lag())
         self._new_edges.clear()
@@ -209,6 +210,19 @@ class CellSensor:
             self._motion = motion
         for e, (v, w, o) in zip(ests, self._motion, strict=True):
             e.move(t, v, w, o)
+
+    def _edge_owner(self, point) -> int | None:
+        """The object whose estimated outline passes nearest to ``point`` (None: none
+        within two spacings)."""
+        ests = self.estimators
+        if len(ests) == 1:
+            return 0
+        d = [
+            abs(float(signed_distance(np.array([e.estimate()]), point, e.normals, e.offsets)[0, 0]))
+            for e in ests
+        ]
+        j = int(np.argmin(d))
+        return j if d[j] <= 2.0 * self.spacing else None
 
     def _owners(self, cells, pts, cov) -> np.ndarray:
         """For each known cell: the object its covered reading belongs to (-1: uncovered)."""
