@@ -139,6 +139,44 @@ def check_sorting_two_boxes(sc, res):
         assert np.hypot(s[3], s[4]) < 1e-3 and abs(s[2]) < 1e-3
 
 
+def _sensing_goals(sc, res, position=None):
+    """Closed on the cells' sensors: at the target within ``position`` (default 0.1
+    spacing) and 0.05 rad, and the estimator's error while moving within 0.25 spacing and
+    0.1 rad RMS (issue 12)."""
+    spacing = sc.array.spacing
+    assert res.stop_reason == "at_target"
+    for j, target in enumerate(sc.targets()):
+        dpos, dth = pose_error(res, j, target)
+        assert dpos <= (0.1 * spacing if position is None else position)
+        assert angle_mod(dth, math.pi) <= 0.05
+    est = res.extra["estimator"]
+    for o in sc.objects:
+        moving = est["objects"][o.name]["moving"]
+        assert moving["position_rms_m"] <= 0.25 * spacing
+        assert moving["angle_rms_rad"] <= 0.1
+    assert est["latency_s"]["count"] > 0
+    return est
+
+
+def check_mdms18_cells(sc, res):
+    # the demo closed on the cells: reaches the target within tolerance, no cell discounted
+    assert res.localisation["cells_correct"] == 18
+    est = _sensing_goals(sc, res)
+    assert est["discounted_cells"] == []
+
+
+def check_mdms18_cells_stuck_sensor(sc, res):
+    # the stuck sensor of cell [1, 1] (= 7) is discounted; the box still reaches the target
+    est = _sensing_goals(sc, res)
+    assert est["discounted_cells"] == [sc.layout().cell_at(1, 1)]
+
+
+def check_two_boxes_cells(sc, res):
+    # both boxes end at their targets within tolerance (2 cm, 0.05 rad) before 20 s
+    _sensing_goals(sc, res, position=0.02)
+    assert res.sim_time_s < 20.0
+
+
 def max_overlap(sc, res) -> float:
     """The deepest overlap of two objects, or of an object and a wall, over the trace."""
     from plant.contacts import convex_hull, polygon_overlap
@@ -164,6 +202,9 @@ CHECKS = {  # name: (check, duration override or None for the file's own)
     "localisation_faults": (check_localisation_faults, None),
     "two_boxes_paths": (check_two_boxes_paths, None),
     "sorting_two_boxes": (check_sorting_two_boxes, None),
+    "mdms18_cells": (check_mdms18_cells, None),
+    "mdms18_cells_stuck_sensor": (check_mdms18_cells_stuck_sensor, None),
+    "two_boxes_cells": (check_two_boxes_cells, None),
 }
 
 
