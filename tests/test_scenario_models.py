@@ -283,6 +283,7 @@ def test_fault_kinds_and_open_loop_fields_come_from_their_owners():
     from supervisor.openloop import OPEN_LOOP_FIELDS
 
     needs = {"crash": "cells = [[0, 0]]", "delay": "delay = 0.1", "link_down": ""}
+    needs["sensor_stuck"] = "cells = [[0, 0]]"
     for kind in cellnet.FAULT_KINDS:
         table = f'[[faults]]\nkind = "{kind}"\n{needs.get(kind, "p = 0.1")}\n'
         assert loads_scenario(MINIMAL + table).faults[0].kind == kind
