@@ -364,6 +364,11 @@ def write_outputs(
 
         for p in plots.save_plots(result, out, scenario=scenario):
             written[p.name] = p
+        if result.estimates is not None:  # [sensing] source = "cells"
+            from supervisor.sensing.plots import save_estimate_plot
+
+            p = save_estimate_plot(result, out)
+            written[p.name] = p
     if animate:
         from supervisor import animation
 

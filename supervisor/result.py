@@ -42,6 +42,9 @@ class RunResult:
     frames: list[tuple] | None = None
     cell_events: list[tuple] | None = None
     fault_windows: list[tuple] = field(default_factory=list)
+    # [sensing] source = "cells": the estimator's poses, (times (E,), poses (E, k, 3)), for
+    # the plot of estimate and truth (supervisor.sensing.plots); None for other sensing
+    estimates: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def interrupted(self) -> bool:

@@ -296,6 +296,7 @@ class RunState:
         self.firmware_errors: list[Any] = []
         self.frames: list[tuple] | None = None
         self.cell_events: list[tuple] | None = None
+        self.estimates: tuple | None = None
         self.controller: Controller | None = None
         self.wall_start = time.perf_counter()
         self.wall_end: float | None = None
@@ -378,6 +379,7 @@ class RunState:
             firmware_errors=list(self.firmware_errors),
             frames=self.frames,
             cell_events=self.cell_events,
+            estimates=self.estimates,
             fault_windows=[
                 (f.kind, f.start, f.end, tuple(getattr(f, "cells", ()) or ())) for f in spec.faults
             ],

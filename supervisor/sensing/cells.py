@@ -261,6 +261,13 @@ class CellSensor:
             self.estimators[j].initialise(t, pts[groups[g]], unc)
 
     # --- figures --------------------------------------------------------------------------------
+    def estimates(self) -> tuple[np.ndarray, np.ndarray]:
+        """The estimates so far: times (E,) and poses (E, k, 3)."""
+        k = len(self.estimators)
+        t = np.array([h[0] for h in self.history], dtype=float)
+        poses = np.array([h[1] for h in self.history], dtype=float).reshape(len(t), k, 3)
+        return t, poses
+
     def figures(self) -> dict:
         """The summary's ``sensing`` block: estimator error against the true pose (RMS and
         max, position [m] and angle [rad], over the whole run and at its end, per object)

@@ -172,3 +172,4 @@ async def emulated_world(
         figures = getattr(pc.sensor, "figures", None)  # [sensing] source = "cells"
         if figures is not None:
             rs.extra["estimator"] = figures()
+            rs.estimates = pc.sensor.estimates()
