@@ -75,7 +75,7 @@ class SupervisorPC:
             if spec.sensing == "cells":  # the cells' presence reports (docs/sensing.md)
                 from supervisor.sensing.cells import cell_sensor_for
 
-                self.sensor = cell_sensor_for(spec)
+                self.sensor = cell_sensor_for(spec, command_airtime(spec.gateway_baud or spec.baud))
                 self._cells = self.sensor
             else:
                 self.sensor = sensor_for(spec)

@@ -350,11 +350,10 @@ def _groups(pts: np.ndarray, reach: float) -> list[np.ndarray]:
     return sorted(groups, key=len, reverse=True)
 
 
-def cell_sensor_for(spec) -> CellSensor:
+def cell_sensor_for(spec, airtime: float) -> CellSensor:
     """The :class:`CellSensor` of a run (a :class:`supervisor.runspec.RunSpec` with
-    ``sensing = "cells"``)."""
+    ``sensing = "cells"``); ``airtime``: seconds one Command occupies the gateway link."""
     from firmware.api import CellConfig
-    from supervisor.pc import command_airtime
 
     T = float(spec.rti_period or 0.01)
     debounce = CellConfig(cell=0).debounce_ticks
@@ -363,7 +362,7 @@ def cell_sensor_for(spec) -> CellSensor:
         spec.poses,
         float(spec.layout.spacing),
         edge_delay=(debounce - 0.5) * T,
-        command_delay=command_airtime(spec.gateway_baud or spec.baud) + T,
+        command_delay=float(airtime) + T,
         seed=spec.seed,
         n_cells=spec.layout.n_cells,
         rate=spec.control_rate,
