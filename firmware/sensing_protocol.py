@@ -15,9 +15,12 @@ what a supervisor needs to estimate a pose from the presence bits alone:
 * the **initial state**: a cell that is covered when it is first localised
   (``ctx.location`` set) reports it, with ``t = 0`` meaning "since boot, not an edge" —
   the built-in firmware reports changes only;
-* **refreshes** against lost frames: a covered cell re-sends its state every
-  ``presence_refresh`` seconds (``[cell] params``, default 1.0), and an uncovered one for
-  ``presence_linger`` seconds (default 2.0) after its last edge, each refresh carrying the
+* **refreshes** against lost frames: a cell re-sends its state every
+  ``presence_refresh_fast`` seconds (``[cell] params``, default 0.25) for
+  ``presence_fast`` seconds (default 1.0) after its last edge — when a lost edge costs
+  most —, then a covered cell every ``presence_refresh`` seconds (default 1.0) and an
+  uncovered one until ``presence_linger`` seconds (default 2.0) after its edge, each
+  refresh carrying the
   time of the state's edge (``t``), so a refresh of a report that did arrive is a no-op
   at the supervisor and one that replaces a lost edge carries the edge's time. Refreshes
   are staggered by cell id so neighbours do not send together.
@@ -45,6 +48,8 @@ class SensingFirmware(BuiltinFirmware):
         super().__init__(config)
         p = config.params
         self.refresh = float(p.get("presence_refresh", 1.0))
+        self.refresh_fast = float(p.get("presence_refresh_fast", 0.25))
+        self.fast = float(p.get("presence_fast", 1.0))
         self.linger = float(p.get("presence_linger", 2.0))
         self._state = None  # (present, edge time) last reported, None before localised
         self._next = math.inf
@@ -74,7 +79,9 @@ class SensingFirmware(BuiltinFirmware):
             self._schedule(now)
 
     def _schedule(self, now: float) -> None:
-        self._next = now + self.refresh + self._stagger
+        st = self._state
+        recent = st is not None and st[1] > 0.0 and now - st[1] < self.fast
+        self._next = now + (self.refresh_fast if recent else self.refresh) + self._stagger
 
     def _send(self, ctx: CellContext, present: bool, t: float) -> None:
         loc = ctx.location
