@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from test_scenario_models import MINIMAL
 
 from cellnet.faults import Fault
 from plant import ArrayLayout
@@ -80,16 +81,7 @@ def test_the_firmware_reads_the_stuck_bit():
     assert (hw.hal.presence[others] == truth[others]).all()
 
 
-BASE = """
-[array]
-rows = 3
-cols = 4
-[[object]]
-size = [0.3, 0.2]
-pose = [0.18, 0.18, 0.0]
-[control]
-target = [0.20, 0.18, 0.0]
-"""
+BASE = MINIMAL  # a valid scenario the keys below are added to
 
 
 @pytest.mark.parametrize(
