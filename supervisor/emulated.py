@@ -64,6 +64,8 @@ CELL_EXECUTORS = ("tasks", "direct")
 #: faster from the demo's 18 cells on, by more the larger the array; small arrays keep the
 #: per-cell task model, where it costs little)
 DIRECT_MIN_CELLS = 100
+#: fault kinds the network does not apply (the cells' crash schedule, the sensors)
+_CELL_FAULTS = ("crash", "sensor_stuck", "sensor_flip")
 
 
 class ArrayTimer(Protocol):
@@ -149,7 +151,7 @@ class EmulatedArray:
         self.network = cellnet.Network(
             self.topology,
             baud=spec.baud,
-            faults=[f for f in self.faults if f.kind != "crash"],
+            faults=[f for f in self.faults if f.kind not in _CELL_FAULTS],
             seed=spec.seed,
             gateway=tuple(spec.gateway),
             gateway_baud=spec.gateway_baud,
@@ -329,7 +331,7 @@ class EmulatedArray:
         sleepers = self.sleepers
         if sleepers is not None:
             sleepers.before_latch()
-        self.hardware.latch()
+        self.hardware.latch(t)
         runtimes = sleepers.wake_due(t) if sleepers is not None else self.runtimes
         tick = self.tick
         if self.cell_executor == "direct":

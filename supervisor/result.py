@@ -44,6 +44,9 @@ class RunResult:
     fault_windows: list[tuple] = field(default_factory=list)
     # per cell (commands applied, mean age s, max age s) (network.png; None: no command)
     cell_command_age: list[tuple] = field(default_factory=list)
+    # [sensing] source = "cells": the estimator's poses, (times (E,), poses (E, k, 3)), for
+    # the plot of estimate and truth (supervisor.sensing.plots); None for other sensing
+    estimates: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def interrupted(self) -> bool:

@@ -297,6 +297,7 @@ class RunState:
         self.frames: list[tuple] | None = None
         self.cell_events: list[tuple] | None = None
         self.cell_command_age: list[tuple] = []
+        self.estimates: tuple | None = None
         self.controller: Controller | None = None
         self.wall_start = time.perf_counter()
         self.wall_end: float | None = None
@@ -380,6 +381,7 @@ class RunState:
             frames=self.frames,
             cell_events=self.cell_events,
             cell_command_age=list(self.cell_command_age),
+            estimates=self.estimates,
             fault_windows=[
                 (f.kind, f.start, f.end, tuple(getattr(f, "cells", ()) or ())) for f in spec.faults
             ],
