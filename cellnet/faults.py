@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -217,26 +218,47 @@ class Fault:
 
 
 class _Entry:
-    __slots__ = ("bad", "fault", "rng")
+    __slots__ = ("_rng", "bad", "fault")
 
-    def __init__(self, fault: Fault, rng: np.random.Generator) -> None:
+    def __init__(self, fault: Fault, rng) -> None:
         self.fault = fault
-        self.rng = rng
+        self._rng = rng  # a Generator, or a zero-argument factory called at the first draw
         self.bad = False  # Gilbert-Elliott state
+
+    @property
+    def rng(self) -> np.random.Generator:
+        g = self._rng
+        if not isinstance(g, np.random.Generator):
+            g = self._rng = g()
+        return g
 
 
 class LinkFaults:
     """Sans-io fault decisions for one link direction.
 
+    ``entries``: ``(fault, stream)`` pairs in fault order, ``stream`` a
+    ``numpy.random.Generator`` or a zero-argument function returning it (called at the
+    stream's first draw: a fault whose window never sees a frame costs no generator).
+
     ``decide(start, end)`` for a frame transmitted over [start, end] returns ``None`` if the
     frame is lost (``self.last_reason`` says why: ``Fate.DROPPED`` or ``Fate.LINK_DOWN``),
     else a list with one entry per copy (two when duplicated): ``(extra_delay,
     corruption)``, corruption being ``None`` or a ``(window_fraction, pattern)`` pair for
-    :func:`corrupt_wire`."""
+    :func:`corrupt_wire`.
 
-    def __init__(self, entries: Sequence[tuple[Fault, np.random.Generator]]) -> None:
+    Cost: a frame visits only the faults whose window ``[start, end)`` meets its
+    transmission, in fault order (so the draws are those of visiting every fault). With
+    more than :data:`SCAN_ALL` faults on the direction the windows' ends cut time into
+    segments; each segment's faults are found once (one vectorised comparison) and kept
+    while the frames stay in it, so a frame costs ``O(log n)`` plus its own faults."""
+
+    SCAN_ALL = 8  # up to this many faults a frame simply visits all of them
+
+    def __init__(self, entries: Sequence[tuple[Fault, Any]]) -> None:
         self.entries = [_Entry(f, g) for f, g in entries if f.kind != "crash"]
         self.last_reason: Fate | None = None
+        n = len(self.entries)
+        self._segments: _Segments | None = _Segments(self.entries) if n > self.SCAN_ALL else None
 
     def __bool__(self) -> bool:
         return bool(self.entries)
@@ -247,7 +269,8 @@ class LinkFaults:
         extra = 0.0
         hold = 0.0
         corrupt_entries: list[_Entry] = []
-        for e in self.entries:
+        seg = self._segments
+        for e in self.entries if seg is None else seg.meeting(start, end):
             f = e.fault
             if not f.active(start, end):
                 continue
@@ -287,6 +310,37 @@ class LinkFaults:
                     break
             out.append((extra + (hold if i == 0 else 0.0), corruption))
         return out
+
+
+class _Segments:
+    """The fault windows of one direction cut into segments by their starts and ends:
+    :meth:`meeting` gives, in fault order, every fault whose window ``[start, end)`` meets
+    ``[t0, t1]`` (a superset of the active ones: ``Fault.active`` decides)."""
+
+    __slots__ = ("_cache", "_cuts", "_entries", "_hi", "_lo")
+
+    def __init__(self, entries: list[_Entry]) -> None:
+        self._entries = entries
+        self._lo = np.array([e.fault.start for e in entries])
+        self._hi = np.array([e.fault.end for e in entries])
+        self._cuts = sorted(set(self._lo.tolist()) | set(self._hi.tolist()))
+        self._cache: tuple[int, int, list[_Entry]] = (1, 0, [])  # (first, last segment, faults)
+
+    def meeting(self, t0: float, t1: float) -> list[_Entry]:
+        # segment s is [cuts[s - 1], cuts[s]) (s = 0: before the first cut)
+        s0 = bisect_right(self._cuts, t0)
+        s1 = bisect_right(self._cuts, t1)
+        first, last, found = self._cache
+        if first <= s0 and s1 <= last:
+            return found
+        cuts = self._cuts
+        a = cuts[s0 - 1] if s0 > 0 else -math.inf
+        b = cuts[s1] if s1 < len(cuts) else math.inf
+        # the faults meeting [a, b): start < b and end > a (b, a: the segments' bounds)
+        hit = np.flatnonzero((self._lo < b) & (self._hi > a))
+        found = [self._entries[i] for i in hit.tolist()]
+        self._cache = (s0, s1, found)
+        return found
 
 
 def _jitter(g: np.random.Generator, dist: str, scale: float) -> float:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable, Iterable
+from functools import partial
 from typing import Any
 
 from .endpoints import CellEndpoint, Delivery, SupervisorEndpoint
@@ -182,7 +183,8 @@ class Network:
                         self._crash.append((f.end, cell, True))
                 continue
             for d in self._select(i, f):
-                per_dir.setdefault(d.id, []).append((f, rng(self.seed, f"fault:{i}:{d.name}")))
+                stream = partial(rng, self.seed, f"fault:{i}:{d.name}")  # made at its first draw
+                per_dir.setdefault(d.id, []).append((f, stream))
         for did, entries in per_dir.items():
             self._dirs[did].faults = LinkFaults(entries)
         self._crash.sort(key=lambda e: (e[0], e[1], e[2]))

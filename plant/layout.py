@@ -28,25 +28,22 @@ import numpy as np
 
 from ._checks import positive
 
-__all__ = ["ArrayLayout"]
+__all__ = ["ArrayLayout", "median_nn_distance"]
 
 
 def _check_spacing(spacing: float, name: str = "spacing") -> float:
     return positive(spacing, name, "a positive finite length in metres")
 
 
-def _median_nn_distance(pos: np.ndarray) -> float:
-    """Median nearest-neighbour distance, computed in blocks (O(n^2) time, O(n) memory)."""
-    n = len(pos)
-    nn = np.empty(n)
-    block = 512
-    for start in range(0, n, block):
-        d = pos[start : start + block, None, :] - pos[None, :, :]
-        d2 = np.einsum("ijk,ijk->ij", d, d)
-        rows = np.arange(d2.shape[0])
-        d2[rows, rows + start] = np.inf
-        nn[start : start + block] = np.sqrt(d2.min(axis=1))
-    return float(np.median(nn))
+def median_nn_distance(pos: np.ndarray) -> float:
+    """Median nearest-neighbour distance of the points ``pos`` ``(n, 2)``, n >= 2: a k-d
+    tree query (``scipy.spatial.cKDTree``), ``O(n log n)`` time and ``O(n)`` memory; 0
+    if half the points coincide with another."""
+    from scipy.spatial import cKDTree
+
+    pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+    d, _ = cKDTree(pos).query(pos, k=2)
+    return float(np.median(d[:, 1]))
 
 
 class ArrayLayout:
@@ -119,7 +116,7 @@ class ArrayLayout:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name}: must be a positive integer, got {v!r}")
         s = _check_spacing(spacing)
-        hole_set = set()
+        keep = np.ones((rows, cols), dtype=bool)
         for h in holes:
             try:
                 r, c = (int(h[0]), int(h[1]))
@@ -129,12 +126,8 @@ class ArrayLayout:
                 raise ValueError(f"holes: each hole must be [row, col], got {h!r}") from None
             if not (0 <= r < rows and 0 <= c < cols):
                 raise ValueError(f"holes: [{r}, {c}] is outside the {rows} x {cols} grid")
-            hole_set.add((r, c))
-        rr, cc = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-        idx = np.stack([rr.ravel(), cc.ravel()], axis=1)
-        if hole_set:
-            keep = np.array([(int(r), int(c)) not in hole_set for r, c in idx], dtype=bool)
-            idx = idx[keep]
+            keep[r, c] = False
+        idx = np.argwhere(keep)  # row-major, holes skipped
         if len(idx) == 0:
             raise ValueError("holes: the holes remove every cell of the grid")
         pos = s * idx[:, ::-1].astype(float)
@@ -165,7 +158,7 @@ class ArrayLayout:
         if spacing is None:
             if len(pos) < 2:
                 raise ValueError("spacing: must be given for a single-cell layout")
-            s = _median_nn_distance(pos)
+            s = median_nn_distance(pos)
             if s <= 0.0:
                 raise ValueError("positions: cells must not coincide (median spacing is 0)")
         else:

@@ -30,41 +30,12 @@ import numpy as np
 from . import _checks as checks
 from .frames import to_world
 from .outline import Outline
+from .simple_polygon import first_meeting
 
 __all__ = ["GRAVITY", "RigidObject", "Shape", "convex_hull"]
 
 GRAVITY = 9.81
 """Gravitational acceleration used for object weights, m/s^2."""
-
-
-def _segments_intersect(p1, p2, q1, q2, eps: float) -> bool:
-    """Closed-segment intersection test with tolerance ``eps`` (orientation tests)."""
-
-    def orient(a, b, c):
-        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-
-    d1 = orient(q1, q2, p1)
-    d2 = orient(q1, q2, p2)
-    d3 = orient(p1, p2, q1)
-    d4 = orient(p1, p2, q2)
-    if ((d1 > eps and d2 < -eps) or (d1 < -eps and d2 > eps)) and (
-        (d3 > eps and d4 < -eps) or (d3 < -eps and d4 > eps)
-    ):
-        return True
-
-    def on_seg(a, b, c, d):
-        return (
-            abs(d) <= eps
-            and min(a[0], b[0]) - 1e-15 <= c[0] <= max(a[0], b[0]) + 1e-15
-            and min(a[1], b[1]) - 1e-15 <= c[1] <= max(a[1], b[1]) + 1e-15
-        )
-
-    return (
-        on_seg(q1, q2, p1, d1)
-        or on_seg(q1, q2, p2, d2)
-        or on_seg(p1, p2, q1, d3)
-        or on_seg(p1, p2, q2, d4)
-    )
 
 
 def convex_hull(P) -> np.ndarray:
@@ -162,16 +133,10 @@ class Shape:
         a2 = float((x * np.roll(y, -1) - np.roll(x, -1) * y).sum())
         if abs(a2) <= 1e-12 * scale * scale:
             raise ValueError("vertices: degenerate polygon (zero area)")
-        m = len(v)
-        eps = 1e-12 * scale * scale
-        for i in range(m):
-            for j in range(i + 1, m):
-                if j == i + 1 or (i == 0 and j == m - 1):
-                    continue  # adjacent edges share a vertex
-                if _segments_intersect(v[i], v[(i + 1) % m], v[j], v[(j + 1) % m], eps):
-                    raise ValueError(
-                        f"vertices: polygon is self-intersecting (edges {i} and {j} cross)"
-                    )
+        hit = first_meeting(v, 1e-12 * scale * scale)
+        if hit is not None:
+            i, j = hit
+            raise ValueError(f"vertices: polygon is self-intersecting (edges {i} and {j} cross)")
         return v
 
     @classmethod

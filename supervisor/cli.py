@@ -1,13 +1,30 @@
-"""The ``mdms`` command line.
+"""The ``mdms`` command line, and its one error boundary.
 
 Theory of operation: ``argparse`` builds one sub-parser per command of the
 docs/architecture.md contract; each command's handler lives in the module that owns
 the work and is imported only when that command runs, so ``mdms validate``
-does not pay for matplotlib. A handler returns the exit code. Bad input
-(:class:`supervisor.errors.UserError`, or a ``ValueError`` raised by argument
-validation in ``plant``/``firmware``/``cellnet``) becomes one line on stderr
-and exit code 2 — never a traceback. ``argparse`` itself exits 2 on a bad
-command line.
+does not pay for matplotlib. A handler returns the exit code. ``argparse`` itself exits
+2 on a bad command line.
+
+**The error boundary.** :func:`main` is the one place where anything a command raises
+becomes what the user sees — one line on stderr (one per problem for a scenario) and the
+documented exit code, never a traceback (``MDMS_TRACEBACK=1`` in the environment adds it,
+for a bug report). An emulation runs under trio, which wraps what its tasks raise in an
+``ExceptionGroup``; :func:`classify` looks through the groups at what was raised:
+
+- ``KeyboardInterrupt`` only (Ctrl-C): "interrupted", exit 130;
+- :class:`supervisor.errors.UserError` (a bad scenario, argument or output folder) or a
+  ``ValueError`` (argument validation in ``plant``/``firmware``/``cellnet``, or a value
+  validation should have refused — and then a validation rule is missing): exit 2;
+- anything else is a failure of the emulated system or of mdms itself: exit 1, with the
+  exception's type and message.
+
+**Ctrl-C.** During a run the orchestrator turns the first SIGINT into a clean stop; a run
+that has stopped still writes its outputs (with SIGINT held off while the trace and the
+summary are written and committed), so Ctrl-C, or two of them 50 ms apart, always ends in
+exit 130 with complete outputs. :func:`entry` (the console script) ignores SIGINT once the
+command has returned, so a late Ctrl-C cannot turn exit 130 into death by signal while the
+interpreter shuts down.
 """
 
 from __future__ import annotations
@@ -15,7 +32,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import traceback
 
 from supervisor.errors import UserError
 
@@ -113,18 +132,53 @@ def main(argv: list[str] | None = None) -> int:
     name = args.analysis if args.command in ("analyse", "analyze") else args.command
     try:
         code = _handler(name)(args)
-    except (UserError, ValueError) as exc:
-        print(f"mdms {name}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"mdms {name}: interrupted", file=sys.stderr)
-        return 130
+    except SystemExit:
+        raise
     except BrokenPipeError:
         # stdout closed early (e.g. piped into `head`): not an error of ours.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except BaseException as exc:  # the one error boundary (module docstring)
+        code, message = classify(exc)
+        try:
+            if os.environ.get("MDMS_TRACEBACK") and code != 130:
+                traceback.print_exception(exc, file=sys.stderr)
+            print(f"mdms {name}: {message}", file=sys.stderr)
+        except KeyboardInterrupt:  # a second Ctrl-C while reporting the first
+            code = 130
+        return code
     return int(code or 0)
 
 
+def entry() -> None:
+    """The ``mdms`` console script: :func:`main`, then exit with its code, ignoring SIGINT
+    from then on (module docstring)."""
+    code = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the console script runs in the main thread
+    sys.exit(code)
+
+
+def leaves(exc: BaseException) -> list[BaseException]:
+    """The exceptions inside ``exc``'s (nested) exception groups, or ``[exc]``."""
+    if isinstance(exc, BaseExceptionGroup):
+        return [leaf for e in exc.exceptions for leaf in leaves(e)]
+    return [exc]
+
+
+def classify(exc: BaseException) -> tuple[int, str]:
+    """``(exit code, message)`` of what a command raised (module docstring)."""
+    found = leaves(exc)
+    real = [e for e in found if not isinstance(e, KeyboardInterrupt)]
+    if not real:
+        return 130, "interrupted"
+    first = real[0]
+    text = str(first) or type(first).__name__
+    if isinstance(first, (UserError, ValueError)):
+        return 2, f"error: {text}"
+    if isinstance(first, MemoryError):
+        return 1, "error: out of memory"
+    return 1, f"error: the run failed: {type(first).__name__}: {text}"
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

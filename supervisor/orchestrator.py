@@ -12,12 +12,16 @@ emulation — :mod:`supervisor.worlds`) and runs it under :func:`supervisor.runl
 in one nursery with a SIGINT watcher. Everything about stepping, recording and stopping is
 in :mod:`supervisor.runloop` and the worlds.
 
-**Stopping and Ctrl-C.** SIGINT is caught with ``trio.open_signal_receiver`` (when running in
-the main thread) and turned into a clean stop at the next step boundary; a
-``KeyboardInterrupt`` raised anywhere inside the run (trio's own delivery, or a test hook)
-is caught around ``trio.run``. Either way the recorder — which lives outside the trio run
-and appends whole samples only — still holds a complete trace up to that moment, and the
-result says ``stop_reason = "interrupted"``.
+**Stopping and Ctrl-C.** ``trio.run`` runs under Python's own SIGINT handler
+(:func:`supervisor.interrupts.python_default`, so trio installs its own), and the world
+under :func:`supervisor.interrupts.stop_first`: the first SIGINT is turned into a clean
+stop at the next step boundary; a second one goes to trio's handler and raises
+``KeyboardInterrupt`` where the run is (a firmware handler that never returns included);
+a ``KeyboardInterrupt`` raised anywhere inside the run (trio's own delivery, or a test
+hook) is caught around ``trio.run``. Either
+way the recorder — which lives outside the trio run and appends whole samples only — still
+holds a complete trace up to that moment, and the result says ``stop_reason =
+"interrupted"``.
 
 **The collector.** A run leaves Python's garbage collector as it found it unless the caller
 hands it a :class:`~supervisor.gc_tuning.GcTuning` (``gc_tuning=``; the CLI does).
@@ -25,8 +29,6 @@ hands it a :class:`~supervisor.gc_tuning.GcTuning` (``gc_tuning=``; the CLI does
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -34,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 import trio
 import trio.testing
 
+from supervisor import interrupts
 from supervisor.progress import Progress
 from supervisor.result import RunResult
 from supervisor.runloop import RunState, StopFlag, World, run_world
@@ -86,27 +89,22 @@ async def run_emulation(
 
 async def _run(rs: RunState) -> RunResult:
     async with trio.open_nursery() as nursery:
-        if threading.current_thread() is threading.main_thread():
-            nursery.start_soon(_watch_sigint, rs.stop)
-        await run_world(world_for(rs.spec), rs, nursery)
+        with interrupts.stop_first(rs.stop):
+            await run_world(world_for(rs.spec), rs, nursery)
         nursery.cancel_scope.cancel()
     rs.wall_end = time.perf_counter()
     return rs.result()
 
 
-async def _watch_sigint(stop: StopFlag) -> None:
-    with trio.open_signal_receiver(signal.SIGINT) as signals:
-        async for _ in signals:
-            stop.set("interrupted")
-
-
 def preflight(spec: RunSpec) -> None:
     """Checks that would otherwise fail inside the trio run (as an exception group): the
     firmware class resolves, the RTI period is a whole number of plant steps. ValueError
-    naming the scenario key."""
+    naming the scenario key. (A validated scenario passes: ``mdms validate`` runs the same
+    decisions, ``supervisor.scenario``'s rules; this guards a RunSpec built by hand.)"""
     if spec.actuators != "emulated":
         return
     from firmware.api import load_firmware
+    from supervisor.scenario import builtin_open_loop_problem, rti_steps_problem
 
     try:
         cls = load_firmware(spec.firmware or "builtin")
@@ -114,18 +112,12 @@ def preflight(spec: RunSpec) -> None:
         raise ValueError(f"cell.firmware: {exc}") from None
     from firmware.builtin import BuiltinFirmware
 
-    if spec.mode == "open-loop" and cls is BuiltinFirmware:
-        raise ValueError(
-            "plant.actuators: the built-in firmware runs only the closed-loop fields the "
-            "supervisor broadcasts (eq. 53, 59, 65); run open-loop fields with "
-            'actuators = "ideal" (or name a firmware that implements them in [cell])'
-        )
-    rti = float(spec.rti_period or 0.01)
-    steps = rti / spec.dt
-    if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
-        raise ValueError(
-            f"cell.rti_period: {rti:g} s must be a whole number of plant steps (dt = {spec.dt:g} s)"
-        )
+    msg = builtin_open_loop_problem(cls is BuiltinFirmware, spec.mode)
+    if msg:
+        raise ValueError(f"plant.actuators: {msg}")
+    msg = rti_steps_problem(float(spec.rti_period or 0.01), spec.dt)
+    if msg:
+        raise ValueError(f"cell.rti_period: {msg}")
 
 
 def _only_keyboard_interrupts(exc: BaseException) -> bool:
@@ -134,6 +126,20 @@ def _only_keyboard_interrupts(exc: BaseException) -> bool:
     if isinstance(exc, BaseExceptionGroup):
         return all(_only_keyboard_interrupts(e) for e in exc.exceptions)
     return False
+
+
+def _prepare(scenario, seed, duration, realtime, progress, hook, gc_tuning) -> RunState:
+    if isinstance(scenario, RunSpec):
+        spec = scenario
+        if seed is not None:
+            spec = spec.replace(seed=int(seed))
+        if duration is not None:
+            spec = spec.replace(duration=float(duration))
+    else:
+        spec = RunSpec.from_scenario(scenario, seed=seed, duration=duration)
+    preflight(spec)
+    bar = Progress(spec.duration, enabled=progress)
+    return RunState(spec, progress=bar, realtime=realtime, hook=hook, gc_tuning=gc_tuning)
 
 
 def run(
@@ -154,26 +160,17 @@ def run(
     :class:`~supervisor.gc_tuning.GcTuning` the run may use (default: the collector is
     left alone).
     """
-    if isinstance(scenario, RunSpec):
-        spec = scenario
-        if seed is not None:
-            spec = spec.replace(seed=int(seed))
-        if duration is not None:
-            spec = spec.replace(duration=float(duration))
-    else:
-        spec = RunSpec.from_scenario(scenario, seed=seed, duration=duration)
-    preflight(spec)
-    bar = Progress(spec.duration, enabled=progress)
-    rs = RunState(spec, progress=bar, realtime=realtime, hook=hook, gc_tuning=gc_tuning)
-    clock = None if realtime else trio.testing.MockClock(autojump_threshold=0)
-    try:
-        trio.run(_run, rs, clock=clock)
-    except BaseException as exc:
-        if not _only_keyboard_interrupts(exc):
-            raise
-        rs.stop_reason = "interrupted"
-    finally:
-        bar.close()
+    with interrupts.python_default():  # Ctrl-C before and in the run: the run's own policy
+        rs = _prepare(scenario, seed, duration, realtime, progress, hook, gc_tuning)
+        clock = None if realtime else trio.testing.MockClock(autojump_threshold=0)
+        try:
+            trio.run(_run, rs, clock=clock)
+        except BaseException as exc:
+            if not _only_keyboard_interrupts(exc):
+                raise
+            rs.stop_reason = "interrupted"
+        finally:
+            rs.progress.close()
     if rs.wall_end is None:
         rs.wall_end = time.perf_counter()
     return rs.result()

@@ -16,9 +16,15 @@ the orchestrator produced and renders the files of the docs/architecture.md cont
   ``--animate``: ``run.gif`` and, where ffmpeg is on the PATH, ``run.mp4``
   (:mod:`supervisor.animation`).
 
-Every file goes through :mod:`supervisor.atomic` (temporary file in the same directory,
-fsync, ``os.replace``), so an interrupted or failed run leaves each file either absent,
-as it was, or complete. The trace is written before the summary that names its hash.
+The folder is written as one set (:class:`supervisor.output_set.OutputSet`: the files
+are staged, then committed together with ``manifest.json`` naming each with its digest),
+so a failed or killed write leaves the earlier run's set, or a folder without a manifest,
+never a mixture that claims to be complete. ``trace.csv`` and ``summary.json`` are
+rendered with Ctrl-C held off (an interrupted run always gets its trace up to the
+interrupt and its summary); a Ctrl-C while the plots or the animation render skips the
+optional files still to come, commits the rest and then raises ``KeyboardInterrupt``.
+:func:`write_trace` and :func:`write_summary` write one file each, atomically
+(:mod:`supervisor.atomic`), for callers that want just that file.
 """
 
 from __future__ import annotations
@@ -34,7 +40,8 @@ from typing import Any
 import numpy as np
 
 from cellnet import COUNTER_NAMES
-from supervisor import atomic
+from supervisor import atomic, interrupts
+from supervisor.output_set import OutputSet
 from supervisor.result import RunResult
 
 __all__ = [
@@ -43,7 +50,9 @@ __all__ = [
     "TIME_FORMAT",
     "TRACE_HEADER",
     "summary_dict",
+    "summary_text",
     "trace_bytes",
+    "trace_size_bound",
     "write_outputs",
     "write_summary",
     "write_trace",
@@ -196,6 +205,27 @@ def summary_dict(result: RunResult, trace_sha256: str, scenario: Any = None) -> 
     return _jsonable(out)
 
 
+def trace_size_bound(duration: float, trace_rate: float, names) -> int:
+    """An upper bound on the bytes of ``trace.csv`` for a run of ``duration`` s sampled at
+    ``trace_rate`` Hz with objects ``names`` (the first write's size of the output-folder
+    check: ``OutputSet.prepare``)."""
+    samples = math.floor(duration * trace_rate) + 2
+    row = 16 + 6 * 22 + 8  # t, six states and n_supports at their widest
+    return len(",".join(TRACE_HEADER)) + 1 + samples * sum(row + len(n) for n in names)
+
+
+def summary_text(result: RunResult, trace_sha256: str, scenario: Any = None) -> str:
+    """The exact text of ``summary.json`` (sorted keys, two-space indent, final newline)."""
+    text = json.dumps(
+        summary_dict(result, trace_sha256, scenario),
+        sort_keys=True,
+        indent=2,
+        allow_nan=False,
+        ensure_ascii=False,
+    )
+    return text + "\n"
+
+
 def write_trace(result: RunResult, out_dir: str | Path) -> tuple[Path, str]:
     """Write ``trace.csv`` atomically; returns (path, SHA-256 hex digest of its bytes)."""
     data = trace_bytes(result)
@@ -208,48 +238,65 @@ def write_summary(
     result: RunResult, out_dir: str | Path, trace_sha256: str, scenario: Any = None
 ) -> Path:
     """Write ``summary.json`` atomically (sorted keys, stable formatting)."""
-    text = json.dumps(
-        summary_dict(result, trace_sha256, scenario),
-        sort_keys=True,
-        indent=2,
-        allow_nan=False,
-        ensure_ascii=False,
-    )
     path = Path(out_dir) / "summary.json"
-    atomic.write_text(path, text + "\n")
+    atomic.write_text(path, summary_text(result, trace_sha256, scenario))
     return path
 
 
 def write_outputs(
     result: RunResult,
-    out_dir: str | Path,
+    out_dir: str | Path | OutputSet,
     plot: bool = False,
     animate: bool = False,
     scenario: Any = None,
 ) -> dict[str, Path]:
-    """Write the output directory of ``mdms run``; returns {file name: path} of what was written.
+    """Write the output folder of ``mdms run`` as one set; returns {file name: path}.
 
-    ``out_dir`` is created if needed. ``scenario`` (a :class:`supervisor.scenario.Scenario`,
-    optional) adds its description to the summary and the plot titles."""
-    if not isinstance(out_dir, (str, Path)):
+    ``out_dir``: a folder (created if needed) or an :class:`OutputSet` already prepared
+    (``mdms run`` checks its folder before the run). ``scenario`` (a
+    :class:`supervisor.scenario.Scenario`, optional) adds its description to the summary
+    and the plot titles. A Ctrl-C while writing: the module docstring."""
+    if not isinstance(out_dir, (str, Path, OutputSet)):
         raise ValueError(f"out_dir: must be a path, got {type(out_dir).__name__}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"out_dir: {out} exists and is not a directory")
     _check(result)
-    out.mkdir(parents=True, exist_ok=True)
-    written: dict[str, Path] = {}
-    trace_path, digest = write_trace(result, out)
-    written["trace.csv"] = trace_path
-    written["summary.json"] = write_summary(result, out, digest, scenario)
-    if plot:
-        from supervisor import plots
-
-        for p in plots.save_plots(result, out, scenario=scenario):
-            written[p.name] = p
-    if animate:
-        from supervisor import animation
-
-        for p in animation.save_animation(result, out, scenario=scenario):
-            written[p.name] = p
+    outset = out_dir if isinstance(out_dir, OutputSet) else OutputSet(out_dir)
+    interrupted = False
+    try:
+        with interrupts.deferred() as sigint:  # the trace and its summary are always complete
+            data = trace_bytes(result)
+            outset.add_bytes("trace.csv", data)
+            digest = hashlib.sha256(data).hexdigest()
+            outset.add_text("summary.json", summary_text(result, digest, scenario))
+        interrupted = bool(sigint)
+        optional = []
+        if plot:
+            optional.append(_plots)
+        if animate:
+            optional.append(_animation)
+        for render in optional:
+            if interrupted:
+                break
+            try:
+                with interrupts.python_default():  # a Ctrl-C here skips the rest of them
+                    outset.adopt(render(result, outset.staging, scenario))
+            except KeyboardInterrupt:
+                interrupted = True
+        written = outset.commit()
+    except BaseException:
+        outset.abort()
+        raise
+    if interrupted:  # the files are committed; now the Ctrl-C
+        raise KeyboardInterrupt
     return written
+
+
+def _plots(result: RunResult, staging: Path, scenario: Any) -> list[Path]:
+    from supervisor import plots
+
+    return plots.save_plots(result, staging, scenario=scenario)
+
+
+def _animation(result: RunResult, staging: Path, scenario: Any) -> list[Path]:
+    from supervisor import animation
+
+    return animation.save_animation(result, staging, scenario=scenario)

@@ -4,25 +4,28 @@
 Theory of operation: load and validate the scenario (no scenario: the shipped demo
 ``scenarios/mdms18_closed_loop.toml``); a bad one raises its
 :class:`~supervisor.scenario.ScenarioError` (a ``UserError``), which ``supervisor.cli`` prints
-as one line per problem with exit code 2 and no traceback. Then
-:func:`supervisor.orchestrator.run` does the emulation (virtual time unless ``--realtime``;
-a progress bar on a terminal unless ``--quiet``; this process does nothing else meanwhile,
-so the run may tune the garbage collector, :mod:`supervisor.gc_tuning`),
+as one line per problem with exit code 2 and no traceback. Then the output folder is
+checked *before any emulation work* (:meth:`supervisor.output_set.OutputSet.prepare`: a
+folder, writable, locked against a second run, a first write of what the trace will need
+succeeds; ``--out ""`` names none): a bad one is refused with one line and exit code 2.
+:func:`supervisor.orchestrator.run` does the emulation (virtual time unless
+``--realtime``; a progress bar on a terminal unless ``--quiet``; this process does nothing
+else meanwhile, so the run may tune the garbage collector, :mod:`supervisor.gc_tuning`),
 :func:`supervisor.outputs.write_outputs` writes ``trace.csv``, ``summary.json`` and, on
-request, the plots and the animation, all atomically, and a one-line summary is printed
-(unless ``--quiet``). A run stopped by Ctrl-C
-still writes its outputs (the summary marked interrupted) and exits 130.
+request, the plots and the animation into that folder as one set, and a one-line summary
+is printed (unless ``--quiet``). A run stopped by Ctrl-C still writes its outputs (the
+summary marked interrupted) and exits 130; a failure before the commit leaves the folder
+as it was.
 """
 
 from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 
 from supervisor.errors import UserError
 
-__all__ = ["main", "summary_line"]
+__all__ = ["exit_code", "main", "summary_line"]
 
 
 def summary_line(result) -> str:
@@ -49,8 +52,10 @@ def summary_line(result) -> str:
 
 
 def main(args) -> int:
-    from supervisor import orchestrator
+    from supervisor import interrupts, orchestrator
     from supervisor.gc_tuning import GcTuning
+    from supervisor.output_set import OutputSet
+    from supervisor.outputs import trace_size_bound, write_outputs
     from supervisor.scenario import load_scenario
 
     duration = getattr(args, "duration", None)
@@ -62,24 +67,40 @@ def main(args) -> int:
     scenario = load_scenario(getattr(args, "scenario", None))
     if seed is not None or duration is not None:
         scenario = scenario.with_overrides(seed=seed, duration=duration)
+    out_arg = getattr(args, "out", None)
+    out = OutputSet("mdms-out" if out_arg is None else out_arg)
+    names = [o.name for o in scenario.objects]
+    out.prepare(trace_size_bound(scenario.run.duration, scenario.run.trace_rate, names))
     quiet = bool(getattr(args, "quiet", False))
-    with GcTuning() as gc_tuning:  # this process does nothing but the run: tune the collector
-        result = orchestrator.run(
-            scenario,
-            realtime=bool(getattr(args, "realtime", False)),
-            progress=not quiet,
-            gc_tuning=gc_tuning,
-        )
-    out = Path(getattr(args, "out", None) or "mdms-out")
-    from supervisor.outputs import write_outputs
-
-    write_outputs(
-        result,
-        out,
-        plot=bool(getattr(args, "plot", False)),
-        animate=bool(getattr(args, "animate", False)),
-        scenario=scenario,
-    )
+    # From here a Ctrl-C is answered once the run's files are committed (the run itself
+    # handles it under its own policy: supervisor.interrupts).
+    with interrupts.deferred() as late:
+        try:
+            with GcTuning() as gc_tuning:  # this process does nothing but the run: tune the GC
+                result = orchestrator.run(
+                    scenario,
+                    realtime=bool(getattr(args, "realtime", False)),
+                    progress=not quiet,
+                    gc_tuning=gc_tuning,
+                )
+            write_outputs(
+                result,
+                out,
+                plot=bool(getattr(args, "plot", False)),
+                animate=bool(getattr(args, "animate", False)),
+                scenario=scenario,
+            )
+        except BaseException:
+            out.abort()
+            raise
     if not quiet:
-        print(summary_line(result) + f" -> {out}/", file=sys.stdout)
-    return 130 if result.interrupted else 0
+        print(summary_line(result) + f" -> {out.directory}/", file=sys.stdout)
+    return 130 if late else exit_code(result)
+
+
+def exit_code(result) -> int:
+    """The exit code of a finished run (docs/architecture.md): 130 interrupted, 1 the
+    emulated system failed (a firmware error the scenario aborts on), else 0."""
+    if result.interrupted:
+        return 130
+    return 1 if result.stop_reason == "firmware_error" else 0

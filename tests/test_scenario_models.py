@@ -86,9 +86,14 @@ def test_minimal_scenario_defaults_match_design():
 
 
 def test_open_loop_default_field_is_elliptic_and_gateway_baud_follows_baud():
-    sc = loads_scenario(MINIMAL + '\nmode = "open-loop"\n[network]\nbaud = 19200\n')
+    text = MINIMAL + '\nmode = "open-loop"\n[network]\nbaud = 19200\n[plant]\nactuators = "ideal"\n'
+    sc = loads_scenario(text)
     assert sc.control.field == "elliptic"
     assert sc.network.gateway_baud == 19200
+    # with emulated actuators (the default) the built-in firmware cannot run an open-loop
+    # field: validation says so, as the run would
+    with pytest.raises(ScenarioError, match=r"plant\.actuators: the built-in firmware"):
+        loads_scenario(text.replace('actuators = "ideal"', 'actuators = "emulated"'))
 
 
 def test_models_are_frozen_and_forbid_extra():
@@ -292,7 +297,10 @@ def test_fault_kinds_and_open_loop_fields_come_from_their_owners():
     assert e.value.problems == [
         f"faults[0].kind: 'dorp' is not one of {listed}; did you mean 'drop'?"
     ]
-    open_loop = MINIMAL.replace("[control]", '[control]\nmode = "open-loop"\nvelocity = [0.0, 0.0]')
+    open_loop = MINIMAL.replace(
+        "[control]",
+        '[plant]\nactuators = "ideal"\n[control]\nmode = "open-loop"\nvelocity = [0.0, 0.0]',
+    )
     for field in OPEN_LOOP_FIELDS:
         assert loads_scenario(open_loop + f'field = "{field}"\n').control.field == field
     ref = scenario_reference()
@@ -437,6 +445,72 @@ RULE_CASES = [
         "",
         "[cell]\nrti_period = 0.0005\n",
         ["cell.rti_period: 0.0005 s is shorter than plant.dt = 0.001 s"],
+    ),
+    # the float64 arithmetic of the emulation (the corpus has the mass, spacing and
+    # duration cases the reliability review found)
+    (
+        "lengths_representable",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [0.1, 0.0], [0.0, 0.1], [2e5, 0.0]]\nspacing = 0.1\n",
+        [
+            "array.positions: a cell 2e+05 m from the origin; cells lie within 100000 m of it "
+            "(1000 spacings of the largest spacing)"
+        ],
+    ),
+    (
+        "nn_spacing_representable",
+        "rows = 4\ncols = 5\n",
+        "positions = [[0.0, 0.0], [1e-6, 0.0], [0.0, 1e-6], [1e-6, 1e-6]]\n"
+        "indices = [[0, 0], [0, 1], [1, 0], [1, 1]]\n",
+        [
+            "array.positions: their median nearest-neighbour distance (the spacing) 1e-06 m is "
+            "outside 1e-05..100 m, where the plant's absolute length tolerances (supports "
+            "1e-9 m, contacts 1e-6 m) are small against a cell and above the float64 "
+            "resolution of the cell positions"
+        ],
+    ),
+    (
+        "lengths_of_object_representable",
+        "size = [0.3, 0.2]\n",
+        "size = [3e5, 0.2]\n",
+        ["object[0].size: extends 3e+05 m; objects extend at most 100000 m"],
+    ),
+    (
+        "duration_countable",
+        "",
+        "[run]\nduration = 1e10\n",
+        [
+            "run.duration: 1e+10 s is too long for plant.dt = 0.001 s: simulated time i * dt "
+            "resolves a step in float64 only up to dt * 2^42 = 4.4e+09 s"
+        ],
+    ),
+    (
+        "trace_not_faster_than_step (too slow)",
+        "",
+        "[run]\ntrace_rate = 1e-12\n",
+        [
+            "run.trace_rate: 1e-12 Hz is too slow for plant.dt = 0.001 s: a period spans at "
+            "most 2^42 plant steps (at least 2.27e-10 Hz)"
+        ],
+    ),
+    (
+        "commands_fit_the_wire",
+        "target = [0.30, 0.20, 0.0]\n",
+        "target = [0.30, 0.20, 0.0]\ngains = { kf = 1e42, ktheta = 2.0 }\n",
+        [
+            "control.gains: the closed loop would broadcast commands up to 1.22e+40 for "
+            "object[0] (eq. 53: F / (mu W); eq. 59, 65: the rotational command), beyond the "
+            "float32 range (3.4e+38) of the Command message: smaller gains or a heavier object"
+        ],
+    ),
+    (
+        "firmware_runs",
+        "",
+        '[cell]\nfirmware = "firmware.api:CellConfig"\n',
+        [
+            "cell.firmware: firmware spec 'firmware.api:CellConfig' is not a subclass of "
+            "firmware.api.CellFirmware"
+        ],
     ),
 ]
 

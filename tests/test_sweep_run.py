@@ -21,7 +21,7 @@ import pytest
 
 from supervisor.cli import main as mdms
 from supervisor.sweep import driver, engines, journal
-from supervisor.sweep.spec import loads_sweep
+from supervisor.sweep.spec import SweepError, loads_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -135,7 +135,7 @@ def test_failing_runs_are_rows_and_the_sweep_goes_on(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(ROOT / "tests"))
     body = (
         '[[axis]]\nkey = "cell.firmware"\nname = "fw"\n'
-        'values = ["firmware.builtin:BuiltinFirmware", "sweep_firmware:RaisingFirmware", "no_such_module:Fw"]\n'
+        'values = ["firmware.builtin:BuiltinFirmware", "sweep_firmware:RaisingFirmware"]\n'
     )
     res = driver.run(loads_sweep(tiny(body, seeds=1, values="[0.1]"), "t"), out=tmp_path, jobs=1)
     assert res.status == "complete"
@@ -144,16 +144,25 @@ def test_failing_runs_are_rows_and_the_sweep_goes_on(tmp_path, monkeypatch):
     bad = by_fw["sweep_firmware:RaisingFirmware"]
     assert bad["status"] == "error" and "ValueError: boom from the test firmware" in bad["message"]
     assert bad["network.dropped"] is None and bad["trace_sha256"] is None
-    assert by_fw["no_such_module:Fw"]["status"] == "error"
-    assert "no_such_module" in by_fw["no_such_module:Fw"]["message"]
     rows = read_csv(tmp_path / "runs.csv")
-    assert [r["status"] for r in rows] == ["ok", "error", "error"]
+    assert [r["status"] for r in rows] == ["ok", "error"]
     agg = [a for a in read_csv(tmp_path / "aggregate.csv") if a["metric"] == "network.dropped"]
     assert [(a["n_runs"], a["n"], a["n_missing"]) for a in agg] == [
         ("1", "1", "0"),  # the builtin firmware's run has a value
-        ("1", "0", "1"),  # the failed runs count as missing
-        ("1", "0", "1"),
+        ("1", "0", "1"),  # the failed run counts as missing
     ]
+
+
+def test_a_firmware_that_cannot_be_imported_is_refused_before_any_run(tmp_path):
+    """What ``mdms run`` would refuse, validation refuses first: a point whose firmware
+    does not import is a bad point of the sweep, named, and nothing runs."""
+    body = (
+        '[[axis]]\nkey = "cell.firmware"\nname = "fw"\n'
+        'values = ["firmware.builtin:BuiltinFirmware", "no_such_module:Fw"]\n'
+    )
+    with pytest.raises(SweepError, match=r"fw=no_such_module:Fw.*cannot import module"):
+        driver.run(loads_sweep(tiny(body, seeds=1, values="[0.1]"), "t"), out=tmp_path, jobs=1)
+    assert not (tmp_path / "runs.csv").exists()
 
 
 def test_time_limit_and_left_array(tmp_path):

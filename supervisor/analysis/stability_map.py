@@ -202,7 +202,13 @@ def _axis(lo_hi, step: float, name: str) -> np.ndarray:
         raise ValueError(f"{name}: must be a pair MIN MAX") from exc
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= 0 or hi < lo:
         raise ValueError(f"{name}: need 0 < MIN <= MAX, got {lo} {hi}")
-    n = math.floor((hi - lo) / step + 1e-9) + 1
+    span = (hi - lo) / step  # counted before anything is allocated
+    if not span < _MAX_POINTS:
+        raise ValueError(
+            f"step: {step:g} cell spacings gives {span + 1:.3g} {name} values over "
+            f"{lo:g}..{hi:g}; a map has at most {_MAX_POINTS} points"
+        )
+    n = math.floor(span + 1e-9) + 1
     return lo + step * np.arange(n)
 
 
@@ -229,7 +235,10 @@ def stability_map(
     ws = _values(widths, st, "width")
     hs = _values(heights, st, "height")
     if ws.size * hs.size > _MAX_POINTS:
-        raise ValueError(f"step: grid of {ws.size} x {hs.size} points is too large")
+        raise ValueError(
+            f"step: a grid of {ws.size} x {hs.size} points is too large; a map has at most "
+            f"{_MAX_POINTS} points"
+        )
     shape = (hs.size, ws.size)
     loc = np.zeros(shape, bool)
     glo = np.zeros(shape, bool)

@@ -47,6 +47,7 @@ from supervisor.scenario._loading import (
 )
 from supervisor.scenario._objects import ObjectSpec
 from supervisor.scenario._reference import scenario_reference
+from supervisor.scenario._rules import builtin_open_loop_problem, rti_steps_problem
 from supervisor.scenario._scenario import Scenario
 from supervisor.scenario._sections import (
     CellSection,
@@ -74,9 +75,11 @@ __all__ = [
     "SensingSection",
     "Tolerance",
     "WallSpec",
+    "builtin_open_loop_problem",
     "load_scenario",
     "loads_scenario",
     "parse_scenario",
+    "rti_steps_problem",
     "scenario_reference",
     "validate_file",
 ]

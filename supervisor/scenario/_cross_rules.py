@@ -20,10 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from supervisor.scenario import _convert
-from supervisor.scenario._errors import Problem
-from supervisor.scenario._rules import Table
+from supervisor.scenario._errors import Problem, ScenarioError
+from supervisor.scenario._rules import (
+    STEPS_MAX,
+    Table,
+    builtin_open_loop_problem,
+    rti_steps_problem,
+)
 
 __all__ = ["CROSS_RULES"]
+
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclass(frozen=True)
@@ -71,7 +78,7 @@ def control_target_over_array(array, control) -> Iterator[Problem]:
 
 def gateway_is_a_cell(array, network) -> Iterator[Problem]:
     """The supervisor is wired to a cell of the array."""
-    if tuple(network.gateway) not in _cell_set(array):
+    if not array.has_cells([network.gateway])[0]:
         r, c = network.gateway
         yield (
             ("network", "gateway"),
@@ -81,15 +88,17 @@ def gateway_is_a_cell(array, network) -> Iterator[Problem]:
 
 def fault_places_are_cells(array, faults) -> Iterator[Problem]:
     """A fault's cells and link ends are cells of the array."""
-    cells = _cell_set(array)
     for i, f in faults:
-        for j, rc in enumerate(f.cells):
-            if tuple(rc) not in cells:
-                yield ("faults", i, "cells", j), f"{list(rc)} is not a cell of the array"
-        for j, pair in enumerate(f.pairs()):
-            bad = next((rc for rc in pair if tuple(rc) not in cells), None)
-            if bad is not None:
-                yield ("faults", i, "links", j), f"{list(bad)} is not a cell of the array"
+        if f.cells:
+            for j in np.flatnonzero(~array.has_cells(f.cells)):
+                rc = f.cells[j]
+                yield ("faults", i, "cells", int(j)), f"{list(rc)} is not a cell of the array"
+        pairs = f.pairs()
+        if pairs:
+            ok = array.has_cells([rc for pair in pairs for rc in pair]).reshape(-1, 2)
+            for j in np.flatnonzero(~ok.all(axis=1)):
+                bad = pairs[j][0] if not ok[j, 0] else pairs[j][1]
+                yield ("faults", i, "links", int(j)), f"{list(bad)} is not a cell of the array"
 
 
 def objects_carried(array, objects) -> Iterator[Problem]:
@@ -100,13 +109,13 @@ def objects_carried(array, objects) -> Iterator[Problem]:
     box = _Box.of(array)
     on_array = [(i, o) for i, o in objects if not box.off(o.pose)]
     try:
-        layout = _convert.layout_of(array)
+        layout = array.layout()
     except ValueError as exc:
         yield ("array",), str(exc)
         return
     for i, o in on_array:
         try:
-            obj = _convert.rigid_object(o)
+            obj = o.rigid_object()
             cells = plant.supports(layout, obj, o.pose)
             cm_xy = np.array(o.pose[:2], dtype=float)
             plant.normal_forces(layout.positions[cells], cm_xy, obj.weight)
@@ -150,6 +159,18 @@ def step_shorter_than_run(plant, run) -> Iterator[Problem]:
         yield ("plant", "dt"), f"{plant.dt:g} s is not shorter than run.duration"
 
 
+def duration_countable(plant, run) -> Iterator[Problem]:
+    """The run spans at most STEPS_MAX plant steps (simulated time ``i * dt`` resolves a
+    step to 1/1024 in float64 all the way to the end)."""
+    if run.duration > plant.dt * STEPS_MAX:
+        yield (
+            ("run", "duration"),
+            f"{run.duration:g} s is too long for plant.dt = {plant.dt:g} s: simulated time "
+            f"i * dt resolves a step in float64 only up to dt * 2^42 = "
+            f"{plant.dt * STEPS_MAX:.3g} s",
+        )
+
+
 def trace_not_faster_than_step(plant, run) -> Iterator[Problem]:
     """The trace is sampled at most once per plant step."""
     yield from _rate_problem(("run", "trace_rate"), run.trace_rate, plant.dt)
@@ -164,6 +185,69 @@ def camera_not_faster_than_step(plant, sensing) -> Iterator[Problem]:
     """The camera takes at most one frame per plant step."""
     if sensing.source == "camera":
         yield from _rate_problem(("sensing", "rate"), sensing.rate, plant.dt)
+
+
+def firmware_runs(plant, control, cell) -> Iterator[Problem]:
+    """Emulated cells run the firmware [cell] names: it imports and is a
+    ``firmware.api.CellFirmware``, the built-in one only in closed loop, and its tick is a
+    whole number of plant steps (what the run would otherwise refuse, refused here)."""
+    if plant.actuators != "emulated":
+        return
+    builtin = cell.firmware == type(cell).model_fields["firmware"].default  # no import
+    if not builtin:
+        try:
+            cls = cell.firmware_class()
+        except ScenarioError as exc:  # naming cell.firmware
+            for line in exc.problems:
+                yield ("cell", "firmware"), line.removeprefix("cell.firmware: ")
+            return
+        except Exception as exc:  # the user's module raised while it was imported
+            yield (
+                ("cell", "firmware"),
+                f"importing {cell.firmware!r} raised {type(exc).__name__}: {exc}",
+            )
+            return
+        from firmware.builtin import BuiltinFirmware
+
+        builtin = cls is BuiltinFirmware
+    msg = builtin_open_loop_problem(builtin, control.mode)
+    if msg:
+        yield ("plant", "actuators"), msg
+    msg = rti_steps_problem(cell.rti_period, plant.dt)
+    if msg and cell.rti_period >= plant.dt * (1 - 1e-9):  # shorter: tick_not_shorter_than_step
+        yield ("cell", "rti_period"), msg
+
+
+def commands_fit_the_wire(array, plant, objects, control) -> Iterator[Problem]:
+    """An emulated closed loop's commands are representable in the float32 fields of the
+    Command message the supervisor broadcasts: the uniform-field velocity F / (mu W) (eq.
+    53) at the largest position error on the array, and the rotational command (eq. 59:
+    tau / (mu W); eq. 65: alpha tau) at the largest angle error, pi."""
+    if plant.actuators != "emulated" or control.mode != "closed-loop":
+        return
+    try:
+        xmin, ymin, xmax, ymax = array.layout().bounds
+    except ValueError:
+        return
+    g = control.gains
+    D = float(np.hypot(xmax - xmin, ymax - ymin))
+    for i, o in objects:
+        try:
+            mw = plant.mu * o.rigid_object().weight
+        except ValueError:
+            continue
+        torque = g.ktheta * np.pi
+        rot = torque / mw if control.field == "computed" else torque * control.alpha
+        worst = max(g.kf * D / mw, rot)
+        if worst > _FLOAT32_MAX:
+            yield (
+                ("control", "gains"),
+                f"the closed loop would broadcast commands up to {worst:.3g} for object[{i}] "
+                f"(eq. 53: F / (mu W); eq. 59, 65: the rotational command), beyond the "
+                f"float32 range ({_FLOAT32_MAX:.3g}) of the Command message: smaller gains "
+                "or a heavier object",
+            )
+            return
 
 
 def tick_not_shorter_than_step(plant, cell) -> Iterator[Problem]:
@@ -184,12 +268,12 @@ def step_size_safe(array, plant, objects) -> Iterator[Problem]:
 
     law = motor_law(NoSlipMotor()) if plant.friction == "no-slip" else None
     try:
-        spacing = float(_convert.layout_of(array).spacing)
+        spacing = float(array.layout().spacing)
     except ValueError:
         return  # reported by objects_carried
     for i, o in objects:
         try:
-            obj = _convert.rigid_object(o)
+            obj = o.rigid_object()
             check_step(obj, plant.friction, plant.mu, plant.dt, law, spacing)
         except ValueError as exc:
             msg = str(exc).removeprefix("dt: ")
@@ -201,7 +285,7 @@ def wheels_within_half_a_cell(array, plant, objects, control) -> Iterator[Proble
     """No wheel speed the run can command carries an object more than half a spacing in
     one plant step (the support sets of eq. 13 are followed step by step)."""
     try:
-        layout = _convert.layout_of(array)
+        layout = array.layout()
     except ValueError:
         return
     spacing = float(layout.spacing)
@@ -229,23 +313,55 @@ def nothing_overlaps_at_the_start(array, objects, walls) -> Iterator[Problem]:
     placed = []
     for i, o in objects:
         try:
-            obj = _convert.rigid_object(o)
+            obj = o.rigid_object()
         except ValueError:
             continue
         placed.append((i, o, convex_hull(obj.world_vertices(o.pose))))
     pieces = [(j, w, p) for j, w in walls for p in _convert.wall_pieces(w)]
-    for n, (i, o, hi) in enumerate(placed):
-        for i2, _o2, h2 in placed[n + 1 :]:
-            d = polygon_overlap(hi, h2)
+    hulls = [h for _, _, h in placed] + [p.vertices for _, _, p in pieces]
+    n_obj = len(placed)
+    for a, b in _boxes_meeting(hulls, plant.CONTACT_TOL, n_obj):
+        i, o, ha = placed[a]
+        if b < n_obj:
+            d = polygon_overlap(ha, placed[b][2])
             if d > plant.CONTACT_TOL:
                 yield (
-                    ("object", i2, "pose"),
+                    ("object", placed[b][0], "pose"),
                     f"overlaps object[{i}] {o.name!r} by {d:.3g} m at the start",
                 )
-        for j, w, piece in pieces:
-            d = polygon_overlap(hi, piece.vertices)
+        else:
+            j, w, piece = pieces[b - n_obj]
+            d = polygon_overlap(ha, piece.vertices)
             if d > plant.CONTACT_TOL:
                 yield ("object", i, "pose"), f"overlaps wall[{j}] {w.name!r} by {d:.3g} m"
+
+
+def _boxes_meeting(polygons: Sequence[np.ndarray], tol: float, n_first: int) -> list:
+    """The pairs ``(a, b)``, ``a < b``, ``a < n_first``, of ``polygons`` whose bounding boxes
+    overlap by more than ``tol`` in x and in y (only such polygons can overlap by more
+    than ``tol``), in ``(a, b)`` order. Sorted by their left edges, each box is paired with
+    the boxes that start inside its x-span (a binary search) and then filtered on y:
+    ``O(k log k)`` plus the pairs whose x-spans overlap."""
+    if len(polygons) < 2 or n_first == 0:
+        return []
+    lo = np.array([p.min(axis=0) for p in polygons])
+    hi = np.array([p.max(axis=0) for p in polygons])
+    order = np.argsort(lo[:, 0], kind="stable")
+    xs = lo[order, 0]
+    out = []
+    for rank, a in enumerate(order):
+        stop = np.searchsorted(xs, hi[a, 0] - tol, side="left")
+        cand = order[rank + 1 : stop]
+        if not len(cand):
+            continue
+        keep = (np.minimum(hi[cand, 1], hi[a, 1]) - np.maximum(lo[cand, 1], lo[a, 1])) > tol
+        keep &= (np.minimum(hi[cand, 0], hi[a, 0]) - np.maximum(lo[cand, 0], lo[a, 0])) > tol
+        for b in cand[keep]:
+            first, second = (int(a), int(b)) if a < b else (int(b), int(a))
+            if first < n_first:
+                out.append((first, second))
+    out.sort()
+    return out
 
 
 def wall_names_unique(walls) -> Iterator[Problem]:
@@ -267,10 +383,13 @@ CROSS_RULES: Table = (
         object_names_unique,
         closed_loop_goals,
         step_shorter_than_run,
+        duration_countable,
         trace_not_faster_than_step,
         control_not_faster_than_step,
         camera_not_faster_than_step,
         tick_not_shorter_than_step,
+        firmware_runs,
+        commands_fit_the_wire,
         step_size_safe,
         wheels_within_half_a_cell,
         nothing_overlaps_at_the_start,
@@ -309,7 +428,7 @@ def _fastest_wheel(layout, plant, objects, control):
         try:
             V = open_loop_field(
                 layout,
-                _convert.rigid_object(objects[0][1]),
+                objects[0][1].rigid_object(),
                 control.field,
                 mu=plant.mu,
                 equilibrium=c,
@@ -329,18 +448,20 @@ def _fastest_wheel(layout, plant, objects, control):
     g = control.gains
     worst = 0.0
     for _, o in objects:
-        mw = plant.mu * _convert.rigid_object(o).weight
+        mw = plant.mu * o.rigid_object().weight
         rot = g.ktheta * np.pi / (mw * 0.5 * float(layout.spacing))
         worst = max(worst, g.kf * D / mw + (rot if control.field == "computed" else 0.0))
     hint = "; or set control.v_max, or gains that suit the objects' masses"
     return worst, "the closed loop's commands at the largest error on the array", hint
 
 
-def _cell_set(array) -> set[tuple[int, int]]:
-    return {tuple(map(int, rc)) for rc in array.cell_indices()}
-
-
 def _rate_problem(loc: tuple[str, str], rate: float, dt: float) -> Iterator[Problem]:
     step_rate = 1.0 / dt
     if rate > step_rate * (1 + 1e-9):
         yield loc, f"{rate:g} Hz is faster than 1/plant.dt = {step_rate:g} Hz"
+    elif rate * dt * STEPS_MAX < 1.0:
+        yield (
+            loc,
+            f"{rate:g} Hz is too slow for plant.dt = {dt:g} s: a period spans at "
+            f"most 2^42 plant steps (at least {1.0 / (dt * STEPS_MAX):.3g} Hz)",
+        )

@@ -62,7 +62,9 @@ class Located(ValueError):
 
     def __init__(self, problems: list[Problem]) -> None:
         self.problems = problems
-        super().__init__("; ".join(f"{format_loc(p)}: {m}" for p, m in problems))
+        shown = "; ".join(f"{format_loc(p)}: {m}" for p, m in problems[:10])
+        more = f" (and {len(problems) - 10} more)" if len(problems) > 10 else ""
+        super().__init__(shown + more)
 
 
 def raise_problems(problems: list[Problem]) -> None:
@@ -104,9 +106,11 @@ def short(value: Any) -> str:
 def format_errors(exc: ValidationError, root: type[BaseModel]) -> list[str]:
     """Every error of ``exc`` (raised validating ``root``) as problem lines, without repeats."""
     out: list[str] = []
+    seen: set[str] = set()
     for err in exc.errors(include_url=False):
         for line in format_error(err, root):
-            if line not in out:
+            if line not in seen:
+                seen.add(line)
                 out.append(line)
     return out
 

@@ -9,13 +9,14 @@ live here. Which keys a kind needs and whether a window ends after it starts are
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, Literal
 
 from pydantic import Field, Strict, ValidationInfo, field_validator, model_validator
 
 from supervisor.scenario._errors import raise_problems, refuse, short, suggest
 from supervisor.scenario._rules import FAULT_RULES, check, end_problem
-from supervisor.scenario._types import Choices, Index, NonNegFloat, Prob, Section
+from supervisor.scenario._types import MAX_ITEMS, Choices, Index, NonNegFloat, Prob, Section
 
 __all__ = ["FaultSpec"]
 
@@ -53,6 +54,8 @@ def _links_cut(v: dict) -> dict:
 
 
 def _links_pairs(v: list | tuple) -> tuple:
+    if len(v) > MAX_ITEMS:
+        raise ValueError(f"too many values ({len(v)}, at most {MAX_ITEMS})")
     out = []
     for i, pair in enumerate(v):
         if not isinstance(pair, (list, tuple)) or len(pair) != 2:
@@ -74,6 +77,8 @@ def _rc_pair(v: Any, what: str, integral: bool = True) -> tuple:
     ):
         kind = "integers" if integral else "numbers"
         raise ValueError(f"{what} must be a [row, col] pair of {kind}, got {short(v)}")
+    if not integral and not all(math.isfinite(x) for x in v):
+        raise ValueError(f"{what} must be a [row, col] pair of finite numbers, got {short(v)}")
     return tuple(v)
 
 
@@ -122,7 +127,9 @@ class FaultSpec(Section):
         1, description="corrupt: bits flipped within one 16-bit window (1..16)"
     )
     cells: list[Index] = Field(
-        default_factory=list, description="crash: the cells [row, col] that crash (required)"
+        default_factory=list,
+        max_length=MAX_ITEMS,
+        description="crash: the cells [row, col] that crash (required)",
     )
 
     @field_validator("links", mode="before")

@@ -8,13 +8,22 @@ functions raise one :class:`ScenarioError` listing them all.
 
 Theory of operation: three layers, all problems of all layers collected —
 
-1. reading the file (missing, a directory, not UTF-8) and TOML syntax (:mod:`tomllib`):
-   one problem naming the file, or the line and column;
+1. reading the file (missing, a directory, not UTF-8, larger than :data:`MAX_FILE_BYTES`;
+   a UTF-8 byte-order mark is skipped) and TOML syntax (``tomli``, the compiled build of
+   the standard library's :mod:`tomllib`, which is the fallback): one problem naming
+   the file, or the line and column. Arrays and inline tables nested deeper than
+   :data:`MAX_NESTING` are refused before :mod:`tomllib` sees them (it parses nesting by
+   recursion; a scenario needs four levels at most), by one linear scan
+   (:func:`nesting_depth`);
 2. the models (pydantic): every key's type and range, unknown keys, the checks inside one
    section, and, once every section validated, the checks across sections;
 3. when some sections failed layer 2, the sections that did validate on their own are
    still cross-checked (:func:`_partial_cross_problems`), so one ``mdms validate`` shows
-   everything that is wrong.
+   everything that is wrong. When every section validated and only the checks across
+   sections failed, those checks already ran: they are not run again.
+
+Every step is linear (or ``n log n``) in the size of the file: problems are collected
+without repeats through a set, not by searching the list.
 
 A scenario's ``name`` is the file stem and its ``description`` the file's first ``#``
 comment line, unless the file sets them.
@@ -23,11 +32,17 @@ comment line, unless the file sets them.
 from __future__ import annotations
 
 import contextlib
-import tomllib
+import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pydantic import BaseModel, ValidationError
+
+try:  # the compiled build of the parser the standard library vendors: same TOML, twice as fast
+    import tomli as tomllib
+except ImportError:  # pragma: no cover - tomli is a dependency; the standard library's works
+    import tomllib
 
 from supervisor.scenario._cross_rules import CROSS_RULES
 from supervisor.scenario._errors import ScenarioError, format_errors, format_loc
@@ -35,17 +50,25 @@ from supervisor.scenario._faults import FaultSpec
 from supervisor.scenario._objects import ObjectSpec, default_object_names
 from supervisor.scenario._rules import check
 from supervisor.scenario._scenario import Scenario
-from supervisor.scenario._types import is_model
+from supervisor.scenario._types import MAX_ITEMS, is_model
 from supervisor.scenario._walls import WallSpec
 
 __all__ = [
     "DEFAULT_SCENARIO",
+    "MAX_FILE_BYTES",
+    "MAX_NESTING",
     "SCENARIO_DIR",
     "load_scenario",
     "loads_scenario",
+    "nesting_depth",
     "parse_scenario",
     "validate_file",
 ]
+
+MAX_NESTING = 32
+"""Deepest nesting of arrays and inline tables a scenario may have (it needs four)."""
+MAX_FILE_BYTES = 64 * 2**20
+"""Largest scenario file read: a 1000 x 1000 grid listed as positions is about 30 MB."""
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 DEFAULT_SCENARIO = SCENARIO_DIR / "mdms18_closed_loop.toml"
@@ -57,30 +80,31 @@ _SECTION_MODELS: dict[str, type[BaseModel]] = {
 }
 
 
-def _partial_cross_problems(data: dict[str, Any]) -> list[str]:
-    """Cross-section checks on the sections that validate on their own."""
+def _partial_cross_problems(data: dict[str, Any], failed: set) -> list[str]:
+    """Cross-section checks on the sections that validate on their own (``failed``: the
+    keys of the sections known to fail, not validated again)."""
     got: dict[str, Any] = {}
     for key, model in _SECTION_MODELS.items():
         raw = data.get(key, {})
         try:
-            got[key] = model.model_validate(raw)
+            got[key] = None if key in failed else model.model_validate(raw)
         except ValidationError:
             got[key] = None
     if "array" not in data:
         got["array"] = None
     objects: list[tuple[int, ObjectSpec]] = []
     filled = default_object_names(data).get("object")
-    if isinstance(filled, list):
+    if isinstance(filled, list) and len(filled) <= MAX_ITEMS:
         for i, raw in enumerate(filled):
             with contextlib.suppress(ValidationError):
                 objects.append((i, ObjectSpec.model_validate(raw)))
     faults: list[tuple[int, FaultSpec]] = []
-    if isinstance(data.get("faults"), list):
+    if isinstance(data.get("faults"), list) and len(data["faults"]) <= MAX_ITEMS:
         for i, raw in enumerate(data["faults"]):
             with contextlib.suppress(ValidationError):
                 faults.append((i, FaultSpec.model_validate(raw)))
     walls: list[tuple[int, WallSpec]] = []
-    if isinstance(data.get("wall"), list):
+    if isinstance(data.get("wall"), list) and len(data["wall"]) <= MAX_ITEMS:
         for i, raw in enumerate(data["wall"]):
             with contextlib.suppress(ValidationError):
                 walls.append((i, WallSpec.model_validate(raw)))
@@ -110,30 +134,84 @@ def _parse(data: Any, name: str, description: str = "") -> tuple[Scenario | None
         return Scenario.model_validate(data), []
     except ValidationError as exc:
         problems = format_errors(exc, Scenario)
-    for line in _partial_cross_problems(data):
-        if line not in problems:
+        failed = {err["loc"][0] for err in exc.errors(include_url=False) if err["loc"]}
+        if not failed:
+            return None, problems  # every section validated; the cross checks ran already
+    seen = set(problems)
+    for line in _partial_cross_problems(data, failed):
+        if line not in seen:
+            seen.add(line)
             problems.append(line)
     return None, problems
 
 
 def _read(path: Path) -> tuple[str | None, list[str]]:
     try:
-        return path.read_text(encoding="utf-8"), []
+        with path.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
         return None, [f"{path}: no such file"]
     except IsADirectoryError:
         return None, [f"{path}: is a directory, not a scenario file"]
-    except UnicodeDecodeError as exc:
-        return None, [f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})"]
     except OSError as exc:
         return None, [f"{path}: cannot read: {exc.strerror or exc}"]
+    if len(raw) > MAX_FILE_BYTES:
+        return None, [
+            f"{path}: larger than {MAX_FILE_BYTES // 2**20} MiB; a scenario file is at most "
+            "that big (a 1000 x 1000 grid listed as positions is about 30 MB)"
+        ]
+    try:
+        return raw.decode("utf-8"), []
+    except UnicodeDecodeError as exc:
+        return None, [f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})"]
+
+
+# Strings and comments (TOML 1.0), whose brackets do not nest: multi-line strings first.
+_NOT_NESTING = re.compile(
+    "|".join(
+        (
+            r'"""(?:[^"\\]|\\.|"(?!""))*"""',  # multi-line basic string
+            r"'''(?:[^']|'(?!''))*'''",  # multi-line literal string
+            r'"(?:[^"\\\n]|\\.)*"',  # basic string
+            r"'[^'\n]*'",  # literal string
+            r"#[^\n]*",  # comment
+        )
+    ),
+    re.DOTALL,
+)
+_OPEN = np.zeros(256, dtype=np.int8)
+_OPEN[[ord("["), ord("{")]] = 1
+_OPEN[[ord("]"), ord("}")]] = -1
+
+
+def nesting_depth(text: str) -> tuple[int, int]:
+    """``(depth, line)``: the deepest nesting of arrays and inline tables in TOML ``text``
+    (a table header ``[[a]]`` counts 2) and the line where it is first reached. Brackets
+    in strings and comments do not count; one regular-expression pass and one cumulative
+    sum, linear in the length of the text."""
+    code = _NOT_NESTING.sub(lambda m: "\n" * m.group().count("\n"), text)
+    b = np.frombuffer(code.encode("utf-8"), dtype=np.uint8)
+    if b.size == 0:
+        return 0, 1
+    depth = np.cumsum(_OPEN[b], dtype=np.int64)
+    at = int(np.argmax(depth))
+    return max(int(depth[at]), 0), int(np.count_nonzero(b[:at] == ord("\n"))) + 1
 
 
 def _loads(text: str, name: str, source: str) -> tuple[Scenario | None, list[str]]:
+    text = text.removeprefix("\ufeff")  # a UTF-8 byte-order mark (Windows editors) is no key
+    depth, line = nesting_depth(text)
+    if depth > MAX_NESTING:
+        return None, [
+            f"{source}: line {line}: arrays or inline tables nested {depth} deep; a scenario "
+            f"nests them at most {MAX_NESTING} deep"
+        ]
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         return None, [f"{source}: invalid TOML: {exc}"]
+    except RecursionError:  # pragma: no cover - the depth check above comes first
+        return None, [f"{source}: invalid TOML: nested too deep to parse"]
     return _parse(data, name, _first_comment(text))
 
 

@@ -9,6 +9,7 @@ object) or ``box0``, ``box1``, ... (:func:`default_object_names`).
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -16,7 +17,7 @@ from pydantic import Field, model_validator
 
 from supervisor.scenario._errors import raise_problems
 from supervisor.scenario._rules import OBJECT_RULES, check
-from supervisor.scenario._types import Name, Pose, PosFloat, Section, Vec2
+from supervisor.scenario._types import MAX_ITEMS, Name, Pose, PosFloat, Section, Vec2
 
 __all__ = ["ObjectSpec", "default_object_names"]
 
@@ -34,7 +35,9 @@ class ObjectSpec(Section):
         None, description="rectangle [width, height], m; width along the object's x-axis"
     )
     vertices: list[Vec2] | None = Field(
-        None, description="polygon vertices [x, y] in the object frame, m (any orientation)"
+        None,
+        max_length=MAX_ITEMS,
+        description="polygon vertices [x, y] in the object frame, m (any orientation)",
     )
     mass: PosFloat = Field(1.0, description="mass of the object, kg")
     inertia: PosFloat | None = Field(
@@ -51,6 +54,7 @@ class ObjectSpec(Section):
     )
     waypoints: list[Pose] | None = Field(
         None,
+        max_length=MAX_ITEMS,
         description="poses [x, y, theta] to visit in order (the last is the target); "
         "not together with target",
     )
@@ -66,6 +70,17 @@ class ObjectSpec(Section):
             w, h = self.size
             return np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]])
         return np.asarray(self.vertices, dtype=float).reshape(-1, 2)
+
+    def rigid_object(self):
+        """The ``plant.RigidObject`` of this table (built once; ValueError if the plant
+        refuses the outline)."""
+        return self._rigid
+
+    @cached_property
+    def _rigid(self):
+        from supervisor.scenario._convert import rigid_object
+
+        return rigid_object(self)
 
     def goals(self) -> list[tuple[float, float, float]]:
         """This object's own goals: its waypoints, or [target], or [] (use control.target)."""

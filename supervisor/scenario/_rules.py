@@ -38,13 +38,19 @@ __all__ = [
     "CLOSED_LOOP_FIELDS",
     "CONTROL_RULES",
     "FAULT_RULES",
+    "LENGTH_MAX",
+    "MASS_RANGE",
     "OBJECT_RULES",
+    "SPACING_RANGE",
+    "STEPS_MAX",
     "WALL_RULES",
     "Table",
+    "builtin_open_loop_problem",
     "check",
     "elliptic_k_problem",
     "end_problem",
     "field_problem",
+    "rti_steps_problem",
     "traction_limit_problem",
 ]
 
@@ -52,6 +58,26 @@ Rule = Callable[..., Iterable[Problem]]
 Table = tuple[tuple[Rule, ...], ...]
 
 CLOSED_LOOP_FIELDS = ("computed", "kinematic")
+
+# --- the float64 arithmetic of the emulation (physical sanity, not physics) -----------------
+SPACING_RANGE = (1e-5, 100.0)
+"""Lattice spacings the plant's arithmetic works for, m. The plant decides supports and
+contacts with absolute tolerances (``plant.outline.SUPPORT_TOL`` = 1e-9 m,
+``plant.contacts.CONTACT_TOL`` = 1e-6 m): the first must stay above the float64
+resolution of a cell position on the largest array (1000 spacings: 100 m spacings give
+2e-11 m), the second small against a cell (at most a tenth of 10 µm)."""
+LENGTH_MAX = 1e5
+"""Largest coordinate or object extent, m: 1000 spacings of the largest spacing."""
+MASS_RANGE = (1e-15, 1e15)
+"""Object masses, kg. The emulated parts range from MEMS parts (micrograms) to pallets
+(tonnes); the bounds leave six orders of magnitude on either side, inside which every
+quantity formed from a mass — the weight m g resolved to 1e-13 of itself
+(``plant.normal_forces.LIFTOFF_TOL``), inertias m r^2, the closed loop's commands
+F / (mu m g) on the float32 wire — is carried by floating point with room to spare."""
+STEPS_MAX = 2**42
+"""Most plant steps a duration or a period may span: simulated time is ``i * dt`` (an
+integer step count times dt), and float64 must resolve one step at the end of the run to
+1/1024 of it (its 53-bit mantissa: 2**52 / 1024)."""
 
 
 def check(table: Table, **given: Any) -> list[Problem]:
@@ -102,6 +128,25 @@ def traction_limit_problem(limit: float | None, friction: str | None) -> str | N
             "coulomb friction is already limited by mu N_i on every wheel (eq. 24); "
             "traction_limit applies to friction = 'viscous' or 'no-slip'"
         )
+    return None
+
+
+def builtin_open_loop_problem(builtin: bool, mode: str | None) -> str | None:
+    """The built-in firmware runs only the closed-loop fields the supervisor broadcasts."""
+    if builtin and mode == "open-loop":
+        return (
+            "the built-in firmware runs only the closed-loop fields the supervisor "
+            'broadcasts (eq. 53, 59, 65); run open-loop fields with actuators = "ideal" '
+            "(or name a firmware that implements them in [cell])"
+        )
+    return None
+
+
+def rti_steps_problem(rti: float, dt: float) -> str | None:
+    """The RTI period is a whole number of plant steps."""
+    steps = rti / dt
+    if abs(steps - round(steps)) > 1e-6 or round(steps) < 1:
+        return f"{rti:g} s must be a whole number of plant steps (dt = {dt:g} s)"
     return None
 
 
@@ -201,8 +246,45 @@ def rotation_per_cell(array) -> Iterator[Problem]:
         yield ("rotations",), f"has {len(array.rotations)} entries but the array has {n} cells"
 
 
+def lengths_representable(array) -> Iterator[Problem]:
+    """The spacing (given, or of the grid) lies in SPACING_RANGE and explicit positions
+    within LENGTH_MAX of the origin: the plant's absolute tolerances work there."""
+    if array.positions is None or "spacing" in array.model_fields_set:
+        msg = _spacing_problem(array.spacing)
+        if msg:
+            yield ("spacing",), msg
+    if array.positions is not None and len(array.positions):
+        far = float(np.abs(np.asarray(array.positions, dtype=float)).max())
+        if far > LENGTH_MAX:
+            yield (
+                ("positions",),
+                f"a cell {far:.3g} m from the origin; cells lie within {LENGTH_MAX:g} m of it "
+                "(1000 spacings of the largest spacing)",
+            )
+
+
+def nn_spacing_representable(array) -> Iterator[Problem]:
+    """Without spacing, explicit positions' median nearest-neighbour distance lies in
+    SPACING_RANGE."""
+    if array.positions is not None and "spacing" not in array.model_fields_set:
+        msg = _spacing_problem(array.effective_spacing())
+        if msg:
+            yield ("positions",), "their median nearest-neighbour distance (the spacing) " + msg
+
+
+def _spacing_problem(spacing: float) -> str | None:
+    lo, hi = SPACING_RANGE
+    if lo <= spacing <= hi:
+        return None
+    return (
+        f"{spacing:g} m is outside {lo:g}..{hi:g} m, where the plant's absolute length "
+        "tolerances (supports 1e-9 m, contacts 1e-6 m) are small against a cell and above "
+        "the float64 resolution of the cell positions"
+    )
+
+
 ARRAY_RULES: Table = (
-    (grid_size_given, indices_need_positions),
+    (grid_size_given, indices_need_positions, lengths_representable),
     (
         holes_on_grid_once,
         grid_keys_not_with_positions,
@@ -211,6 +293,7 @@ ARRAY_RULES: Table = (
         cells_not_colinear,
         rotation_per_cell,
     ),
+    (nn_spacing_representable,),
 )
 
 
@@ -265,39 +348,63 @@ def cm_inside_outline(obj) -> Iterator[Problem]:
             yield ("cm",), "lies outside the object's outline"
 
 
+def mass_representable(obj) -> Iterator[Problem]:
+    """The mass lies in MASS_RANGE, where the arithmetic of forces, inertias and commands
+    formed from it works in floating point."""
+    lo, hi = MASS_RANGE
+    if not lo <= obj.mass <= hi:
+        yield (
+            ("mass",),
+            f"{obj.mass:g} kg is outside {lo:g}..{hi:g} kg, where the weight m g (resolved "
+            "to 1e-13 of itself), the inertia m r^2 and the closed loop's commands "
+            "F / (mu m g) stay far inside floating-point range",
+        )
+
+
+def lengths_of_object_representable(obj) -> Iterator[Problem]:
+    """The outline and the centre of mass lie within LENGTH_MAX of the object's origin."""
+    pts = [*(obj.size or ()), *(obj.cm or ())]
+    if obj.vertices:
+        pts.append(float(np.abs(np.asarray(obj.vertices, dtype=float)).max()))
+    far = max(map(abs, pts), default=0.0)
+    if far > LENGTH_MAX:
+        key = "size" if obj.size is not None else "vertices"
+        yield (key,), f"extends {far:.3g} m; objects extend at most {LENGTH_MAX:g} m"
+
+
 OBJECT_RULES: Table = (
-    (rectangle_keys, polygon_keys, polygon_simple, target_or_waypoints, waypoints_not_empty),
+    (
+        rectangle_keys,
+        polygon_keys,
+        polygon_simple,
+        lengths_of_object_representable,
+        mass_representable,
+        target_or_waypoints,
+        waypoints_not_empty,
+    ),
     (cm_inside_outline,),
 )
 
 
 def _polygon_problem(v: np.ndarray) -> str | None:
+    """The one simple-polygon test (``plant.simple_polygon``, a sweep: ``O(m log m)``),
+    with the tolerance ``plant.Shape`` applies, so validation and the plant agree."""
+    from plant.simple_polygon import first_meeting
+
     if len(v) < 3:
         return f"a polygon needs at least 3 vertices, got {len(v)}"
-    m = len(v)
-    for i in range(m):
-        a, b = v[i], v[(i + 1) % m]
-        for j in range(i + 1, m):
-            if j == i or (j + 1) % m == i or j == (i + 1) % m:
-                continue
-            c, d = v[j], v[(j + 1) % m]
-            if _segments_cross(a, b, c, d):
-                return f"the polygon is not simple: edge {i} crosses edge {j}"
+    lengths = np.hypot(*np.diff(v, axis=0, append=v[:1]).T)
+    scale = float(lengths.max())
+    if scale > 0 and not (lengths <= 1e-12 * scale).any():
+        hit = first_meeting(v, 1e-12 * scale * scale)
+        if hit is not None:
+            return f"the polygon is not simple: edge {hit[0]} crosses edge {hit[1]}"
     x, y = v[:, 0], v[:, 1]
     area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
     scale = float(np.ptp(v, axis=0).max()) ** 2
     if abs(area) <= 1e-12 * max(scale, 1e-30):
         return "the polygon has zero area"
     return None
-
-
-def _segments_cross(a, b, c, d) -> bool:
-    def orient(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-
-    d1, d2 = orient(c, d, a), orient(c, d, b)
-    d3, d4 = orient(a, b, c), orient(a, b, d)
-    return (d1 * d2 < 0) and (d3 * d4 < 0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -31,7 +31,7 @@ from supervisor.scenario._sections import (
     RunSection,
     SensingSection,
 )
-from supervisor.scenario._types import Name, Section
+from supervisor.scenario._types import MAX_ITEMS, Name, Section
 from supervisor.scenario._walls import WallSpec
 
 __all__ = ["Scenario"]
@@ -52,16 +52,20 @@ class Scenario(Section):
         validation_alias="object",
         serialization_alias="object",
         min_length=1,
+        max_length=MAX_ITEMS,
         description="[[object]] tables",
     )
     control: ControlSection = Field(default_factory=ControlSection, description="[control]")
     sensing: SensingSection = Field(default_factory=SensingSection, description="[sensing]")
     network: NetworkSection = Field(default_factory=NetworkSection, description="[network]")
-    faults: list[FaultSpec] = Field(default_factory=list, description="[[faults]] tables")
+    faults: list[FaultSpec] = Field(
+        default_factory=list, max_length=MAX_ITEMS, description="[[faults]] tables"
+    )
     walls: list[WallSpec] = Field(
         default_factory=list,
         validation_alias="wall",
         serialization_alias="wall",
+        max_length=MAX_ITEMS,
         description="[[wall]] tables",
     )
     cell: CellSection = Field(default_factory=CellSection, description="[cell]")
@@ -153,7 +157,7 @@ class Scenario(Section):
 
     def layout(self):
         """The array as a ``plant.ArrayLayout`` (cells in the order of ``array.cell_indices()``)."""
-        return _convert.layout_of(self.array)
+        return self.array.layout()
 
     @staticmethod
     def layout_of(a: ArraySection):
@@ -162,7 +166,7 @@ class Scenario(Section):
 
     def rigid_objects(self) -> list:
         """The ``[[object]]`` tables as ``plant.RigidObject`` instances, in order."""
-        return [_convert.rigid_object(o) for o in self.objects]
+        return [o.rigid_object() for o in self.objects]
 
     def wall_pieces(self) -> list:
         """The ``[[wall]]`` tables as ``plant.Wall`` pieces (convex), in order."""

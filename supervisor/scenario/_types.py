@@ -26,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field, Strict
 from pydantic_core import PydanticCustomError, core_schema
 
 __all__ = [
+    "MAX_ITEMS",
     "Choices",
     "Float",
     "Index",
@@ -41,6 +42,12 @@ __all__ = [
     "is_model",
     "unwrap",
 ]
+
+MAX_ITEMS = 10_000
+"""Most entries of a list of tables or points (objects, faults, walls, a polygon's vertices,
+a wall's points, waypoints, a crash's cells): beyond it a scenario is not a physical one,
+and every check stays linear in what is listed (the cells and holes of an array have
+their own bound, ``_array.MAX_CELLS``)."""
 
 Float = Annotated[float, Strict()]
 PosFloat = Annotated[float, Strict(), Field(gt=0)]

@@ -17,7 +17,7 @@ from pydantic import Field, Strict, model_validator
 
 from supervisor.scenario._errors import raise_problems
 from supervisor.scenario._rules import WALL_RULES, check
-from supervisor.scenario._types import Name, PosFloat, Section, Vec2
+from supervisor.scenario._types import MAX_ITEMS, Name, PosFloat, Section, Vec2
 
 __all__ = ["WallSpec"]
 
@@ -27,7 +27,9 @@ class WallSpec(Section):
 
     name: Name = Field("wall", description="name used in messages and plots")
     points: list[Vec2] = Field(
-        ..., description="the fence's corner points [x, y] in the array frame, m (>= 2)"
+        ...,
+        max_length=MAX_ITEMS,
+        description="the fence's corner points [x, y] in the array frame, m (>= 2)",
     )
     closed: Annotated[bool, Strict()] = Field(
         False, description="true: the points are a polygon (an obstacle); false: a fence"

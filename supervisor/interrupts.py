@@ -1,0 +1,88 @@
+"""What Ctrl-C (SIGINT) does in each phase of a command: one context manager per policy.
+
+Rules of this module: every change of the SIGINT handler in mdms is one of these context
+managers, each restoring the handler it found. They act in the main thread only (Python
+delivers signals there); elsewhere they do nothing.
+
+Theory of operation — the phases of ``mdms run`` (docs/architecture.md: exit 130 on
+Ctrl-C, with complete outputs):
+
+- loading and checking: Python's default, ``KeyboardInterrupt`` — nothing to keep yet;
+- the emulation: :func:`python_default` around ``trio.run``, so trio installs its own
+  handler (it does only over Python's default), and inside it :func:`stop_first` — the
+  first Ctrl-C asks the run to stop at the next step boundary; one that comes when the run
+  was already asked to stop goes on to trio's handler, which raises ``KeyboardInterrupt``
+  where the run is (a firmware handler that never returns included). A signal handler runs
+  between bytecodes of the main thread, so this needs no trio task to be scheduled.
+- from the end of the run until its files are committed: :func:`deferred` — a Ctrl-C is
+  recorded and answered (exit 130) once the trace and the summary are safely written;
+  only the optional plots and animation are rendered under :func:`python_default`, so a
+  Ctrl-C there skips them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+__all__ = ["deferred", "python_default", "stop_first"]
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[list[int]]:
+    """Hold SIGINT off for the block: a Ctrl-C is appended to the yielded list, not raised;
+    the caller decides what it means afterwards."""
+    seen: list[int] = []
+    if not _main_thread():
+        yield seen
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def python_default() -> Iterator[None]:
+    """Python's own SIGINT handler (``KeyboardInterrupt``) for the block."""
+    if not _main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def stop_first(stop) -> Iterator[None]:
+    """Inside a trio run: a Ctrl-C when ``stop`` (a ``supervisor.runloop.StopFlag``) is not
+    set sets it (``"interrupted"``); one when it is set already — a second Ctrl-C, or the
+    first after a watchdog set it — goes to the handler found on entry (trio's, which
+    raises ``KeyboardInterrupt`` outside trio's own critical sections)."""
+    if not _main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):
+        if not stop:
+            stop.set("interrupted")
+        elif callable(previous):
+            previous(signum, frame)
+        else:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
