@@ -27,18 +27,20 @@ async) functions: an RTI handler must not block.
 
 Users name their class in a scenario, ``[cell] firmware = "package.module:ClassName"``;
 :func:`load_firmware` resolves such a spec (or ``"builtin"``) to the class, with a clear
-``ValueError`` when it cannot.
+``ValueError`` when it cannot (an ``async def`` handler included: it is refused at load).
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
     "DEFAULT_FIRMWARE",
+    "HANDLERS",
     "CellConfig",
     "CellContext",
     "CellFirmware",
@@ -46,6 +48,8 @@ __all__ = [
 ]
 
 DEFAULT_FIRMWARE = "firmware.builtin:BuiltinFirmware"
+HANDLERS = ("on_boot", "on_tick", "on_message", "on_sensor")
+"""The handlers the runtime calls (the module docstring): plain functions, never async."""
 
 
 @dataclass(frozen=True)
@@ -208,4 +212,11 @@ def load_firmware(spec) -> type[CellFirmware]:
         where = spec
     if not (isinstance(cls, type) and issubclass(cls, CellFirmware)):
         raise ValueError(f"firmware spec {where!r} is not a subclass of firmware.api.CellFirmware")
+    for name in HANDLERS:
+        fn = getattr(cls, name, None)
+        if inspect.iscoroutinefunction(fn) or inspect.isasyncgenfunction(fn):
+            raise ValueError(
+                f"firmware spec {where!r}: {name} is an async function; handlers are plain "
+                "functions called once per tick (an async one would never run)"
+            )
     return cls

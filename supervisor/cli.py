@@ -16,6 +16,8 @@ for a bug report). An emulation runs under trio, which wraps what its tasks rais
 - :class:`supervisor.errors.UserError` (a bad scenario, argument or output folder) or a
   ``ValueError`` (argument validation in ``plant``/``firmware``/``cellnet``, or a value
   validation should have refused — and then a validation rule is missing): exit 2;
+- anything raised inside a cell firmware's handler (the user's code, or the built-in
+  firmware's) is a failure of the emulated system: exit 1, naming the handler;
 - anything else is a failure of the emulated system or of mdms itself: exit 1, with the
   exception's type and message.
 
@@ -173,11 +175,32 @@ def classify(exc: BaseException) -> tuple[int, str]:
         return 130, "interrupted"
     first = real[0]
     text = str(first) or type(first).__name__
+    handler = _firmware_handler(first)
+    if handler is not None:  # a failure of the emulated system, whatever its type
+        return 1, f"error: the run failed: firmware {handler} raised {type(first).__name__}: {text}"
     if isinstance(first, (UserError, ValueError)):
         return 2, f"error: {text}"
     if isinstance(first, MemoryError):
         return 1, "error: out of memory"
     return 1, f"error: the run failed: {type(first).__name__}: {text}"
+
+
+def _firmware_handler(exc: BaseException) -> str | None:
+    """``"Class.on_tick"`` if ``exc`` was raised inside a cell firmware's handler (its
+    traceback passes through one), else None."""
+    if "firmware.api" not in sys.modules:
+        return None  # no firmware was loaded: none can have raised
+    from firmware.api import HANDLERS, CellFirmware
+
+    tb = exc.__traceback__
+    while tb is not None:
+        code = tb.tb_frame.f_code
+        if code.co_name in HANDLERS:
+            owner = tb.tb_frame.f_locals.get("self")
+            if isinstance(owner, CellFirmware):
+                return f"{type(owner).__name__}.{code.co_name}"
+        tb = tb.tb_next
+    return None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -169,6 +169,8 @@ class OutputSet:
         self.staging: Path | None = None
         self._files: dict[str, tuple[Path, int, str]] = {}  # name -> (staged path, size, sha)
         self._lock_fd: int | None = None
+        #: ``{name: path}`` of the set once :meth:`commit` made it the folder's, else None
+        self.committed: dict[str, Path] | None = None
 
     # -- before the run ----------------------------------------------------------------
     def prepare(self, expect_bytes: int = 0) -> OutputSet:
@@ -357,9 +359,10 @@ class OutputSet:
                 raise OutputError(f"{d}: cannot commit the run's files: {_why(exc)}") from None
             finally:
                 self._release()
+        self.committed = {name: d / name for name in self._files}
         if interrupted:
             raise KeyboardInterrupt
-        return {name: d / name for name in self._files}
+        return dict(self.committed)
 
     def abort(self) -> None:
         """Drop everything staged; the folder keeps what it held."""

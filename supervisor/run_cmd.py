@@ -90,6 +90,16 @@ def main(args) -> int:
                 animate=bool(getattr(args, "animate", False)),
                 scenario=scenario,
             )
+        except KeyboardInterrupt:
+            out.abort()
+            if out.committed is None:
+                raise
+            # Ctrl-C while the plots rendered: the files committed are a complete set
+            names = ", ".join(out.committed)
+            print(
+                f"mdms run: interrupted; {out.directory}/ holds {names} (complete)", file=sys.stderr
+            )
+            return 130
         except BaseException:
             out.abort()
             raise

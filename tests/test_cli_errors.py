@@ -1,0 +1,267 @@
+"""The CLI's one error boundary and the output-folder checks before the run (issue 13).
+
+Every case the reliability review found: one line on stderr naming what is wrong, the
+documented exit code (2 bad input, 1 a failure of the emulated system, 130 Ctrl-C), no
+traceback, and — for a bad output folder — no emulation work at all."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from firmware.api import load_firmware
+from supervisor import cli, orchestrator
+from supervisor.output_set import verify
+from supervisor.scenario import DEFAULT_SCENARIO, SCENARIO_DIR
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+
+
+def demo(tmp_path: Path, *edits: tuple[str, str], name: str = "demo.toml") -> Path:
+    """The default demo shortened to 0.3 s, with ``(old line, new line)`` edits."""
+    text = DEFAULT_SCENARIO.read_text().replace("duration = 20.0", "duration = 0.3")
+    for old, new in edits:
+        assert old in text
+        text = text.replace(old, new)
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def one_error_line(err: str, command: str = "run") -> str:
+    """What ``mdms COMMAND`` printed for one problem: its stderr starts ``mdms COMMAND:``,
+    no traceback; for ``validate`` the problem line (on stdout) is returned with it."""
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert "Traceback" not in err
+    assert lines and lines[0].startswith(f"mdms {command}:"), err
+    return "\n".join(lines)
+
+
+def validate_lines(capsys) -> str:
+    got = capsys.readouterr()
+    one_error_line(got.err, "validate")
+    assert "Traceback" not in got.out and len(got.out.splitlines()) == 1, got.out
+    return got.out
+
+
+# --- classify: what an exception means -------------------------------------------------------
+def test_classify_looks_through_trio_exception_groups():
+    inner = ValueError("dt: 0.001 s is too large")
+    assert cli.classify(ExceptionGroup("run", [ExceptionGroup("world", [inner])])) == (
+        2,
+        "error: dt: 0.001 s is too large",
+    )
+    only_ki = BaseExceptionGroup("run", [KeyboardInterrupt(), KeyboardInterrupt()])
+    assert cli.classify(only_ki) == (130, "interrupted")
+    code, msg = cli.classify(BaseExceptionGroup("run", [KeyboardInterrupt(), OverflowError("x")]))
+    assert code == 1 and msg == "error: the run failed: OverflowError: x"
+    assert cli.classify(MemoryError()) == (1, "error: out of memory")
+    assert cli.leaves(ExceptionGroup("g", [ValueError("a"), ExceptionGroup("h", [KeyError()])]))
+
+
+# --- inside the run ---------------------------------------------------------------------------
+def test_errors_inside_the_emulation_are_refused_by_validation_first(tmp_path, capsys):
+    """viscous mu = 2e6 (the dt message), nan in links.cut, duration 1e306: validate
+    refuses each, so run refuses it before any emulation work, in one line each."""
+    cases = [
+        (
+            demo(tmp_path, ("mu = 5.0", "mu = 2e6"), name="mu.toml"),
+            "plant.dt: 0.001 s is too large",
+        ),
+        (
+            demo(tmp_path, ("duration = 0.3", "duration = 1e306"), name="dur.toml"),
+            "run.duration: 1e+306 s is too long",
+        ),
+        (TESTS / "scenario_corpus" / "nan_cut.toml", "faults[3].links"),
+    ]
+    for path, fragment in cases:
+        for command in ("validate", "run"):
+            argv = [command, str(path)] + (
+                ["--out", str(tmp_path / "o")] if command == "run" else []
+            )
+            assert cli.main(argv) == 2
+            if command == "validate":
+                assert fragment in validate_lines(capsys)
+            else:
+                assert fragment in one_error_line(capsys.readouterr().err, command)
+    assert not (tmp_path / "o").exists()
+
+
+def test_duration_override_too_long_is_one_line(tmp_path, capsys):
+    assert cli.main(["run", "--duration", "1e306", "--out", str(tmp_path / "o")]) == 2
+    err = one_error_line(capsys.readouterr().err)
+    assert "--duration: 1e+306 s is too long for plant.dt = 0.001 s" in err
+
+
+def test_a_firmware_that_raises_is_a_failure_of_the_emulated_system(tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(TESTS))
+    path = demo(
+        tmp_path,
+        (
+            "rti_period = 0.01",
+            'rti_period = 0.01\nfirmware = "reliability_firmware:KeyErrorAfter50ms"',
+        ),
+    )
+    assert cli.main(["validate", str(path)]) == 0
+    capsys.readouterr()
+    assert cli.main(["run", str(path), "--quiet", "--out", str(tmp_path / "o")]) == 1
+    err = one_error_line(capsys.readouterr().err)
+    assert err == (
+        "mdms run: error: the run failed: firmware KeyErrorAfter50ms.on_tick raised KeyError: "
+        "'no such register'"
+    )
+    assert not (tmp_path / "o" / "trace.csv").exists()  # the failed run committed nothing
+
+
+def test_an_async_handler_is_refused_at_load_time(tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(TESTS))
+    with pytest.raises(ValueError, match="on_tick is an async function"):
+        load_firmware("reliability_firmware:AsyncTick")
+    path = demo(
+        tmp_path,
+        ("rti_period = 0.01", 'rti_period = 0.01\nfirmware = "reliability_firmware:AsyncTick"'),
+    )
+    assert cli.main(["validate", str(path)]) == 2
+    assert validate_lines(capsys).startswith(
+        "cell.firmware: firmware spec 'reliability_firmware:AsyncTick': on_tick is an async"
+    )
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path, capsys):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + (SCENARIO_DIR / "closed_loop_kinematic.toml").read_bytes())
+    assert cli.main(["validate", str(path)]) == 0
+
+
+def test_stability_map_step_too_fine_is_refused_before_allocating(capsys):
+    code = cli.main(["analyse", "stability-map", "--step", "1e-9"])
+    assert code == 2
+    assert "a map has at most" in one_error_line(capsys.readouterr().err, "stability-map")
+
+
+# --- the output folder, before the run --------------------------------------------------------
+@pytest.fixture
+def no_emulation(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("the emulation ran although the output folder is unusable")
+
+    monkeypatch.setattr(orchestrator, "run", refuse)
+
+
+def test_output_path_problems_are_found_before_the_run(tmp_path, capsys, no_emulation):
+    (tmp_path / "afile").write_text("x")
+    cases = [
+        ("", "--out: an empty path names no folder"),
+        (str(tmp_path / "afile"), "exists and is not a folder"),
+        (str(tmp_path / "afile" / "sub"), "cannot create the output folder: Not a directory"),
+        (str(tmp_path / ("n" * 300)), "File name too long"),
+    ]
+    for out, fragment in cases:
+        assert cli.main(["run", "--quiet", "--out", out]) == 2
+        assert fragment in one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "mdms-out").exists() and not Path("mdms-out").exists()
+
+
+def test_a_folder_that_refuses_writes_is_found_before_the_run(
+    tmp_path, capsys, monkeypatch, no_emulation
+):
+    out = tmp_path / "ro"
+    out.mkdir()
+    out.chmod(0o555)
+    if os.geteuid() == 0:  # root writes anyway: the kernel's answer to anyone else
+        real = os.fsync
+
+        def refused(fd):
+            raise PermissionError(errno.EACCES, "Permission denied")
+
+        monkeypatch.setattr(os, "fsync", refused)
+    try:
+        assert cli.main(["run", "--quiet", "--out", str(out)]) == 2
+    finally:
+        out.chmod(0o755)
+        if os.geteuid() == 0:
+            monkeypatch.setattr(os, "fsync", real)
+    err = one_error_line(capsys.readouterr().err)
+    assert err == f"mdms run: error: {out}: cannot write to the output folder: Permission denied"
+    assert list(out.iterdir()) == []  # no staging folder left behind
+
+
+def _limited(limit: int):
+    def preexec():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return preexec
+
+
+def _mdms(args, tmp_path, limit=None, **kw):
+    return subprocess.run(
+        [sys.executable, "-m", "supervisor.cli", *args],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=None if limit is None else _limited(limit),
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        **kw,
+    )
+
+
+def test_a_file_size_limit_is_found_before_the_run(tmp_path):
+    """``ulimit -f 100``: the first write (as much as the trace will need, up to 1 MiB)
+    fails before the emulation; one line, exit 2, nothing in the folder."""
+    path = demo(
+        tmp_path,
+        ("trace_rate = 100.0", "trace_rate = 1000.0"),
+        ("duration = 0.3", "duration = 3.0"),
+    )
+    p = _mdms(["run", str(path), "--quiet", "--out", "o"], tmp_path, limit=100 * 1024)
+    assert p.returncode == 2, p.stderr
+    assert (
+        one_error_line(p.stderr)
+        == "mdms run: error: o: cannot write to the output folder: File too large"
+    )
+    assert list((tmp_path / "o").iterdir()) == []
+
+
+_BIG_WRITE = """
+import sys
+sys.path[:0] = [{root!r}, {tests!r}]
+from test_outputs import make_result
+from supervisor.cli import classify
+from supervisor.outputs import write_outputs
+try:
+    write_outputs(make_result(n=40_000), "o")
+except BaseException as exc:
+    code, message = classify(exc)
+    print(message, file=sys.stderr)
+    sys.exit(code)
+"""
+
+
+def test_a_full_disk_while_writing_leaves_the_earlier_set(tmp_path):
+    """A trace larger than the first write's probe (1 MiB) meets the limit while it is
+    written: one line, exit 2, and the earlier run's set is still the folder's, complete."""
+    assert _mdms(["run", "--quiet", "--out", "o", "--duration", "0.3"], tmp_path).returncode == 0
+    before = {p.name: p.read_bytes() for p in (tmp_path / "o").iterdir()}
+    script = _BIG_WRITE.format(root=str(ROOT), tests=str(TESTS))
+    p = subprocess.run(
+        [sys.executable, "-c", script],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=_limited(2**20 + 2**19),
+    )
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().endswith("trace.csv: cannot write: File too large"), p.stderr
+    assert {p.name: p.read_bytes() for p in (tmp_path / "o").iterdir()} == before
+    assert verify(tmp_path / "o") == []
+    assert json.loads(before["summary.json"])["sim_time_s"] == pytest.approx(0.3)
