@@ -13,6 +13,7 @@ import pytest
 from PIL import Image
 
 from supervisor import atomic, outputs
+from supervisor.output_set import verify
 from supervisor.result import RunResult
 from supervisor.scenario import SCENARIO_DIR, load_scenario
 
@@ -222,6 +223,10 @@ def test_write_outputs_failure_leaves_complete_files(tmp_path, monkeypatch):
     assert new_trace != old_trace and new_trace == outputs.trace_bytes(r)  # complete new trace
     assert (out / "summary.json").read_bytes() == old_summary  # complete old summary
     assert _no_temps(out)
+    # ... but the folder no longer claims to be a set: a reader is told, not misled
+    assert verify(out) == [
+        f"{out}: no manifest.json: not a complete run (interrupted while committing?)"
+    ]
 
 
 def test_atomic_path_and_arguments(tmp_path):
