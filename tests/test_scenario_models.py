@@ -494,6 +494,21 @@ RULE_CASES = [
         ],
     ),
     (
+        "wall_points_representable",
+        "",
+        "[[wall]]\npoints = [[0.0, -0.1], [1e308, -0.1]]\n",
+        ["wall[0].points: a point 1e+308 m from the origin; walls lie within 100000 m of it"],
+    ),
+    (
+        "mu_representable",
+        "",
+        "[plant]\nmu = 1e-308\n",
+        [
+            "plant.mu: 1e-308 is outside 1e-09..1e+09, where the commands F / (mu W) and the "
+            "traction mu N (V - v) stay inside floating-point range"
+        ],
+    ),
+    (
         "commands_fit_the_wire",
         "target = [0.30, 0.20, 0.0]\n",
         "target = [0.30, 0.20, 0.0]\ngains = { kf = 1e42, ktheta = 2.0 }\n",

@@ -22,6 +22,7 @@ import numpy as np
 from supervisor.scenario import _convert
 from supervisor.scenario._errors import Problem, ScenarioError
 from supervisor.scenario._rules import (
+    MU_RANGE,
     STEPS_MAX,
     Table,
     builtin_open_loop_problem,
@@ -171,6 +172,23 @@ def duration_countable(plant, run) -> Iterator[Problem]:
         )
 
 
+def _mu_ok(plant) -> bool:
+    """mu lies in MU_RANGE: the rules that compute with it run only then (else
+    :func:`mu_representable` says what is wrong)."""
+    return MU_RANGE[0] <= plant.mu <= MU_RANGE[1]
+
+
+def mu_representable(plant) -> Iterator[Problem]:
+    """The friction coefficient lies in MU_RANGE (its arithmetic works in float64)."""
+    lo, hi = MU_RANGE
+    if not _mu_ok(plant):
+        yield (
+            ("plant", "mu"),
+            f"{plant.mu:g} is outside {lo:g}..{hi:g}, where the commands F / (mu W) and the "
+            "traction mu N (V - v) stay inside floating-point range",
+        )
+
+
 def trace_not_faster_than_step(plant, run) -> Iterator[Problem]:
     """The trace is sampled at most once per plant step."""
     yield from _rate_problem(("run", "trace_rate"), run.trace_rate, plant.dt)
@@ -225,6 +243,8 @@ def commands_fit_the_wire(array, plant, objects, control) -> Iterator[Problem]:
     tau / (mu W); eq. 65: alpha tau) at the largest angle error, pi."""
     if plant.actuators != "emulated" or control.mode != "closed-loop":
         return
+    if not _mu_ok(plant):
+        return
     try:
         xmin, ymin, xmax, ymax = array.layout().bounds
     except ValueError:
@@ -262,6 +282,8 @@ def tick_not_shorter_than_step(plant, cell) -> Iterator[Problem]:
 def step_size_safe(array, plant, objects) -> Iterator[Problem]:
     """Each object's equations are stable at plant.dt: RK4 with at most MAX_SUBSTEPS
     sub-steps per step (``plant.step_size``: damping, no-slip motor coupling)."""
+    if not _mu_ok(plant):
+        return
     from plant import NoSlipMotor
     from plant.step_size import check_step
     from plant.traction import motor_law
@@ -284,6 +306,8 @@ def step_size_safe(array, plant, objects) -> Iterator[Problem]:
 def wheels_within_half_a_cell(array, plant, objects, control) -> Iterator[Problem]:
     """No wheel speed the run can command carries an object more than half a spacing in
     one plant step (the support sets of eq. 13 are followed step by step)."""
+    if not _mu_ok(plant):
+        return
     try:
         layout = array.layout()
     except ValueError:
@@ -384,6 +408,7 @@ CROSS_RULES: Table = (
         closed_loop_goals,
         step_shorter_than_run,
         duration_countable,
+        mu_representable,
         trace_not_faster_than_step,
         control_not_faster_than_step,
         camera_not_faster_than_step,

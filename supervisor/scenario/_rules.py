@@ -40,6 +40,7 @@ __all__ = [
     "FAULT_RULES",
     "LENGTH_MAX",
     "MASS_RANGE",
+    "MU_RANGE",
     "OBJECT_RULES",
     "SPACING_RANGE",
     "STEPS_MAX",
@@ -74,6 +75,10 @@ MASS_RANGE = (1e-15, 1e15)
 quantity formed from a mass — the weight m g resolved to 1e-13 of itself
 (``plant.normal_forces.LIFTOFF_TOL``), inertias m r^2, the closed loop's commands
 F / (mu m g) on the float32 wire — is carried by floating point with room to spare."""
+MU_RANGE = (1e-9, 1e9)
+"""Friction coefficients (``plant.mu``): the closed loop divides by mu W (eq. 53, 59) and the
+viscous traction multiplies by it; inside this range, with the masses of MASS_RANGE, both
+stay far inside float64 (the step-size rule of ``plant.step_size`` bounds the dynamics)."""
 STEPS_MAX = 2**42
 """Most plant steps a duration or a period may span: simulated time is ``i * dt`` (an
 integer step count times dt), and float64 must resolve one step at the end of the run to
@@ -437,6 +442,17 @@ def wall_points_enough(wall) -> Iterator[Problem]:
         yield ("points",), f"point {int(np.argmax(steps <= 0.0)) + 1} repeats the one before"
 
 
+def wall_points_representable(wall) -> Iterator[Problem]:
+    """A wall's points lie within LENGTH_MAX of the origin."""
+    if wall.points:
+        far = float(np.abs(np.asarray(wall.points, dtype=float)).max())
+        if far > LENGTH_MAX:
+            yield (
+                ("points",),
+                f"a point {far:.3g} m from the origin; walls lie within {LENGTH_MAX:g} m of it",
+            )
+
+
 def wall_polygon_simple(wall) -> Iterator[Problem]:
     """An obstacle's polygon has no crossing edges and a non-zero area."""
     if wall.closed and len(wall.points) >= 3:
@@ -445,7 +461,7 @@ def wall_polygon_simple(wall) -> Iterator[Problem]:
             yield ("points",), msg
 
 
-WALL_RULES: Table = ((wall_points_enough,), (wall_polygon_simple,))
+WALL_RULES: Table = ((wall_points_representable,), (wall_points_enough,), (wall_polygon_simple,))
 
 
 def p_where_needed(fault) -> Iterator[Problem]:
