@@ -40,6 +40,7 @@ __all__ = [
     "FAULT_RULES",
     "LENGTH_MAX",
     "MASS_RANGE",
+    "MAX_LISTED",
     "MU_RANGE",
     "OBJECT_RULES",
     "SPACING_RANGE",
@@ -79,6 +80,9 @@ MU_RANGE = (1e-9, 1e9)
 """Friction coefficients (``plant.mu``): the closed loop divides by mu W (eq. 53, 59) and the
 viscous traction multiplies by it; inside this range, with the masses of MASS_RANGE, both
 stay far inside float64 (the step-size rule of ``plant.step_size`` bounds the dynamics)."""
+MAX_LISTED = 20
+"""Most problems one rule names one by one for the entries of a long list; the rest are
+counted in one more line."""
 STEPS_MAX = 2**42
 """Most plant steps a duration or a period may span: simulated time is ``i * dt`` (an
 integer step count times dt), and float64 must resolve one step at the end of the run to
@@ -181,21 +185,29 @@ def indices_need_positions(array) -> Iterator[Problem]:
 
 
 def holes_on_grid_once(array) -> Iterator[Problem]:
-    """Every hole is a place of the grid, listed once."""
-    if array.positions is not None:
+    """Every hole is a place of the grid, listed once (the first MAX_LISTED bad holes are
+    named, then how many more: a vectorised pass, ``O(n log n)``)."""
+    if array.positions is not None or not array.holes:
         return
     rows, cols = array.rows, array.cols
-    seen = set()
-    for i, (r, c) in enumerate(array.holes):
-        if r >= rows or c >= cols:
+    h = np.asarray(array.holes, dtype=np.int64).reshape(-1, 2)
+    off = (h[:, 0] >= rows) | (h[:, 1] >= cols)
+    repeat = np.ones(len(h), dtype=bool)
+    repeat[np.unique(h, axis=0, return_index=True)[1]] = False
+    bad = np.flatnonzero(off | repeat)
+    for i in bad[:MAX_LISTED].tolist():
+        r, c = array.holes[i]
+        if off[i]:
             yield (
                 ("holes", i),
                 f"[{r}, {c}] is outside the {rows} x {cols} grid "
                 f"(rows 0..{rows - 1}, cols 0..{cols - 1})",
             )
-        elif (r, c) in seen:
+        else:
             yield ("holes", i), f"[{r}, {c}] is listed twice"
-        seen.add((r, c))
+    if len(bad) > MAX_LISTED:
+        more = len(bad) - MAX_LISTED
+        yield ("holes",), f"and {more} more holes listed twice or outside the grid"
 
 
 def grid_keys_not_with_positions(array) -> Iterator[Problem]:
