@@ -116,34 +116,26 @@ class _Status:
             else:
                 child = node.right
             self._rotate_up(child)
-        p = node.parent
-        if p is None:
-            self.root = None
-        elif p.left is node:
-            p.left = None
-        else:
-            p.right = None
+        self._relink(node.parent, node, None)
         node.parent = None
 
     @staticmethod
     def below_of(node: _Node) -> _Node | None:
-        if node.left is not None:
-            n = node.left
-            while n.right is not None:
-                n = n.right
-            return n
-        while node.parent is not None and node.parent.left is node:
-            node = node.parent
-        return node.parent
+        return _Status.next_to(node, "left", "right")
 
     @staticmethod
     def above_of(node: _Node) -> _Node | None:
-        if node.right is not None:
-            n = node.right
-            while n.left is not None:
-                n = n.left
+        return _Status.next_to(node, "right", "left")
+
+    @staticmethod
+    def next_to(node: _Node, near: str, far: str) -> _Node | None:
+        """The in-order neighbour of ``node`` on its ``near`` side ("left": below)."""
+        n = getattr(node, near)
+        if n is not None:
+            while getattr(n, far) is not None:
+                n = getattr(n, far)
             return n
-        while node.parent is not None and node.parent.right is node:
+        while node.parent is not None and getattr(node.parent, near) is node:
             node = node.parent
         return node.parent
 
@@ -162,12 +154,16 @@ class _Status:
             x.left = p
         p.parent = x
         x.parent = g
-        if g is None:
-            self.root = x
-        elif g.left is p:
-            g.left = x
+        self._relink(g, p, x)
+
+    def _relink(self, parent: _Node | None, old: _Node, new: _Node | None) -> None:
+        """``new`` takes ``old``'s place under ``parent`` (the root if None)."""
+        if parent is None:
+            self.root = new
+        elif parent.left is old:
+            parent.left = new
         else:
-            g.right = x
+            parent.right = new
 
 
 def first_meeting(vertices, eps: float) -> tuple[int, int] | None:

@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_open", "atomic_path", "write_bytes", "write_text"]
+__all__ = ["atomic_open", "atomic_path", "fsync_dir", "write_bytes", "write_text"]
 
 
 def _dest(path: str | os.PathLike) -> Path:
@@ -36,7 +36,8 @@ def _dest(path: str | os.PathLike) -> Path:
     return p
 
 
-def _fsync_dir(directory: Path) -> None:
+def fsync_dir(directory: Path) -> None:
+    """Make the renames in ``directory`` durable (fsync of the folder itself)."""
     # Not possible on every platform (Windows); the rename is still atomic there.
     with contextlib.suppress(OSError):
         fd = os.open(directory, os.O_RDONLY)
@@ -60,7 +61,7 @@ def _commit(tmp: Path, dest: Path) -> None:
     with contextlib.suppress(OSError):
         os.chmod(tmp, 0o666 & ~umask)
     os.replace(tmp, dest)
-    _fsync_dir(dest.parent)
+    fsync_dir(dest.parent)
 
 
 @contextlib.contextmanager

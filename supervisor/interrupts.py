@@ -27,7 +27,7 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["deferred", "python_default", "stop_first"]
+__all__ = ["deferred", "handled_by", "ignored", "python_default", "stop_first"]
 
 
 def _main_thread() -> bool:
@@ -39,27 +39,32 @@ def deferred() -> Iterator[list[int]]:
     """Hold SIGINT off for the block: a Ctrl-C is appended to the yielded list, not raised;
     the caller decides what it means afterwards."""
     seen: list[int] = []
-    if not _main_thread():
+    with handled_by(lambda signum, frame: seen.append(signum)):
         yield seen
-        return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
-    try:
-        yield seen
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
-def python_default() -> Iterator[None]:
-    """Python's own SIGINT handler (``KeyboardInterrupt``) for the block."""
+def handled_by(handler) -> Iterator[None]:
+    """``handler`` (a function, ``signal.SIG_IGN`` or ``signal.default_int_handler``) is the
+    SIGINT handler for the block; the one found is restored after."""
     if not _main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    previous = signal.signal(signal.SIGINT, handler)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def python_default():
+    """Python's own SIGINT handler (``KeyboardInterrupt``) for the block."""
+    return handled_by(signal.default_int_handler)
+
+
+def ignored():
+    """SIGINT ignored for the block (child processes started meanwhile inherit that)."""
+    return handled_by(signal.SIG_IGN)
 
 
 @contextlib.contextmanager

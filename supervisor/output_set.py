@@ -58,7 +58,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from supervisor import interrupts
+from supervisor import atomic, interrupts
 from supervisor.errors import UserError
 
 try:  # POSIX
@@ -106,15 +106,6 @@ class OutputError(UserError):
 
 def _why(exc: OSError) -> str:
     return exc.strerror or str(exc)
-
-
-def _fsync_dir(directory: Path) -> None:
-    with contextlib.suppress(OSError):  # not possible everywhere; the renames still hold
-        fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
 
 
 def _sha256_file(path: Path) -> tuple[int, str]:
@@ -340,7 +331,7 @@ class OutputSet:
                     os.fsync(f.fileno())
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(d / MANIFEST)  # from here the folder claims no set
-                _fsync_dir(d)
+                atomic.fsync_dir(d)
                 mode = 0o666 & ~_umask()
                 for name, (path, _, _) in self._files.items():
                     with contextlib.suppress(OSError):
@@ -350,11 +341,11 @@ class OutputSet:
                     if name not in self._files:
                         with contextlib.suppress(FileNotFoundError, IsADirectoryError):
                             os.unlink(d / name)
-                _fsync_dir(d)
+                atomic.fsync_dir(d)
                 with contextlib.suppress(OSError):
                     os.chmod(manifest, mode)
                 os.replace(manifest, d / MANIFEST)
-                _fsync_dir(d)
+                atomic.fsync_dir(d)
             except OSError as exc:
                 raise OutputError(f"{d}: cannot commit the run's files: {_why(exc)}") from None
             finally:

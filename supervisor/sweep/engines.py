@@ -34,13 +34,11 @@ retries) comes back as an ``error`` outcome, so the sweep goes on.
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import signal
-import threading
 from collections.abc import Iterable, Iterator
 from typing import Protocol
 
+from supervisor import interrupts
 from supervisor.errors import UserError
 from supervisor.sweep.runner import Outcome, Task, execute
 
@@ -103,20 +101,6 @@ class JoblibEngine:
         self.cancel()
 
 
-@contextlib.contextmanager
-def _sigint_ignored():
-    """SIGINT ignored while child processes start (they keep ignoring it: a terminal's
-    Ctrl-C reaches the whole process group, and the sweep shuts its workers down itself)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-
-
 class DaskEngine:
     """A Dask distributed cluster: the one at ``scheduler``, or a LocalCluster."""
 
@@ -150,7 +134,7 @@ class DaskEngine:
                 )
         else:
             n = _jobs(jobs)
-            with _sigint_ignored():  # inherited by the workers: Ctrl-C is ours to handle
+            with interrupts.ignored():  # inherited by the workers: Ctrl-C is ours to handle
                 self.cluster = LocalCluster(
                     n_workers=n,
                     threads_per_worker=1,
