@@ -15,7 +15,7 @@ A mutant is made from a shipped scenario by one or more mutations of one kind:
 
 The contract (:func:`check`): ``mdms validate`` exits 0 or 2, prints one line per problem
 and never a traceback; for a ``value`` or ``structure`` mutant that validates, ``mdms run``
-(with its ``[run] duration`` set short before the mutation) exits 0 — what validation
+(with its ``[run] duration`` kept short: not mutated) exits 0 — what validation
 accepts, the run runs. A ``RuntimeWarning`` (overflow, invalid value: float arithmetic that
 validation should have kept from going wrong) counts as an error of the command.
 """
@@ -185,6 +185,9 @@ def mutant(seed: int, kind: str) -> tuple[bytes, str]:
     mutate = _mutate_value if kind == "value" else _mutate_structure
     for _ in range(rng.randint(1, 3)):
         mutate(data, rng)
+    run = data.setdefault("run", {})
+    if isinstance(run, dict):  # every mutant runs briefly (its duration is not a mutation)
+        run["duration"] = RUN_DURATION
     return dumps(data).encode("utf-8"), f"{source.name} {kind} seed={seed}"
 
 
