@@ -509,6 +509,15 @@ RULE_CASES = [
         ],
     ),
     (
+        "dt_representable",
+        "",
+        "[plant]\ndt = 5e-324\n",
+        [
+            "plant.dt: 4.94066e-324 s is outside 1e-09..10 s, where step counts, rates 1 / dt "
+            "and the RK4 sub-steps stay inside floating-point and integer range"
+        ],
+    ),
+    (
         "commands_fit_the_wire",
         "target = [0.30, 0.20, 0.0]\n",
         "target = [0.30, 0.20, 0.0]\ngains = { kf = 1e42, ktheta = 2.0 }\n",

@@ -22,6 +22,7 @@ import numpy as np
 from supervisor.scenario import _convert
 from supervisor.scenario._errors import Problem, ScenarioError
 from supervisor.scenario._rules import (
+    DT_RANGE,
     MU_RANGE,
     STEPS_MAX,
     Table,
@@ -172,20 +173,25 @@ def duration_countable(plant, run) -> Iterator[Problem]:
         )
 
 
-def _mu_ok(plant) -> bool:
-    """mu lies in MU_RANGE: the rules that compute with it run only then (else
-    :func:`mu_representable` says what is wrong)."""
-    return MU_RANGE[0] <= plant.mu <= MU_RANGE[1]
-
-
 def mu_representable(plant) -> Iterator[Problem]:
     """The friction coefficient lies in MU_RANGE (its arithmetic works in float64)."""
     lo, hi = MU_RANGE
-    if not _mu_ok(plant):
+    if not lo <= plant.mu <= hi:
         yield (
             ("plant", "mu"),
             f"{plant.mu:g} is outside {lo:g}..{hi:g}, where the commands F / (mu W) and the "
             "traction mu N (V - v) stay inside floating-point range",
+        )
+
+
+def dt_representable(plant) -> Iterator[Problem]:
+    """The plant step lies in DT_RANGE (its arithmetic works in float64)."""
+    lo, hi = DT_RANGE
+    if not lo <= plant.dt <= hi:
+        yield (
+            ("plant", "dt"),
+            f"{plant.dt:g} s is outside {lo:g}..{hi:g} s, where step counts, rates 1 / dt "
+            "and the RK4 sub-steps stay inside floating-point and integer range",
         )
 
 
@@ -243,8 +249,6 @@ def commands_fit_the_wire(array, plant, objects, control) -> Iterator[Problem]:
     tau / (mu W); eq. 65: alpha tau) at the largest angle error, pi."""
     if plant.actuators != "emulated" or control.mode != "closed-loop":
         return
-    if not _mu_ok(plant):
-        return
     try:
         xmin, ymin, xmax, ymax = array.layout().bounds
     except ValueError:
@@ -282,8 +286,6 @@ def tick_not_shorter_than_step(plant, cell) -> Iterator[Problem]:
 def step_size_safe(array, plant, objects) -> Iterator[Problem]:
     """Each object's equations are stable at plant.dt: RK4 with at most MAX_SUBSTEPS
     sub-steps per step (``plant.step_size``: damping, no-slip motor coupling)."""
-    if not _mu_ok(plant):
-        return
     from plant import NoSlipMotor
     from plant.step_size import check_step
     from plant.traction import motor_law
@@ -306,8 +308,6 @@ def step_size_safe(array, plant, objects) -> Iterator[Problem]:
 def wheels_within_half_a_cell(array, plant, objects, control) -> Iterator[Problem]:
     """No wheel speed the run can command carries an object more than half a spacing in
     one plant step (the support sets of eq. 13 are followed step by step)."""
-    if not _mu_ok(plant):
-        return
     try:
         layout = array.layout()
     except ValueError:
@@ -398,6 +398,7 @@ def wall_names_unique(walls) -> Iterator[Problem]:
 
 
 CROSS_RULES: Table = (
+    (mu_representable, dt_representable),  # the other rules compute with these
     (
         objects_over_array,
         control_target_over_array,
@@ -408,7 +409,6 @@ CROSS_RULES: Table = (
         closed_loop_goals,
         step_shorter_than_run,
         duration_countable,
-        mu_representable,
         trace_not_faster_than_step,
         control_not_faster_than_step,
         camera_not_faster_than_step,

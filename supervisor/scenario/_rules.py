@@ -37,6 +37,7 @@ __all__ = [
     "ARRAY_RULES",
     "CLOSED_LOOP_FIELDS",
     "CONTROL_RULES",
+    "DT_RANGE",
     "FAULT_RULES",
     "LENGTH_MAX",
     "MASS_RANGE",
@@ -76,6 +77,8 @@ MASS_RANGE = (1e-15, 1e15)
 quantity formed from a mass — the weight m g resolved to 1e-13 of itself
 (``plant.normal_forces.LIFTOFF_TOL``), inertias m r^2, the closed loop's commands
 F / (mu m g) on the float32 wire — is carried by floating point with room to spare."""
+DT_RANGE = (1e-9, 10.0)
+"""Plant steps, s: from a nanosecond (step counts of a long run stay integers) to ten seconds."""
 MU_RANGE = (1e-9, 1e9)
 """Friction coefficients (``plant.mu``): the closed loop divides by mu W (eq. 53, 59) and the
 viscous traction multiplies by it; inside this range, with the masses of MASS_RANGE, both
