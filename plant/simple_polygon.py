@@ -170,7 +170,8 @@ def first_meeting(vertices, eps: float) -> tuple[int, int] | None:
     """A pair ``(i, j)``, ``i < j``, of edges of the closed polygon ``vertices`` ``(m, 2)``
     that meet (:func:`segments_meet`; edge ``k`` joins vertex ``k`` to vertex ``k + 1 mod
     m``; neighbours only where the outline doubles back), or None if the polygon is simple.
-    ``O(m log m)``."""
+    ``O(m log m)``. The polygon has no zero-length edge (``plant.Shape`` and the scenario
+    rules refuse repeated consecutive vertices before they ask)."""
     v = np.asarray(vertices, dtype=float).reshape(-1, 2)
     m = len(v)
     e = np.roll(v, -1, axis=0) - v

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from plant import Shape
@@ -51,8 +51,10 @@ def star(n: int, wobble: float = 0.0, seed: int = 0) -> np.ndarray:
 @settings(max_examples=150, deadline=None)
 @given(pts=st.lists(st.tuples(st.integers(-6, 6), st.integers(-6, 6)), min_size=3, max_size=12))
 def test_agrees_with_every_pair_on_random_integer_polygons(pts):
-    """Integer vertices make collinear and touching cases common."""
+    """Integer vertices make collinear and touching cases common. (A zero-length edge is
+    outside the function's domain: its callers refuse repeated vertices first.)"""
     v = np.array(pts, dtype=float)
+    assume(np.all(np.any(v != np.roll(v, -1, axis=0), axis=1)))
     eps = 1e-12
     found = first_meeting(v, eps)
     expected = brute_force(v, eps)
