@@ -500,7 +500,7 @@ RULE_CASES = [
         ["wall[0].points: a point 1e+308 m from the origin; walls lie within 100000 m of it"],
     ),
     (
-        "mu_representable",
+        "plant_numbers_representable (mu)",
         "",
         "[plant]\nmu = 1e-308\n",
         [
@@ -509,7 +509,7 @@ RULE_CASES = [
         ],
     ),
     (
-        "dt_representable",
+        "plant_numbers_representable (dt)",
         "",
         "[plant]\ndt = 5e-324\n",
         [

@@ -173,26 +173,30 @@ def duration_countable(plant, run) -> Iterator[Problem]:
         )
 
 
-def mu_representable(plant) -> Iterator[Problem]:
-    """The friction coefficient lies in MU_RANGE (its arithmetic works in float64)."""
-    lo, hi = MU_RANGE
-    if not lo <= plant.mu <= hi:
-        yield (
-            ("plant", "mu"),
-            f"{plant.mu:g} is outside {lo:g}..{hi:g}, where the commands F / (mu W) and the "
-            "traction mu N (V - v) stay inside floating-point range",
-        )
+_PLANT_RANGES = (
+    (
+        "mu",
+        MU_RANGE,
+        "",
+        "the commands F / (mu W) and the traction mu N (V - v) stay inside floating-point range",
+    ),
+    (
+        "dt",
+        DT_RANGE,
+        " s",
+        "step counts, rates 1 / dt and the RK4 sub-steps stay inside "
+        "floating-point and integer range",
+    ),
+)
 
 
-def dt_representable(plant) -> Iterator[Problem]:
-    """The plant step lies in DT_RANGE (its arithmetic works in float64)."""
-    lo, hi = DT_RANGE
-    if not lo <= plant.dt <= hi:
-        yield (
-            ("plant", "dt"),
-            f"{plant.dt:g} s is outside {lo:g}..{hi:g} s, where step counts, rates 1 / dt "
-            "and the RK4 sub-steps stay inside floating-point and integer range",
-        )
+def plant_numbers_representable(plant) -> Iterator[Problem]:
+    """plant.mu lies in MU_RANGE and plant.dt in DT_RANGE (their arithmetic works in
+    float64; the other rules compute with them, so they run after this one passes)."""
+    for key, (lo, hi), unit, why in _PLANT_RANGES:
+        v = getattr(plant, key)
+        if not lo <= v <= hi:
+            yield ("plant", key), f"{v:g}{unit} is outside {lo:g}..{hi:g}{unit}, where {why}"
 
 
 def trace_not_faster_than_step(plant, run) -> Iterator[Problem]:
@@ -398,7 +402,7 @@ def wall_names_unique(walls) -> Iterator[Problem]:
 
 
 CROSS_RULES: Table = (
-    (mu_representable, dt_representable),  # the other rules compute with these
+    (plant_numbers_representable,),  # the other rules compute with these
     (
         objects_over_array,
         control_target_over_array,
