@@ -7,17 +7,22 @@ Theory of operation: load and validate the scenario (no scenario: the shipped de
 :class:`~supervisor.scenario.ScenarioError` (a ``UserError``), which ``supervisor.cli`` prints
 as one line per problem with exit code 2 and no traceback; its warnings (faults that do
 nothing, ...) go to stderr. The scenario's folder is where its firmware is imported from
-(``RunSpec.firmware_path``). Then :func:`supervisor.orchestrator.run` does the emulation
-(virtual time unless ``--realtime``; a progress bar on a terminal unless ``--quiet``; the
-wall-clock watchdog of ``--watchdog``; this process does nothing else meanwhile, so the run
-may tune the garbage collector, :mod:`supervisor.gc_tuning`),
+(``RunSpec.firmware_path``). Then the output folder is checked *before any emulation work*
+(:meth:`supervisor.output_set.OutputSet.prepare`: a folder, writable, locked against a
+second run, a first write of what the trace will need succeeds; ``--out ""`` names none):
+a bad one is refused with one line and exit code 2. :func:`supervisor.orchestrator.run`
+does the emulation (virtual time unless ``--realtime``; a progress bar on a terminal unless
+``--quiet``; the wall-clock watchdog of ``--watchdog``; this process does nothing else
+meanwhile, so the run may tune the garbage collector, :mod:`supervisor.gc_tuning`),
 :func:`supervisor.outputs.write_outputs` writes ``trace.csv``, ``summary.json``, the event
-log (``--events``), ``firmware_error.txt`` and, on request, the plots and the animation,
-all atomically, and a one-line summary is printed (unless ``--quiet``).
+log (``--events``), ``firmware_error.txt`` and, on request, the plots and the animation
+into that folder as one set, and a one-line summary is printed (unless ``--quiet``). A run
+stopped by Ctrl-C still writes its outputs (the summary marked interrupted); a failure
+before the commit leaves the folder as it was.
 
-Exit codes: 0 done; 1 a firmware handler raised under ``[cell] on_error = "abort"`` (one
-line on stderr names the cell, the handler, the exception, the emulated time and where the
-traceback is); 130 Ctrl-C (the outputs are written, the summary marked interrupted).
+Exit codes (:func:`exit_code`): 0 done; 1 a firmware handler raised under ``[cell]
+on_error = "abort"`` (one line on stderr names the cell, the handler, the exception, the
+emulated time and where the traceback is); 130 Ctrl-C.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from pathlib import Path
 
 from supervisor.errors import UserError
 
-__all__ = ["event_options", "main", "summary_line"]
+__all__ = ["event_options", "exit_code", "main", "summary_line"]
 
 
 def summary_line(result) -> str:
@@ -83,9 +88,10 @@ def event_options(args, spec) -> None:
 
 
 def main(args) -> int:
-    from supervisor import orchestrator
+    from supervisor import interrupts, orchestrator
     from supervisor.gc_tuning import GcTuning
-    from supervisor.outputs import firmware_error_line, write_outputs
+    from supervisor.output_set import OutputSet
+    from supervisor.outputs import firmware_error_line, trace_size_bound, write_outputs
     from supervisor.runspec import RunSpec
     from supervisor.scenario import DEFAULT_SCENARIO, load_scenario
 
@@ -102,6 +108,10 @@ def main(args) -> int:
     scenario = load_scenario(path)
     if seed is not None or duration is not None:
         scenario = scenario.with_overrides(seed=seed, duration=duration)
+    out_arg = getattr(args, "out", None)
+    out = OutputSet("mdms-out" if out_arg is None else out_arg)
+    names = [o.name for o in scenario.objects]
+    out.prepare(trace_size_bound(scenario.run.duration, scenario.run.trace_rate, names))
     quiet = bool(getattr(args, "quiet", False))
     if not quiet:
         for line in scenario.warnings():
@@ -109,27 +119,49 @@ def main(args) -> int:
     folder = Path(path if path is not None else DEFAULT_SCENARIO).resolve().parent
     spec = RunSpec.from_scenario(scenario, firmware_path=folder)
     event_options(args, spec)
-    with GcTuning() as gc_tuning:  # this process does nothing but the run: tune the collector
-        result = orchestrator.run(
-            spec,
-            realtime=bool(getattr(args, "realtime", False)),
-            progress=not quiet,
-            gc_tuning=gc_tuning,
-            watchdog=watchdog or None,
-        )
-    out = Path(getattr(args, "out", None) or "mdms-out")
-    write_outputs(
-        result,
-        out,
-        plot=bool(getattr(args, "plot", False)),
-        animate=bool(getattr(args, "animate", False)),
-        scenario=scenario,
-    )
-    line = firmware_error_line(result, out)
+    # From here a Ctrl-C is answered once the run's files are committed (the run itself
+    # handles it under its own policy: supervisor.interrupts).
+    with interrupts.deferred() as late:
+        try:
+            with GcTuning() as gc_tuning:  # this process does nothing but the run: tune the GC
+                result = orchestrator.run(
+                    spec,
+                    realtime=bool(getattr(args, "realtime", False)),
+                    progress=not quiet,
+                    gc_tuning=gc_tuning,
+                    watchdog=watchdog or None,
+                )
+            write_outputs(
+                result,
+                out,
+                plot=bool(getattr(args, "plot", False)),
+                animate=bool(getattr(args, "animate", False)),
+                scenario=scenario,
+            )
+        except KeyboardInterrupt:
+            out.abort()
+            if out.committed is None:
+                raise
+            # Ctrl-C while the plots rendered: the files committed are a complete set
+            names = ", ".join(out.committed)
+            print(
+                f"mdms run: interrupted; {out.directory}/ holds {names} (complete)", file=sys.stderr
+            )
+            return 130
+        except BaseException:
+            out.abort()
+            raise
+    line = firmware_error_line(result, out.directory)
     if line is not None:
         print(f"mdms run: {line}", file=sys.stderr)
     if not quiet:
-        print(summary_line(result) + f" -> {out}/", file=sys.stdout)
-    if result.stop_reason == "firmware_error":
-        return 1
-    return 130 if result.interrupted else 0
+        print(summary_line(result) + f" -> {out.directory}/", file=sys.stdout)
+    return 130 if late else exit_code(result)
+
+
+def exit_code(result) -> int:
+    """The exit code of a finished run (docs/architecture.md): 130 interrupted, 1 the
+    emulated system failed (a firmware error the scenario aborts on), else 0."""
+    if result.interrupted:
+        return 130
+    return 1 if result.stop_reason == "firmware_error" else 0

@@ -6,7 +6,7 @@ across sections) as one line each, ``key.path[0].sub: what is wrong``. For a fil
 passes, the firmware of an emulated run is imported the way ``mdms run`` imports it (the
 scenario's folder importable) and checked (``firmware.api.load_firmware``: the module
 imports, the class is a ``CellFirmware``, no ``async def`` handler) — a problem naming
-``cell.firmware``. Problems go to stdout, one per line, with exit code 2. Then the
+``cell.firmware`` (:func:`supervisor.scenario.firmware_problems`, part of ``validate_file``). Problems go to stdout, one per line, with exit code 2. Then the
 scenario's warnings (``Scenario.warnings``: faults that do nothing, keys the run does not
 use) go to stderr as ``warning: key.path: why``; they do not fail the file unless
 ``--strict`` (exit 2). A valid file prints ``ok: <name>`` and returns 0. It never raises for
@@ -21,26 +21,12 @@ from pathlib import Path
 from supervisor.scenario import load_scenario, validate_file
 
 
-def _firmware_problems(scenario, folder: Path) -> list[str]:
-    if scenario.plant.actuators != "emulated":
-        return []
-    from firmware.api import load_firmware
-
-    try:
-        load_firmware(scenario.cell.firmware, search_path=folder)
-    except ValueError as exc:
-        return [f"cell.firmware: {exc}"]
-    return []
-
-
 def main(args) -> int:
     path = Path(args.scenario)
     problems = validate_file(path)
     warnings: list[str] = []
     if not problems:
-        scenario = load_scenario(path)
-        problems = _firmware_problems(scenario, path.resolve().parent)
-        warnings = scenario.warnings()
+        warnings = load_scenario(path).warnings()
     for line in warnings:
         print(f"warning: {line}", file=sys.stderr)
     if getattr(args, "strict", False):

@@ -8,7 +8,10 @@ Theory of operation
 -------------------
 Ctrl-C normally asks for a clean stop: the SIGINT handler installed for the run sets the
 run's :class:`~supervisor.runloop.StopFlag` and the world stops at its next step boundary
-with complete outputs. A firmware handler stuck in a loop never gives the world that
+with complete outputs; a Ctrl-C when the run was already asked to stop goes on to the
+handler found on entry (trio's, inside ``trio.run`` under
+:func:`supervisor.interrupts.python_default`), which raises ``KeyboardInterrupt`` where
+the run is. A firmware handler stuck in a loop never gives the world that
 boundary, and trio cannot cancel it (a cancellation is delivered only at a checkpoint,
 which a busy loop never reaches). So:
 
@@ -95,8 +98,16 @@ class Watchdog:
 
     # --- signal handlers (main thread) --------------------------------------------------
     def _on_sigint(self, signum, frame) -> None:
-        self.stop.set("interrupted")
         if self.stuck is not None and stuck_handler(frame) is not None:
+            self.stop.set("interrupted")
+            raise KeyboardInterrupt  # inside the stuck handler (the module docstring)
+        if not self.stop:
+            self.stop.set("interrupted")  # the first Ctrl-C: a clean stop at a boundary
+            return
+        previous = self._saved.get(signal.SIGINT)  # a second one: trio's handler (or ours)
+        if callable(previous):
+            previous(signum, frame)
+        else:
             raise KeyboardInterrupt
 
     def _on_stall(self, signum, frame) -> None:

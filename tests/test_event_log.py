@@ -51,10 +51,11 @@ def _assert_counts_match(result) -> collections.Counter:
     return fates
 
 
-SHIPPED_WITH_FAULTS = sorted(
+SHIPPED_WITH_FAULTS = sorted(  # message faults (not only the cells' sensors)
     p.name
     for p in SCENARIO_DIR.glob("*.toml")
-    if load_scenario(p).faults and load_scenario(p).plant.actuators == "emulated"
+    if load_scenario(p).plant.actuators == "emulated"
+    and any(not f.kind.startswith("sensor_") for f in load_scenario(p).faults)
 )
 
 

@@ -40,6 +40,7 @@ from supervisor.scenario._faults import FaultSpec
 from supervisor.scenario._loading import (
     DEFAULT_SCENARIO,
     SCENARIO_DIR,
+    firmware_problems,
     load_scenario,
     loads_scenario,
     parse_scenario,
@@ -47,6 +48,7 @@ from supervisor.scenario._loading import (
 )
 from supervisor.scenario._objects import ObjectSpec
 from supervisor.scenario._reference import scenario_reference
+from supervisor.scenario._rules import builtin_open_loop_problem, rti_steps_problem
 from supervisor.scenario._scenario import Scenario
 from supervisor.scenario._sections import (
     CellSection,
@@ -74,9 +76,12 @@ __all__ = [
     "SensingSection",
     "Tolerance",
     "WallSpec",
+    "builtin_open_loop_problem",
+    "firmware_problems",
     "load_scenario",
     "loads_scenario",
     "parse_scenario",
+    "rti_steps_problem",
     "scenario_reference",
     "validate_file",
 ]

@@ -256,7 +256,7 @@ def _points(sweep: Sweep) -> list[Point]:
 
 def make_plan(sweep: Sweep) -> Plan:
     """Resolve and validate every run of ``sweep``; SweepError listing every bad point."""
-    from supervisor.scenario import ScenarioError, parse_scenario
+    from supervisor.scenario import ScenarioError, firmware_problems, parse_scenario
 
     spec = sweep.spec
     axes = sweep.axes
@@ -284,10 +284,13 @@ def make_plan(sweep: Sweep) -> Plan:
             keypath.assign(data, "run.duration", spec.duration)
         keypath.assign(data, "run.seed", 0)
         try:
-            parse_scenario(data, name=sweep.base_name)
+            # the firmware as the runs import it (from sys.path: runner.execute)
+            bad = firmware_problems(parse_scenario(data, name=sweep.base_name), None)
         except ScenarioError as exc:
+            bad = exc.problems
+        if bad:
             where = f"point {p.index}" + (f" ({describe_point(axes, p.values)})" if axes else "")
-            problems += [f"{where}: {line}" for line in exc.problems]
+            problems += [f"{where}: {line}" for line in bad]
             continue
         pairs = [(a.key, v) for a, v in zip(axes, p.values, strict=True)]
         for si in seed_indices:
