@@ -167,15 +167,20 @@ def test_the_watchdog_names_a_stuck_handler_and_ctrl_c_writes_the_outputs(tmp_pa
         text=True,
         env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
     )
-    line = proc.stderr.readline()  # blocks until the watchdog speaks
-    assert "watchdog" in line and "cell 2" in line and "on_tick" in line, line
-    stuck_at = (tmp_path / "fw_stuck.py.stuck_at").read_text()
-    assert float(stuck_at) >= 0.3 and f"t = {stuck_at} s" in line, (stuck_at, line)
-    time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err
+    try:
+        line = proc.stderr.readline()  # blocks until the watchdog speaks
+        assert "watchdog" in line and "cell 2" in line and "on_tick" in line, line
+        stuck_at = (tmp_path / "fw_stuck.py.stuck_at").read_text()
+        assert float(stuck_at) >= 0.3 and f"t = {stuck_at} s" in line, (stuck_at, line)
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err
+    finally:
+        if proc.poll() is None:  # a failed check must not leave a busy-looping process
+            proc.kill()
+            proc.wait()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stop_reason"] == "interrupted" and summary["watchdog"]["cell"] == 2
     assert (out / "trace.csv").read_text().count("\n") > 10

@@ -110,7 +110,7 @@ def test_idle_cells_sleep_and_each_interrupt_wakes_only_its_cell():
 
     def inject(k: int) -> None:
         if k == 41:
-            array.hardware.latch = lambda: (hal.write_inputs(enc, pres), hal.latch())
+            array.hardware.latch = lambda t=0.0: (hal.write_inputs(enc, pres), hal.latch())
 
     run_ticks(array, 40, 42, inject)
     assert sorted(set(ran)) == [3, 11]
