@@ -1,6 +1,6 @@
 """Benchmark of whole runs: every issue-6 target measured in one run, one table.
 
-Run: ``.venv/bin/python bench/run_bench.py [--rows NAME,NAME...] [--base REV]`` (~1 min;
+Run: ``.venv/bin/python bench/run_bench.py [--rows NAME,NAME...] [--base REV]`` (~2 min;
 twice that with ``--base``).
 
 ``--base REV`` checks the commit REV out into a temporary folder (``git worktree``) and runs
@@ -17,7 +17,7 @@ heap state do not pollute the others. Rows:
   motors), until it stops (``at_target``, ~5 s). Target >= 100 emulated s / wall s.
 * ``grid10x10`` — the same closed loop on a 10 x 10 array (100 cells), 3 s.
 * ``grid32x32`` — 1,000-ish cells (32 x 32 = 1,024) with two boxes, full emulation, 6 s
-  (localisation, every result in at ~2.8 s; then closed-loop control: two Command floods per
+  (localisation, every result in at ~2.4 s; then closed-loop control: two Command floods per
   30 Hz control period, each crossing all ~4,000 link directions, ~176,000 frames per
   emulated second). Target >= 1.
 * ``grid100x100`` — 10,000 cells, one box, full emulation, 0.5 s. Target: runs, < 2 GiB.
