@@ -159,7 +159,8 @@ def no_emulation(monkeypatch):
     monkeypatch.setattr(orchestrator, "run", refuse)
 
 
-def test_output_path_problems_are_found_before_the_run(tmp_path, capsys, no_emulation):
+def test_output_path_problems_are_found_before_the_run(tmp_path, capsys, no_emulation, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a default ./mdms-out would land here (not in the checkout)
     (tmp_path / "afile").write_text("x")
     cases = [
         ("", "--out: an empty path names no folder"),
@@ -170,7 +171,7 @@ def test_output_path_problems_are_found_before_the_run(tmp_path, capsys, no_emul
     for out, fragment in cases:
         assert cli.main(["run", "--quiet", "--out", out]) == 2
         assert fragment in one_error_line(capsys.readouterr().err)
-    assert not (tmp_path / "mdms-out").exists() and not Path("mdms-out").exists()
+    assert not (tmp_path / "mdms-out").exists()
 
 
 def test_a_folder_that_refuses_writes_is_found_before_the_run(
