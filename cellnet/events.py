@@ -39,7 +39,9 @@ class EventQueue:
 
     ``clock``: zero-argument function giving the current time, or None for trio's clock
     (outside ``trio.run`` time then stays where it last was); ``handle(transmission, t)``:
-    called for every arrival that was not cancelled, in event order.
+    called for every arrival that was not cancelled, in event order (None: the arrival
+    goes straight to its receiver, ``transmission.direction.dst.on_arrival(transmission,
+    t)`` — the common case, without a call in between).
 
     ``heap`` holds ``(arrival, direction id, frame counter, transmission)`` items; read it
     (``heap[0][0]`` is the next arrival), add to it only as :meth:`push` does (a
@@ -59,7 +61,11 @@ class EventQueue:
         "wake_before",
     )
 
-    def __init__(self, clock: Callable[[], float] | None, handle: Callable[[Any, float], None]):
+    def __init__(
+        self,
+        clock: Callable[[], float] | None,
+        handle: Callable[[Any, float], None] | None = None,
+    ):
         self.heap: list[tuple[float, int, int, Any]] = []
         self._clock = clock
         self._handle = handle
@@ -91,6 +97,12 @@ class EventQueue:
         heap = self.heap
         pop = heapq.heappop
         handle = self._handle
+        if handle is None:
+            while heap and heap[0][0] < until:
+                t, _, _, tr = pop(heap)
+                if not tr.cancelled:
+                    tr.direction.dst.on_arrival(tr, t)
+            return
         while heap and heap[0][0] < until:
             t, _, _, tr = pop(heap)
             if not tr.cancelled:

@@ -278,11 +278,7 @@ class LinkFaults:
     SCAN_ALL = 8  # up to this many faults a frame simply visits all of them
 
     def __init__(self, entries: Sequence[tuple[Fault, Any]]) -> None:
-        self.entries = [
-            _Entry(f, g)
-            for f, g in entries
-            if f.kind != "crash" and f.kind not in SENSOR_FAULT_KINDS
-        ]
+        self.entries = [_Entry(f, g) for f, g in entries]
         self.last_reason: Fate | None = None
         self.last_delay = 0.0
         self.last_hold = 0.0

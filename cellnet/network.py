@@ -39,7 +39,7 @@ from typing import Any
 from .endpoints import CellEndpoint, Delivery, SupervisorEndpoint
 from .events import EventQueue
 from .fate import Fate
-from .faults import Cut, Fault, LinkFaults
+from .faults import SENSOR_FAULT_KINDS, Cut, Fault, LinkFaults
 from .frame_log import FrameLog
 from .links import (
     ALL_COUNTER_NAMES,
@@ -140,7 +140,7 @@ class Network:
                 raise ValueError(f"gateway: there is no cell at (row, col) = ({r}, {c})")
         self.gateway_cell = gw
 
-        self._queue = EventQueue(clock, self._arrive_logged if logging else self._arrive)
+        self._queue = EventQueue(clock, self._arrive_logged if logging else None)
         self._queue.log = frame_log
         #: the encoding caches (performance only: they never change a byte or an order)
         self.wire_cache = WireCache()
@@ -195,6 +195,8 @@ class Network:
                     self._crash.append((f.start, cell, False))
                     if f.end < _INF:
                         self._crash.append((f.end, cell, True))
+                continue
+            if f.kind in SENSOR_FAULT_KINDS:  # the cells' sensors: not the network's business
                 continue
             for d in self._select(i, f):
                 stream = partial(rng, self.seed, f"fault:{i}:{d.name}")  # made at its first draw
@@ -337,11 +339,6 @@ class Network:
         """The single task that moves every frame; run it in the emulation's nursery (it
         runs until cancelled)."""
         await self._queue.run()
-
-    def _arrive(self, tr: Transmission, t: float) -> None:
-        """The event queue's handler: ``tr`` arrives at ``t`` (no logging: lost frames are
-        not queued then)."""
-        tr.direction.dst.on_arrival(tr, t)
 
     def _arrive_logged(self, tr: Transmission, t: float) -> None:
         """The event queue's handler when the network logs: ``tr`` arrives (or, lost,

@@ -48,6 +48,7 @@ scenario file's folder is importable); :func:`load_firmware` resolves such a spe
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import math
@@ -57,6 +58,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, ClassVar, NamedTuple
 
+from cellnet.messages import LocPoll, LocResult
+
 __all__ = [
     "DEFAULT_FIRMWARE",
     "HANDLERS",
@@ -65,6 +68,7 @@ __all__ = [
     "CellContext",
     "CellFirmware",
     "Location",
+    "is_builtin_spec",
     "load_firmware",
     "plain_data_problem",
 ]
@@ -278,15 +282,11 @@ class CellContext:
         if self.uplink is not None:
             self.uplink.submit(self.config.cell, loc.coord, loc.heading, int(epoch), self.now, via)
             return True
-        from cellnet.messages import LocResult
-
         return self.send_up(LocResult(self.config.cell, loc.coord, loc.heading, int(epoch)))
 
     def polled(self, msg) -> bool:
         """Is ``msg`` the supervisor's ``LocPoll`` asking this cell to report (listed by
         id, or everyone)? Answer it with :meth:`report_location` (``msg.epoch``)."""
-        from cellnet.messages import LocPoll
-
         return type(msg) is LocPoll and (msg.everyone or self.config.cell in msg.cells)
 
     # --- the network ------------------------------------------------------------------------
@@ -366,6 +366,12 @@ def _import(module_name: str, spec: str, search_path):
         ) from exc
 
 
+def is_builtin_spec(spec: str) -> bool:
+    """Whether the firmware spec ``spec`` names the built-in firmware (its full name, or
+    ``"builtin"``, ``"default"``, empty)."""
+    return spec.strip() in (DEFAULT_FIRMWARE, "builtin", "default", "")
+
+
 def load_firmware(spec, search_path=None) -> type[CellFirmware]:
     """Resolve ``"module:Class"`` (or ``"builtin"``, or a class) to a CellFirmware subclass.
 
@@ -380,7 +386,7 @@ def load_firmware(spec, search_path=None) -> type[CellFirmware]:
     else:
         if not isinstance(spec, str):
             raise ValueError(f"firmware spec must be a 'module:Class' string, got {spec!r}")
-        if spec.strip() in ("builtin", "default", ""):
+        if is_builtin_spec(spec):
             spec = DEFAULT_FIRMWARE
         module_name, sep, attr = spec.strip().partition(":")
         if not sep or not module_name or not attr:
@@ -399,11 +405,21 @@ def load_firmware(spec, search_path=None) -> type[CellFirmware]:
         where = spec
     if not (isinstance(cls, type) and issubclass(cls, CellFirmware)):
         raise ValueError(f"firmware spec {where!r} is not a subclass of firmware.api.CellFirmware")
+    name = _async_handler(cls)
+    if name is not None:
+        raise ValueError(
+            f"firmware spec {where!r}: {name} is an async def; handlers must be plain "
+            "functions (an RTI handler must not block)"
+        )
+    return cls
+
+
+@functools.cache
+def _async_handler(cls: type) -> str | None:
+    """The first handler of ``cls`` that is an ``async def`` (None: none is), once per class
+    (every cell's runtime resolves its class)."""
     for name in HANDLERS:
         fn = getattr(cls, name, None)
         if inspect.iscoroutinefunction(fn) or inspect.isasyncgenfunction(fn):
-            raise ValueError(
-                f"firmware spec {where!r}: {name} is an async def; handlers must be plain "
-                "functions (an RTI handler must not block)"
-            )
-    return cls
+            return name
+    return None

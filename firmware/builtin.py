@@ -200,7 +200,6 @@ class BuiltinFirmware(CellFirmware):
         self.loc: Localiser | None = None
         self.uplink = ResultUplink(c.loc_base_interval, c.loc_max_interval)
         self.relay = self.uplink.relay
-        self._relay_next = math.inf
         self.commands: dict[int, tuple[Command, float]] = {}
         self.command: Command | None = None
         self.reference_world = (0.0, 0.0)
@@ -273,7 +272,6 @@ class BuiltinFirmware(CellFirmware):
         elif self.uplink.receive(ctx, port, msg, now):
             # queued results go on at the end of this tick (on_tick polls the relay), in
             # one batch with everything else that arrived during the tick
-            self._relay_next = self.uplink.next_due
             return
         else:
             self.stats["bad_messages"] += 1
@@ -346,9 +344,8 @@ class BuiltinFirmware(CellFirmware):
         # localisation timers
         if self._loc_next is not None and now >= self._loc_next:
             self._perform(ctx, self.loc.poll(now))
-        if now >= self._relay_next:
+        if now >= self.uplink.next_due:
             self.uplink.send(ctx, now, self._fallback_parent())
-            self._relay_next = self.uplink.next_due
         # presence debounce
         if self._stable < self.config.debounce_ticks:
             self._stable += 1
@@ -358,7 +355,7 @@ class BuiltinFirmware(CellFirmware):
         # stale command -> safe stop / next command
         if now >= self._ref_expires:
             self._update_reference(now)
-        due = self._relay_next
+        due = self.uplink.next_due
         if self._loc_next is not None and self._loc_next < due:
             due = self._loc_next
         if self._ref_expires < due:
@@ -379,7 +376,6 @@ class BuiltinFirmware(CellFirmware):
                 ctx.send(a.port, LocRequest(0))
             elif isinstance(a, ReportResult):  # sent by the relay at the end of the tick
                 self.uplink.submit(cell, a.coord, a.heading, a.epoch, ctx.now)
-                self._relay_next = self.uplink.next_due
             elif isinstance(a, ReportConflict):
                 ctx.send_up(_conflict_message(cell, a))
         self._loc_next = self.loc.next_deadline()

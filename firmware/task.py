@@ -468,8 +468,6 @@ class UplinkRuntime(CellRuntime):
         self.ctx.uplink = None
 
     def step(self, now: float, tick: int = 0) -> None:
-        if self.asleep:
-            return
         super().step(now, tick)
         up = self.ctx.uplink
         if up is None:

@@ -55,7 +55,14 @@ from .support_sets import CHECK_TOL, SupportSet
 if TYPE_CHECKING:
     from .body import Body
 
-__all__ = ["Anchor", "LiftCertificate", "changed", "convex_flips", "first_unsafe"]
+__all__ = [
+    "Anchor",
+    "LiftCertificate",
+    "changed",
+    "convex_flips",
+    "first_unsafe",
+    "same_cells",
+]
 
 
 class Anchor:
@@ -117,6 +124,16 @@ def new_anchor(b: Body, layout: ArrayLayout, s, margin: float) -> Anchor:
     return a
 
 
+def same_cells(a: Anchor, ss) -> bool:
+    """Whether the cells under the object at anchor ``a`` are those of support set ``ss``
+    (remembered on ``a`` once found equal, so the comparison is made once per pair)."""
+    if a.same is not ss and a.under is not ss.under:
+        if not np.array_equal(a.under, ss.under):
+            return False
+        a.same = ss
+    return True
+
+
 def changed(b: Body, s, layout: ArrayLayout, margin: float) -> bool:
     """Has the support set of body ``b`` (the cells under the object, or lift-off)
     changed at the state ``s``? Decided against the body's anchor and lift certificate
@@ -130,10 +147,8 @@ def changed(b: Body, s, layout: ArrayLayout, margin: float) -> bool:
     if a is None:
         a = new_anchor(b, layout, s, margin)
     ss = b.sset
-    if a.same is not ss and a.under is not ss.under:
-        if not np.array_equal(a.under, ss.under):
-            return True
-        a.same = ss
+    if not same_cells(a, ss):
+        return True
     la = b.lift
     if la is not None and la.sset is ss and (abs(x - la.x) + abs(y - la.y)) * ss.qnorm < la.slack:
         return False

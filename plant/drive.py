@@ -55,7 +55,7 @@ import numpy as np
 
 from .body import Body, Substep
 from .cell_forces import CellForces
-from .certificates import LiftCertificate, new_anchor
+from .certificates import LiftCertificate, new_anchor, same_cells
 from .constants_of_motion import ViscousMap
 from .dynamics import lifted_dynamics
 from .integrator import Integrator
@@ -157,10 +157,8 @@ class Kernel:
         a = b.anchor
         if a is None:
             return 0
-        if a.same is not ss and a.under is not ss.under:
-            if not np.array_equal(a.under, ss.under):
-                return 0
-            a.same = ss  # what certificates.changed records when it finds them equal
+        if not same_cells(a, ss):
+            return 0
         integ = self.integ
         pack = ss.pack
         if pack is None:
@@ -201,9 +199,8 @@ class Kernel:
             # the anchor ran out at the end of the next step: certificates.changed's new
             # anchor there; unless the cells under the object changed, the kernel goes on
             a = new_anchor(b, integ.layout, out[done].tolist(), integ.margin)
-            if not np.array_equal(a.under, ss.under):
+            if not same_cells(a, ss):
                 break
-            a.same = ss
             body[9:13] = (a.x, a.y, a.th, a.clear)
             rebuilt = True
         if done == 0:

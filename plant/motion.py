@@ -303,6 +303,11 @@ class Plant:
         if kern is not None and kern.step(self._bodies[0], np.ascontiguousarray(V), k):
             self._n_steps = k + 1  # the compiled step (plant.drive): the cell forces with it
             return
+        self._reference_step(V, k)
+
+    def _reference_step(self, V: np.ndarray, k: int) -> None:
+        """Step ``k`` of every moving object by the Python reference (the integrator, with
+        contacts in lockstep where there are any)."""
         if self._contacts is not None:
             lockstep(self._integrator, self._bodies, self._contacts, V, k)
         else:
@@ -353,7 +358,8 @@ class Plant:
                 if done == n:
                     break
             wheels.step(self.cell_forces, dt, V)
-            self.step(V)
+            # the reference step: the kernel (if any) has just refused this one
+            self._reference_step(V, self._n_steps)
             if out is not None:
                 out[done] = [b.s for b in self._bodies]
             done += 1

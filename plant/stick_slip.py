@@ -81,13 +81,12 @@ class StickSlip:
     their wheel speeds (n, 2); ``cW = mu W``). Used as the integrator's right-hand side
     slot for the Coulomb model: :func:`stick_slip_step` reads it."""
 
-    __slots__ = ("M", "P", "V", "b", "isJ", "ism", "mu", "o", "sJ", "sm")
+    __slots__ = ("M", "P", "b", "isJ", "ism", "mu", "o", "sJ", "sm")
 
     def __init__(self, geom, V_A: np.ndarray, cW: float, m: float, J: float) -> None:
         self.P = geom.P
         self.M = geom.M
         self.o = geom.origin
-        self.V = V_A
         self.b = np.concatenate([V_A[:, 0], V_A[:, 1]])  # x axes, then y axes
         self.mu = cW  # the normal forces are W M [1; X - o]: mu N = mu W (M z)
         self.sm = math.sqrt(m)

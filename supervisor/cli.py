@@ -38,7 +38,7 @@ import signal
 import sys
 import traceback
 
-from supervisor.errors import UserError
+from supervisor.errors import UserError, leaves
 
 _HANDLERS = {
     "run": "supervisor.run_cmd:main",
@@ -261,13 +261,6 @@ def entry() -> None:
     code = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the console script runs in the main thread
     sys.exit(code)
-
-
-def leaves(exc: BaseException) -> list[BaseException]:
-    """The exceptions inside ``exc``'s (nested) exception groups, or ``[exc]``."""
-    if isinstance(exc, BaseExceptionGroup):
-        return [leaf for e in exc.exceptions for leaf in leaves(e)]
-    return [exc]
 
 
 def classify(exc: BaseException) -> tuple[int, str]:

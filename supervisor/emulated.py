@@ -49,6 +49,7 @@ from typing import Any, Protocol
 import numpy as np
 import trio
 
+from cellnet.faults import SENSOR_FAULT_KINDS
 from supervisor.hardware import EmulatedHardware
 from supervisor.pc import SupervisorPC
 from supervisor.runspec import RunSpec
@@ -65,7 +66,7 @@ CELL_EXECUTORS = ("tasks", "direct")
 #: per-cell task model, where it costs little)
 DIRECT_MIN_CELLS = 100
 #: fault kinds the network does not apply (the cells' crash schedule, the sensors)
-_CELL_FAULTS = ("crash", "sensor_stuck", "sensor_flip")
+_CELL_FAULTS = ("crash", *SENSOR_FAULT_KINDS)
 
 
 class ArrayTimer(Protocol):

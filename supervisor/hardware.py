@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cellnet.faults import SENSOR_FAULT_KINDS
 from supervisor.runspec import RunSpec, plant_for
 
 __all__ = ["EmulatedHardware"]
@@ -80,7 +81,7 @@ class EmulatedHardware:
         self._V = None
         #: the presence-sensor faults (supervisor.sensing.sensor_faults), or None
         self.sensor_faults = None
-        if any(f.kind in ("sensor_stuck", "sensor_flip") for f in spec.faults):
+        if any(f.kind in SENSOR_FAULT_KINDS for f in spec.faults):
             from supervisor.sensing.sensor_faults import SensorFaults
 
             self.sensor_faults = SensorFaults(spec.faults, layout, spec.seed)

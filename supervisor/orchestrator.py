@@ -39,6 +39,7 @@ import trio
 import trio.testing
 
 from supervisor import interrupts
+from supervisor.errors import leaves
 from supervisor.progress import Progress
 from supervisor.result import RunResult
 from supervisor.runloop import RunState, StopFlag, World, run_world
@@ -132,11 +133,7 @@ def preflight(spec: RunSpec) -> None:
 
 
 def _only_keyboard_interrupts(exc: BaseException) -> bool:
-    if isinstance(exc, KeyboardInterrupt):
-        return True
-    if isinstance(exc, BaseExceptionGroup):
-        return all(_only_keyboard_interrupts(e) for e in exc.exceptions)
-    return False
+    return all(isinstance(e, KeyboardInterrupt) for e in leaves(exc))
 
 
 def _prepare(scenario, seed, duration, realtime, progress, hook, gc_tuning) -> RunState:

@@ -4,9 +4,9 @@ Rules of this module
 --------------------
 * Everything that puts a run's files into its output folder goes through an
   :class:`OutputSet`: :meth:`~OutputSet.add_bytes` / :meth:`~OutputSet.add_text` for
-  content in memory, :meth:`~OutputSet.add_path` for a library that writes a file by name
-  (matplotlib, Pillow, ffmpeg), :meth:`~OutputSet.adopt` for files a function already wrote
-  into :attr:`~OutputSet.staging`. Nothing is in the folder until :meth:`~OutputSet.commit`.
+  content in memory, :meth:`~OutputSet.adopt` for files a function already wrote into
+  :attr:`~OutputSet.staging` (a library that writes a file by name: matplotlib, Pillow,
+  ffmpeg). Nothing is in the folder until :meth:`~OutputSet.commit`.
 * The set's record is ``manifest.json``, written last: every file of the run with its
   size and SHA-256. A folder holds a complete run exactly when its manifest exists and every
   file matches it (:func:`verify`); that is what readers check.
@@ -55,7 +55,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 
 from supervisor import atomic, interrupts
@@ -268,24 +268,10 @@ class OutputSet:
             raise ValueError(f"text: must be a str, got {type(text).__name__}")
         return self.add_bytes(name, text.encode("utf-8"))
 
-    @contextlib.contextmanager
-    def add_path(self, name: str) -> Iterator[Path]:
-        """A path in the staging folder for a library that writes a file by name; on a
-        normal exit of the ``with`` block the file joins the set, else it is removed."""
-        path = self._staged(name)
-        try:
-            yield path
-            if not path.is_file():
-                raise FileNotFoundError(f"nothing was written to {path}")
-            self.adopt([path])
-        except OSError as exc:
-            with contextlib.suppress(OSError):
-                path.unlink()
-            raise OutputError(f"{self.directory / name}: cannot write: {_why(exc)}") from None
-        except BaseException:
-            with contextlib.suppress(OSError):
-                path.unlink()
-            raise
+    def sha256(self, name: str) -> str:
+        """The SHA-256 (hex) of the file ``name`` added to the set (as the manifest will
+        record it)."""
+        return self._files[name][2]
 
     def adopt(self, paths: Iterable[str | os.PathLike]) -> list[Path]:
         """Add files that were written straight into :attr:`staging` (e.g. by a function

@@ -28,14 +28,11 @@ never a mixture that claims to be complete. ``trace.csv`` and ``summary.json`` a
 rendered with Ctrl-C held off (an interrupted run always gets its trace up to the
 interrupt and its summary); a Ctrl-C while the plots or the animation render skips the
 optional files still to come, commits the rest and then raises ``KeyboardInterrupt``.
-:func:`write_trace` and :func:`write_summary` write one file each, atomically
-(:mod:`supervisor.atomic`), for callers that want just that file.
 """
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -45,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from cellnet import COUNTER_NAMES
-from supervisor import atomic, interrupts
+from supervisor import interrupts
 from supervisor.output_set import OutputSet
 from supervisor.result import RunResult
 
@@ -65,8 +62,6 @@ __all__ = [
     "trace_bytes",
     "trace_size_bound",
     "write_outputs",
-    "write_summary",
-    "write_trace",
 ]
 
 TRACE_HEADER = ("t", "object", "x", "y", "theta", "vx", "vy", "omega", "n_supports")
@@ -325,23 +320,6 @@ def summary_text(result: RunResult, trace_sha256: str, scenario: Any = None) -> 
     return text + "\n"
 
 
-def write_trace(result: RunResult, out_dir: str | Path) -> tuple[Path, str]:
-    """Write ``trace.csv`` atomically; returns (path, SHA-256 hex digest of its bytes)."""
-    data = trace_bytes(result)
-    path = Path(out_dir) / "trace.csv"
-    atomic.write_bytes(path, data)
-    return path, hashlib.sha256(data).hexdigest()
-
-
-def write_summary(
-    result: RunResult, out_dir: str | Path, trace_sha256: str, scenario: Any = None
-) -> Path:
-    """Write ``summary.json`` atomically (sorted keys, stable formatting)."""
-    path = Path(out_dir) / "summary.json"
-    atomic.write_text(path, summary_text(result, trace_sha256, scenario))
-    return path
-
-
 def _observed(result: RunResult) -> list[tuple[str, bytes]]:
     """``frames.csv``, ``cell_events.csv`` and ``firmware_error.txt`` as (name, bytes),
     those the run has."""
@@ -377,7 +355,7 @@ def write_outputs(
         with interrupts.deferred() as sigint:  # the trace and its summary are always complete
             data = trace_bytes(result)
             outset.add_bytes("trace.csv", data)
-            digest = hashlib.sha256(data).hexdigest()
+            digest = outset.sha256("trace.csv")
             outset.add_text("summary.json", summary_text(result, digest, scenario))
             for name, blob in _observed(result):  # the event log, the firmware's tracebacks
                 outset.add_bytes(name, blob)

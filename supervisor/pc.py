@@ -13,9 +13,8 @@ except for its cellnet endpoint, driven by the world task at every control insta
    :attr:`reports`), (re)sends the seed "you are at (row, col) with heading h" to the
    gateway and polls for missing cells;
 2. once control has started — ``[control] start = "localised"`` (the default): when every
-   cell's result is in, or after ``[control] start_timeout`` (default
-   :data:`LOCALISATION_TIMEOUT`, 5 s: a permanently crashed cell must not stall the whole
-   run); ``"immediately"``: at the first control instant — the
+   cell's result is in, or after ``[control] start_timeout`` (default 5 s: a
+   permanently crashed cell must not stall the whole run); ``"immediately"``: at the first control instant — the
    :class:`~supervisor.controller.Controller` runs on the latest camera frame and one
    ``Command`` per object is broadcast through the gateway — no faster than the gateway
    link can carry them (a new set only once the previous set's airtime has passed *and*
@@ -34,11 +33,7 @@ from supervisor.camera import sensor_for
 from supervisor.controller import Controller
 from supervisor.runspec import RunSpec
 
-__all__ = ["LOCALISATION_TIMEOUT", "SupervisorPC", "command_airtime"]
-
-#: The default of ``[control] start_timeout``: if the supervisor has not heard from every
-#: cell after this long (s), control starts anyway with what it knows.
-LOCALISATION_TIMEOUT = 5.0
+__all__ = ["SupervisorPC", "command_airtime"]
 
 
 class SupervisorPC:
@@ -71,12 +66,13 @@ class SupervisorPC:
         self.controller: Controller | None = None
         self.sensor = None
         self._cells = None  # the sensor fed by the cells' reports, if it is one
+        self._airtime = command_airtime(spec.gateway_baud or spec.baud)
         if control and spec.objects and spec.closed_loop:
             self.controller = Controller.from_spec(spec)
             if spec.sensing == "cells":  # the cells' presence reports (docs/sensing.md)
                 from supervisor.sensing.cells import cell_sensor_for
 
-                self.sensor = cell_sensor_for(spec, command_airtime(spec.gateway_baud or spec.baud))
+                self.sensor = cell_sensor_for(spec, self._airtime)
                 self._cells = self.sensor
             else:
                 self.sensor = sensor_for(spec)
@@ -86,7 +82,6 @@ class SupervisorPC:
         self.commands_refused = 0
         self._cmd_seq = 0
         self._next_free = 0.0
-        self._airtime = command_airtime(spec.gateway_baud or spec.baud)
 
     def supervise(self, t: float) -> None:
         """The supervisor's control instant at ``t`` (reports, localisation, commands)."""

@@ -6,7 +6,7 @@ across sections) as one line each, ``key.path[0].sub: what is wrong``. For a fil
 passes, the firmware of an emulated run is imported the way ``mdms run`` imports it (the
 scenario's folder importable) and checked (``firmware.api.load_firmware``: the module
 imports, the class is a ``CellFirmware``, no ``async def`` handler) — a problem naming
-``cell.firmware`` (:func:`supervisor.scenario.firmware_problems`, part of ``validate_file``). Problems go to stdout, one per line, with exit code 2. Then the
+``cell.firmware`` (:func:`supervisor.scenario.firmware_problems`, part of ``check_file``). Problems go to stdout, one per line, with exit code 2. Then the
 scenario's warnings (``Scenario.warnings``: faults that do nothing, keys the run does not
 use) go to stderr as ``warning: key.path: why``; they do not fail the file unless
 ``--strict`` (exit 2). A valid file prints ``ok: <name>`` and returns 0. It never raises for
@@ -18,15 +18,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from supervisor.scenario import load_scenario, validate_file
+from supervisor.scenario import check_file
 
 
 def main(args) -> int:
     path = Path(args.scenario)
-    problems = validate_file(path)
-    warnings: list[str] = []
-    if not problems:
-        warnings = load_scenario(path).warnings()
+    scenario, problems = check_file(path)
+    warnings = scenario.warnings() if not problems and scenario is not None else []
     for line in warnings:
         print(f"warning: {line}", file=sys.stderr)
     if getattr(args, "strict", False):

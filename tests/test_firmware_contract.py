@@ -149,3 +149,13 @@ def test_halt_stops_only_that_cell(tmp_path):
     with open(out / "cell_events.csv", newline="") as f:
         events = [(r["cell"], r["event"]) for r in csv.DictReader(f)]
     assert ("3", "halt") in events and ("3", "reboot") not in events
+
+
+def test_the_scenario_names_the_builtin_firmware_as_the_loader_does():
+    # validation may not import firmware (it imports no trio): its copy of the names
+    from firmware.api import DEFAULT_FIRMWARE, is_builtin_spec
+    from supervisor.scenario import BUILTIN_FIRMWARE_SPECS, names_builtin_firmware
+
+    assert DEFAULT_FIRMWARE in BUILTIN_FIRMWARE_SPECS
+    for spec in (*BUILTIN_FIRMWARE_SPECS, " builtin ", "mine:Fw", "firmware.builtin:Other"):
+        assert names_builtin_firmware(spec) == is_builtin_spec(spec), spec

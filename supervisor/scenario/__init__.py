@@ -40,6 +40,7 @@ from supervisor.scenario._faults import FaultSpec
 from supervisor.scenario._loading import (
     DEFAULT_SCENARIO,
     SCENARIO_DIR,
+    check_file,
     firmware_problems,
     load_scenario,
     loads_scenario,
@@ -48,7 +49,12 @@ from supervisor.scenario._loading import (
 )
 from supervisor.scenario._objects import ObjectSpec
 from supervisor.scenario._reference import scenario_reference
-from supervisor.scenario._rules import builtin_open_loop_problem, rti_steps_problem
+from supervisor.scenario._rules import (
+    BUILTIN_FIRMWARE_SPECS,
+    builtin_open_loop_problem,
+    names_builtin_firmware,
+    rti_steps_problem,
+)
 from supervisor.scenario._scenario import Scenario
 from supervisor.scenario._sections import (
     CellSection,
@@ -60,6 +66,7 @@ from supervisor.scenario._sections import (
 from supervisor.scenario._walls import WallSpec
 
 __all__ = [
+    "BUILTIN_FIRMWARE_SPECS",
     "DEFAULT_SCENARIO",
     "SCENARIO_DIR",
     "ArraySection",
@@ -77,9 +84,11 @@ __all__ = [
     "Tolerance",
     "WallSpec",
     "builtin_open_loop_problem",
+    "check_file",
     "firmware_problems",
     "load_scenario",
     "loads_scenario",
+    "names_builtin_firmware",
     "parse_scenario",
     "rti_steps_problem",
     "scenario_reference",

@@ -29,6 +29,7 @@ from supervisor.scenario._rules import (
     STEPS_MAX,
     Table,
     builtin_open_loop_problem,
+    names_builtin_firmware,
     rti_steps_problem,
 )
 
@@ -93,10 +94,7 @@ def gateway_is_a_cell(array, network) -> Iterator[Problem]:
 def fault_places_are_cells(array, faults) -> Iterator[Problem]:
     """A fault's cells and link ends are cells of the array."""
     for i, f in faults:
-        if f.cells:
-            for j in np.flatnonzero(~array.has_cells(f.cells)):
-                rc = f.cells[j]
-                yield ("faults", i, "cells", int(j)), f"{list(rc)} is not a cell of the array"
+        yield from _not_cells(array, f.cells, "faults", i, "cells")
         pairs = f.pairs()
         if pairs:
             ok = array.has_cells([rc for pair in pairs for rc in pair]).reshape(-1, 2)
@@ -234,17 +232,12 @@ def firmware_runs(plant, control, cell) -> Iterator[Problem]:
     preflight), since the module may live beside the scenario file."""
     if plant.actuators != "emulated":
         return
-    builtin = cell.firmware.strip() in (
-        type(cell).model_fields["firmware"].default,
-        "builtin",
-        "default",
-        "",
-    )
+    builtin = names_builtin_firmware(cell.firmware)
     msg = builtin_open_loop_problem(builtin, control.mode)
     if msg:
         yield ("plant", "actuators"), msg
     msg = rti_steps_problem(cell.rti_period, plant.dt)
-    if msg and cell.rti_period >= plant.dt * (1 - 1e-9):  # shorter: tick_not_shorter_than_step
+    if msg and not _tick_shorter_than_step(plant, cell):  # that one: its own rule's line
         yield ("cell", "rti_period"), msg
 
 
@@ -280,9 +273,13 @@ def commands_fit_the_wire(array, plant, objects, control) -> Iterator[Problem]:
             return
 
 
+def _tick_shorter_than_step(plant, cell) -> bool:
+    return cell.rti_period < plant.dt * (1 - 1e-9)
+
+
 def tick_not_shorter_than_step(plant, cell) -> Iterator[Problem]:
     """Emulated cells tick at most once per plant step."""
-    if plant.actuators == "emulated" and cell.rti_period < plant.dt * (1 - 1e-9):
+    if plant.actuators == "emulated" and _tick_shorter_than_step(plant, cell):
         yield (
             ("cell", "rti_period"),
             f"{cell.rti_period:g} s is shorter than plant.dt = {plant.dt:g} s",
@@ -405,11 +402,16 @@ def wall_names_unique(walls) -> Iterator[Problem]:
 
 def events_cells_are_cells(array, run) -> Iterator[Problem]:
     """The cells the event log is filtered on are cells of the array."""
-    if not run.events_cells:
+    yield from _not_cells(array, run.events_cells, "run", "events_cells")
+
+
+def _not_cells(array, cells, *path) -> Iterator[Problem]:
+    """A problem at ``(*path, j)`` for every ``cells[j]`` ([row, col]) that is not a cell of
+    the array."""
+    if not cells:
         return
-    for j in np.flatnonzero(~array.has_cells(run.events_cells)):
-        rc = run.events_cells[j]
-        yield ("run", "events_cells", int(j)), f"{list(rc)} is not a cell of the array"
+    for j in np.flatnonzero(~array.has_cells(cells)):
+        yield (*path, int(j)), f"{list(cells[j])} is not a cell of the array"
 
 
 CROSS_RULES: Table = (

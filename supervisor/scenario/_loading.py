@@ -48,7 +48,7 @@ from supervisor.scenario._cross_rules import CROSS_RULES
 from supervisor.scenario._errors import ScenarioError, format_errors, format_loc
 from supervisor.scenario._faults import FaultSpec
 from supervisor.scenario._objects import ObjectSpec, default_object_names
-from supervisor.scenario._rules import check
+from supervisor.scenario._rules import check, names_builtin_firmware
 from supervisor.scenario._scenario import Scenario
 from supervisor.scenario._types import MAX_ITEMS, is_model
 from supervisor.scenario._walls import WallSpec
@@ -251,14 +251,20 @@ def validate_file(path: str | Path) -> list[str]:
 
     For a file whose keys pass, the firmware of an emulated run is imported the way
     ``mdms run`` imports it (:func:`firmware_problems`)."""
+    return check_file(path)[1]
+
+
+def check_file(path: str | Path) -> tuple[Scenario | None, list[str]]:
+    """:func:`validate_file` with the scenario it validated: ``(scenario, [])`` for a valid
+    file, ``(None or the parsed scenario, problems)`` otherwise."""
     p = Path(path)
     text, problems = _read(p)
     if text is None:
-        return problems
+        return None, problems
     scenario, problems = _loads(text, p.stem, p.name)
     if problems or scenario is None:
-        return problems
-    return firmware_problems(scenario, p.resolve().parent)
+        return scenario, problems
+    return scenario, firmware_problems(scenario, p.resolve().parent)
 
 
 def firmware_problems(scenario: Scenario, folder: str | Path | None) -> list[str]:
@@ -266,13 +272,8 @@ def firmware_problems(scenario: Scenario, folder: str | Path | None) -> list[str
     (``folder``, the scenario's, importable) and checked by ``firmware.api.load_firmware``
     (the module imports, the class is a ``CellFirmware``, no ``async def`` handler): a
     problem naming ``cell.firmware``, or []. The built-in firmware is not imported."""
-    spec = scenario.cell.firmware.strip()
-    if scenario.plant.actuators != "emulated" or spec in (
-        type(scenario.cell).model_fields["firmware"].default,
-        "builtin",
-        "default",
-        "",
-    ):
+    spec = scenario.cell.firmware
+    if scenario.plant.actuators != "emulated" or names_builtin_firmware(spec):
         return []
     from firmware.api import load_firmware
 

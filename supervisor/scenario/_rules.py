@@ -35,6 +35,7 @@ from supervisor.scenario._errors import Problem
 
 __all__ = [
     "ARRAY_RULES",
+    "BUILTIN_FIRMWARE_SPECS",
     "CLOSED_LOOP_FIELDS",
     "CONTROL_RULES",
     "DT_RANGE",
@@ -53,6 +54,7 @@ __all__ = [
     "elliptic_k_problem",
     "end_problem",
     "field_problem",
+    "names_builtin_firmware",
     "params_problem",
     "rti_steps_problem",
     "traction_limit_problem",
@@ -155,6 +157,17 @@ def params_problem(params: dict) -> str | None:
         if bad:
             return bad
     return None
+
+
+BUILTIN_FIRMWARE_SPECS = ("firmware.builtin:BuiltinFirmware", "builtin", "default", "")
+"""The ``[cell] firmware`` values that name the built-in firmware: those of
+``firmware.api.is_builtin_spec`` (not imported: validating a scenario imports no firmware;
+a test keeps the two equal)."""
+
+
+def names_builtin_firmware(spec: str) -> bool:
+    """Whether ``[cell] firmware = spec`` is the built-in firmware."""
+    return spec.strip() in BUILTIN_FIRMWARE_SPECS
 
 
 def builtin_open_loop_problem(builtin: bool, mode: str | None) -> str | None:

@@ -45,6 +45,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from supervisor.errors import leaves
+
 __all__ = ["STATUSES", "Outcome", "Task", "execute"]
 
 STATUSES = ("ok", "tipped_off", "left_array", "firmware_error", "timeout", "error", "interrupted")
@@ -88,12 +90,6 @@ class _Deadline:
         if time.perf_counter() > self.end:
             self.hit = True
             raise KeyboardInterrupt
-
-
-def _first_leaf(exc: BaseException) -> BaseException:
-    while isinstance(exc, BaseExceptionGroup) and exc.exceptions:
-        exc = exc.exceptions[0]
-    return exc
 
 
 def _one_line(text: str) -> str:
@@ -145,7 +141,7 @@ def execute(task: Task) -> Outcome:
         summary = summary_dict(result, digest, scenario)
         summary.pop("wall_time_s", None)
     except Exception as exc:  # any failure of one run is a row, not the end of the sweep
-        leaf = _first_leaf(exc)
+        leaf = leaves(exc)[0]
         return done("error", _one_line(f"{type(leaf).__name__}: {leaf}"))
     reason = summary.get("stop_reason")
     if reason == "firmware_error":

@@ -131,10 +131,12 @@ async def emulated_world(
     dt = spec.dt
     t0 = trio.current_time()
     arr.start(nursery, network_task=(not rs.realtime and t0 == 0.0))
-    tick_steps = arr.rti_period / dt
-    if abs(tick_steps - round(tick_steps)) > 1e-6:
-        raise ValueError(f"cell.rti_period {arr.rti_period} must be a multiple of plant.dt {dt}")
-    tick_steps = round(tick_steps)
+    from supervisor.scenario import rti_steps_problem
+
+    bad = rti_steps_problem(arr.rti_period, dt)
+    if bad:
+        raise ValueError(f"cell.rti_period: {bad}")
+    tick_steps = round(arr.rti_period / dt)
     trace = Periodic(spec.trace_rate, dt)
     wheels = Periodic(min(spec.trace_rate, 10.0), dt)
     control = Periodic(spec.control_rate, dt)
@@ -186,7 +188,7 @@ async def emulated_world(
                     supervise(t)
             if k and i >= trace.next_step:
                 trace.due(i)
-                recorder.sample(t, np.array(rows), plant.n_supports)
+                recorder.sample(t, rows, plant.n_supports)
             if i >= wheels.next_step:
                 wheels.due(i)
                 sync_hardware()
@@ -208,7 +210,8 @@ async def emulated_world(
             # the boundaries inside the block, in order: camera exposures, the at-target watch
             if done > 1 and sensor is not None:
                 ft = frame_time() if frame_time is not None else -1.0
-                for j in range(done - 1):
+                # (a camera with no exposure inside the block skips the walk: the times only grow)
+                for j in range(done - 1 if (i + done - 1) * dt + 1e-12 >= ft else 0):
                     tj = (i + 1 + j) * dt
                     if tj + 1e-12 >= ft:
                         sensor.observe(tj, states[j])
@@ -239,7 +242,6 @@ async def emulated_world(
                 "commands_refused": pc.commands_refused,
                 "rti_period": arr.rti_period,
                 "reports_received": len(pc.reports),
-                "firmware_errors": [e.record() for e in log.errors],
                 "firmware_errors_total": log.errors_total,
                 "on_error": spec.on_error,
             }
