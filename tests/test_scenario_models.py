@@ -586,3 +586,20 @@ def test_validate_file_imports_the_firmware_beside_the_scenario(tmp_path):
         "cell.firmware: firmware spec 'fw_beside:NotOne' is not a subclass of "
         "firmware.api.CellFirmware"
     ]
+
+
+def test_a_polygon_with_a_repeated_vertex_is_one_problem_naming_its_key():
+    # plant.Shape refuses a zero-length edge: validation says so at the object's key, also
+    # when another section is bad too (it was a raw ValueError from a cross-section rule)
+    poly = MINIMAL.replace(
+        "size = [0.3, 0.2]",
+        'shape = "polygon"\n'
+        "vertices = [[-0.15, -0.1], [0.15, -0.1], [0.15, -0.1], [0.15, 0.1], [-0.15, 0.1]]",
+    )
+    line = "object[0].vertices: repeated consecutive vertices (a zero-length edge)"
+    with pytest.raises(ScenarioError) as err:
+        loads_scenario(poly)
+    assert err.value.problems == [line]
+    with pytest.raises(ScenarioError) as err:
+        loads_scenario("[run]\nduration = -1.0\n" + poly)
+    assert line in err.value.problems and len(err.value.problems) == 2

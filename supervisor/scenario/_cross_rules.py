@@ -598,7 +598,10 @@ def _fastest_wheel(layout, plant, objects, control):
     g = control.gains
     worst = 0.0
     for _, o in objects:
-        mw = plant.mu * o.rigid_object().weight
+        try:
+            mw = plant.mu * o.rigid_object().weight
+        except ValueError:  # the object itself is refused by its own rule
+            continue
         rot = g.ktheta * np.pi / (mw * 0.5 * float(layout.spacing))
         worst = max(worst, g.kf * D / mw + (rot if control.field == "computed" else 0.0))
     hint = "; or set control.v_max, or gains that suit the objects' masses"

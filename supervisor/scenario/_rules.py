@@ -367,9 +367,15 @@ def polygon_keys(obj) -> Iterator[Problem]:
 
 
 def polygon_simple(obj) -> Iterator[Problem]:
-    """A polygon has at least 3 vertices, no crossing edges and a non-zero area."""
+    """A polygon has at least 3 vertices, no repeated consecutive vertex (``plant.Shape``
+    refuses a zero-length edge), no crossing edges and a non-zero area."""
     if obj.shape == "polygon" and obj.vertices is not None:
-        msg = _polygon_problem(np.asarray(obj.vertices, dtype=float).reshape(-1, 2))
+        v = np.asarray(obj.vertices, dtype=float).reshape(-1, 2)
+        msg = _polygon_problem(v)
+        if msg is None and len(v) >= 3:
+            lengths = np.hypot(*np.diff(v, axis=0, append=v[:1]).T)
+            if (lengths <= 1e-12 * float(lengths.max())).any():
+                msg = "repeated consecutive vertices (a zero-length edge)"
         if msg:
             yield ("vertices",), msg
 
