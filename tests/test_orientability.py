@@ -309,6 +309,17 @@ def test_whole_number_sizes_are_classified_as_the_plant_treats_them(w, capsys):
     assert end > 0.015 and r.settle(0.01).contains(end, 1e-6) and r.settle(0.01).kind == "stable"
 
 
+def test_the_smaller_box_of_a_degenerate_size_is_analysed_with_the_same_field():
+    # degenerate_smaller is the verdict of the box smaller by a hair under the caller's
+    # field constants (it used the default ones whatever the caller gave)
+    for k_sxx, k_syy in ((-20.0, -40.0), (-40.0, -20.0)):
+        for w, h in ((4.0, 3.0), (6.0, 2.1)):
+            r = orientability(w, h, k_sxx=k_sxx, k_syy=k_syy)
+            small = orientability(w - 1e-6, h - 1e-6, k_sxx=k_sxx, k_syy=k_syy)
+            assert r.degenerate is not None and small.degenerate is None
+            assert r.degenerate_smaller == (small.locally_stable, small.globally_stable)
+
+
 # --------------------------------------------------------------------------- output / CLI
 
 

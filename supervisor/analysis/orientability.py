@@ -817,7 +817,8 @@ def orientability(
         return _result(w, h, ox, oy, kx, ky, s)
     eps = _DEGENERATE_EPS
     grown = _result(w + eps, h + eps, ox, oy, kx, ky, s)
-    smaller = stability_flags(w - eps, h - eps, (ox, oy))
+    small = _result(w - eps, h - eps, ox, oy, kx, ky, s)  # the same field constants
+    smaller = (small.locally_stable, small.globally_stable)
     return replace(grown, width=w, height=h, degenerate=why, degenerate_smaller=smaller)
 
 
@@ -878,19 +879,6 @@ def _result(w, h, ox, oy, kx, ky, s) -> OrientabilityResult:
         equilibria=eq,
         _cells=p,
     )
-
-
-def stability_flags(width: float, height: float, offset=(0.0, 0.0)) -> tuple[bool, bool]:
-    """``(locally_stable, globally_stable)`` without building the full result (for maps)."""
-    w, h, (ox, oy), _, _, _ = _validate(width, height, offset, -1.0, -2.0, 1.0)
-    if _degenerate(w, h, ox, oy) is not None:  # as the plant: cells on an edge carry
-        w, h = w + _DEGENERATE_EPS, h + _DEGENERATE_EPS
-    _, bnd, _, c = _analyse_core(w, h, ox, oy)
-    eqs = _equilibria(bnd, _signs(c, -1.0))
-    main = next((e for e in eqs if e.contains(0.0, _ANGLE_TOL)), None)
-    local = main is not None and main.kind == "stable"
-    glob = local and bool(np.all(np.isfinite(c))) and not any(e.holds for e in eqs if e is not main)
-    return local, glob
 
 
 # --------------------------------------------------------------------------- CLI
