@@ -8,7 +8,7 @@ Theory of operation: a message is written as the msgpack array
 no field names on the wire. Tuples become arrays, floats are msgpack float32 (message
 constructors already round every float to single precision, so a round trip is exact and a
 pose costs 15 bytes, not 27, on a 9600-baud line), bytes are msgpack ``bin``. The network-layer wrappers (:class:`Flood`,
-:class:`Upcast`) carry their inner message as a nested array of the same form.
+:class:`Geocast`, :class:`Upcast`) carry their inner message as a nested array of the same form.
 
 Decoding never trusts its input: ``msgpack.unpackb`` runs with small size limits and with
 extension types refused; any exception it raises becomes :class:`MessageError`; then the
@@ -25,7 +25,7 @@ from typing import Any
 import msgpack
 
 from .errors import MessageError
-from .messages import MESSAGE_TYPES, Flood, Message, Upcast
+from .messages import MESSAGE_TYPES, WRAPPERS, Message
 
 __all__ = ["SCHEMA_VERSION", "MessageError", "decode", "encode", "encode_wrapper"]
 
@@ -49,7 +49,7 @@ def encode(msg: Message) -> bytes:
 
 
 def encode_wrapper(wrapper: Message, inner_bytes: bytes) -> bytes:
-    """``encode(wrapper)`` for a :class:`Flood` / :class:`Upcast` whose inner message is
+    """``encode(wrapper)`` for a network-layer wrapper (:data:`~cellnet.messages.WRAPPERS`) whose inner message is
     already encoded as ``inner_bytes`` (``== encode(wrapper.inner)``).
 
     msgpack is concatenative: an array is its header followed by its elements' encodings,
@@ -57,13 +57,15 @@ def encode_wrapper(wrapper: Message, inner_bytes: bytes) -> bytes:
     element short, whose header byte is bumped by one, and the inner bytes appended —
     byte for byte ``encode(wrapper)``, without re-walking the inner message (a forwarded
     broadcast or convergecast keeps its inner message across every hop)."""
-    if type(wrapper) is not Flood and type(wrapper) is not Upcast:
-        raise ValueError(f"wrapper must be a Flood or an Upcast, got {type(wrapper).__name__}")
+    if type(wrapper) not in WRAPPERS:
+        raise ValueError(
+            f"wrapper must be a Flood, Geocast or Upcast, got {type(wrapper).__name__}"
+        )
     head: list[Any] = [SCHEMA_VERSION, wrapper.TAG]
     for name, _kind in wrapper.SCHEMA[:-1]:
         head.append(getattr(wrapper, name))
     b = msgpack.packb(head, use_bin_type=True, use_single_float=True)
-    # fixarray header 0x90 | n (n <= 15 here: 5 or 6 elements)
+    # fixarray header 0x90 | n (n <= 15 here: 5, 6 or 8 elements)
     return bytes((b[0] + 1,)) + b[1:] + inner_bytes
 
 
@@ -84,7 +86,7 @@ def _from_wire(obj: Any, depth: int) -> Message:
     if len(obj) != 2 + len(schema):
         raise MessageError(f"{cls.__name__} needs {len(schema)} fields, got {len(obj) - 2}")
     args = obj[2:]
-    if cls is Flood or cls is Upcast:
+    if cls in WRAPPERS:
         if depth > 0:
             raise MessageError(f"{cls.__name__} cannot be nested")
         args[-1] = _from_wire(args[-1], depth + 1)

@@ -13,7 +13,12 @@ a corrupted frame fails the CRC (``crc_rejected``); bytes that do not decode are
 (``decode_errors``). A :class:`~cellnet.messages.Flood` is duplicate-suppressed by
 ``(origin, seq)`` (``suppressed``); the first copy sets the cell's ``parent_port`` (the
 port it came in on) and ``hops``, is forwarded on every other port, and its inner message
-is delivered to the application. An :class:`~cellnet.messages.Upcast` (convergecast) is
+is delivered to the application. A :class:`~cellnet.messages.Geocast` is the same flood
+scoped to a rectangle of grid coordinates: a cell whose firmware has declared its location
+(:attr:`CellEndpoint.location`) outside the rectangle neither takes nor forwards it
+(``out_of_scope``); a cell inside it, or one that has declared no location yet, handles it
+like a flood, except that it leaves ``parent_port`` and ``hops`` alone. An
+:class:`~cellnet.messages.Upcast` (convergecast) is
 forwarded on ``parent_port`` towards the supervisor. Everything else is delivered.
 Delivered messages wait in the port's receive buffer (``rx_buffer`` bytes, like the
 microcontroller's small RAM buffer, counted in wire bytes) until the firmware takes them
@@ -47,7 +52,7 @@ from .fate import Fate
 from .flooding import FloodFilter
 from .framing import frame, unframe
 from .links import LinkDirection, Transmission, stop_senders
-from .messages import GATEWAY, SUPERVISOR, Flood, Message, Port, Upcast
+from .messages import GATEWAY, SUPERVISOR, WRAPPERS, Flood, Geocast, Message, Port, Upcast
 from .wire_cache import WireCache
 
 __all__ = ["CellEndpoint", "Delivery", "SupervisorEndpoint"]
@@ -70,7 +75,7 @@ class Delivery(NamedTuple):
 
 
 def _application_message(msg: Any) -> None:
-    if not isinstance(msg, Message) or isinstance(msg, (Flood, Upcast)):
+    if not isinstance(msg, Message) or isinstance(msg, WRAPPERS):
         raise ValueError(f"msg must be an application message, got {type(msg).__name__}")
 
 
@@ -178,6 +183,7 @@ class CellEndpoint(_Endpoint):
         "cell",
         "hops",
         "is_gateway",
+        "location",
         "parent_port",
         "ports",
         "wake",
@@ -198,6 +204,9 @@ class CellEndpoint(_Endpoint):
         self.is_gateway = False
         self.parent_port: Any = None
         self.hops: int | None = None
+        #: the cell's grid coordinate as its firmware last declared it (the runtime sets it,
+        #: ``firmware.api.CellContext.declare_location``), or None: what geocasts are scoped by
+        self.location: tuple[int, int] | None = None
         self._filter = FloodFilter()
         self._rx_capacity = rx_buffer
         self._occ: dict[Any, int] = {}
@@ -239,6 +248,7 @@ class CellEndpoint(_Endpoint):
         self._filter.clear()
         self.parent_port = None
         self.hops = None
+        self.location = None
 
     @property
     def no_route(self) -> int:
@@ -262,7 +272,7 @@ class CellEndpoint(_Endpoint):
         port's sender queue is full (counted ``queue_full``). A port without a link accepts
         the frame and the bytes go nowhere (True)."""
         port = self._check_port(port)
-        if not isinstance(msg, Message) or isinstance(msg, (Flood, Upcast)):  # (per frame:
+        if not isinstance(msg, Message) or isinstance(msg, WRAPPERS):  # (per frame:
             _application_message(msg)  # the check inlined, the message built only to raise)
         return self._send_frame(port, lambda: self._cache.framed(msg), msg)
 
@@ -302,7 +312,7 @@ class CellEndpoint(_Endpoint):
         """Convergecast ``msg`` to the supervisor along the flood tree (via ``parent_port``).
         False if down, if no flood has been heard yet (counted ``no_route`` on no link), or
         if the parent port's queue is full."""
-        if not isinstance(msg, Message) or isinstance(msg, (Flood, Upcast)):
+        if not isinstance(msg, Message) or isinstance(msg, WRAPPERS):
             _application_message(msg)  # raises
         if not self._up:
             return False
@@ -391,6 +401,8 @@ class CellEndpoint(_Endpoint):
                 for out in outs:
                     out.submit(t, wire, fwd)
             return self._deliver_app(d, t, port, msg.inner, tr.nbytes, msg.origin, self.hops)
+        if tp is Geocast:
+            return self._on_geocast(d, t, port, msg, tr.nbytes)
         if tp is Upcast:
             out = self._out.get(self.parent_port) if self.parent_port is not None else None
             d.counts["delivered"] += 1
@@ -404,6 +416,30 @@ class CellEndpoint(_Endpoint):
             out.submit(t, frame(encode_wrapper(up, self._cache.encoded(msg.inner))), up)
             return _DELIVERED
         return self._deliver_app(d, t, port, msg, tr.nbytes, None, None)
+
+    def _on_geocast(self, d: LinkDirection, t: float, port: Any, msg: Geocast, nbytes) -> Fate:
+        """A geocast: duplicate-suppressed with the floods; outside its rectangle (by the
+        declared location) neither delivered nor forwarded; inside it, or with no location
+        declared, forwarded on every other port and delivered. It does not change
+        ``parent_port`` / ``hops`` (the convergecast tree is the floods')."""
+        if not self._filter.is_new(msg.origin, msg.seq):
+            d.counts["delivered"] += 1
+            d.counts["suppressed"] += 1
+            return _SUPPRESSED
+        loc = self.location
+        if loc is not None and not msg.covers(loc):
+            d.counts["delivered"] += 1
+            d.counts["out_of_scope"] += 1
+            return Fate.OUT_OF_SCOPE
+        outs = self._flood_outs.get(port)
+        if outs is None:
+            outs = [o for p, o in self._out.items() if p != port and p != GATEWAY]
+            self._flood_outs[port] = outs
+        if outs:
+            fwd, wire = self._cache.forward(msg)
+            for out in outs:
+                out.submit(t, wire, fwd)
+        return self._deliver_app(d, t, port, msg.inner, nbytes, msg.origin, msg.hops + 1)
 
 
 class SupervisorEndpoint(_Endpoint):
@@ -429,6 +465,19 @@ class SupervisorEndpoint(_Endpoint):
         fl = Flood(SUPERVISOR, self.next_seq, 0, msg)
         self.next_seq = (self.next_seq + 1) & 0xFFFFFFFF
         return self._out[GATEWAY].submit(now, frame(encode(fl)), fl)
+
+    def geocast(self, msg: Message, lo: tuple[int, int], hi: tuple[int, int]) -> bool:
+        """Broadcast ``msg`` to the cells of the grid rectangle ``lo`` .. ``hi`` (inclusive
+        ``(row, col)`` corners; a :class:`~cellnet.messages.Geocast` numbered with the
+        floods). The rectangle must hold the gateway cell for the geocast to leave it. False
+        if the gateway link's sender queue is full."""
+        _application_message(msg)
+        queue = self._queue
+        now = queue.now()
+        queue.advance(now)
+        gc = Geocast(SUPERVISOR, self.next_seq, 0, lo, hi, msg)
+        self.next_seq = (self.next_seq + 1) & 0xFFFFFFFF
+        return self._out[GATEWAY].submit(now, frame(encode(gc)), gc)
 
     def tx_pending(self) -> int:
         """Frames queued on the gateway link whose transmission has not started yet (the
@@ -465,7 +514,7 @@ class SupervisorEndpoint(_Endpoint):
             if type(msg) is Fate:
                 return msg
         d = tr.direction
-        if type(msg) is Upcast or type(msg) is Flood:
+        if type(msg) in WRAPPERS:
             item = Delivery(t, None, msg.inner, msg.origin, msg.hops + 1)
         else:
             item = Delivery(t, None, msg, d.src.cell, 1)

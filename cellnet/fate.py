@@ -39,6 +39,9 @@ class Fate(StrEnum):
     LINK_DOWN = "link_down"
     #: a flood copy already seen (duplicate suppression; the frame itself was received)
     SUPPRESSED = "suppressed"
+    #: a geocast copy reached a cell that knows it lies outside the geocast's rectangle
+    #: (the frame itself was received; it is neither delivered nor forwarded)
+    OUT_OF_SCOPE = "out_of_scope"
     #: an upcast reached a cell that has no parent port to forward it on
     NO_ROUTE = "no_route"
     #: passed the CRC but is not a valid message (``cellnet.codec.decode`` refused it)

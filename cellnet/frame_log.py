@@ -39,7 +39,7 @@ agree at any moment, frames still in flight included. Rows carry the copy's ``t_
 started, or was due to) and ``t_end`` (it arrived or was lost; for a refused or cancelled
 frame the time of the refusal or the crash), the sending and receiving cell (``supervisor``
 for the PC) and own ports (``GATEWAY`` for the gateway link), the application message
-type (the payload of a ``Flood`` / ``Upcast``, named in ``wrapper``), the frame's wire
+type (the payload of a ``Flood`` / ``Geocast`` / ``Upcast``, named in ``wrapper``), the frame's wire
 bytes, ``delay_s`` (what faults added to its arrival), the link direction's name and the
 copy's frame number on it.
 
@@ -57,9 +57,12 @@ from collections.abc import Iterable
 from typing import Any
 
 from .fate import Fate
-from .messages import GATEWAY, MESSAGE_TYPES, Flood, Port, Upcast
+from .messages import GATEWAY, MESSAGE_TYPES, WRAPPERS, Flood, Geocast, Port, Upcast
 
 __all__ = ["FRAME_COLUMNS", "MESSAGE_TYPE_NAMES", "FrameLog"]
+
+#: fates of a frame that reached the receiver's network layer: each is also a delivered row
+_ALSO_DELIVERED = frozenset((Fate.SUPPRESSED, Fate.NO_ROUTE, Fate.OUT_OF_SCOPE))
 
 #: the columns of ``frames.csv``
 FRAME_COLUMNS = (
@@ -81,7 +84,7 @@ FRAME_COLUMNS = (
 #: the ``type`` a row can have: every application message type, and ``raw`` (bytes a test
 #: sent with ``send_raw``)
 MESSAGE_TYPE_NAMES = (
-    *(c.__name__ for c in MESSAGE_TYPES.values() if c not in (Flood, Upcast)),
+    *(c.__name__ for c in MESSAGE_TYPES.values() if c not in WRAPPERS),
     "raw",
 )
 
@@ -110,6 +113,8 @@ def _kind(msg: Any) -> tuple[str, str]:
         return type(msg.inner).__name__, "flood"
     if tp is Upcast:
         return type(msg.inner).__name__, "upcast"
+    if tp is Geocast:
+        return type(msg.inner).__name__, "geocast"
     return tp.__name__, ""
 
 
@@ -158,9 +163,7 @@ class FrameLog:
         """The copy ``tr`` (a ``cellnet.links.Transmission``) arrived at ``t``: ``fate``."""
         d = tr.direction
         delay = t - tr.start - 10.0 * tr.nbytes / d.baud
-        fates = (
-            (Fate.DELIVERED, fate) if fate is Fate.SUPPRESSED or fate is Fate.NO_ROUTE else (fate,)
-        )
+        fates = (fate,) if fate not in _ALSO_DELIVERED else (Fate.DELIVERED, fate)
         self._add(
             d, tr.start, t, tr.msg, tr.nbytes, fates, delay if delay > 1e-12 else None, tr.seq
         )

@@ -72,6 +72,7 @@ EXTRA_COUNTER_NAMES = (
     "link_down",
     "delayed",
     "reordered",
+    "out_of_scope",
 )
 #: every counter, in the order ``Network.counters`` lists them
 ALL_COUNTER_NAMES = COUNTER_NAMES + EXTRA_COUNTER_NAMES

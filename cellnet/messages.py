@@ -33,8 +33,9 @@ u32); ``results`` (at most 32 ``(cell, coord, heading)``); ``bytes`` (at most 10
 ``msg`` (an application message, inside a wrapper).
 
 Network-layer wrappers, handled by the endpoints themselves and never seen by firmware:
-:class:`Flood` (broadcast from the gateway, duplicate-suppressed by ``(origin, seq)``) and
-:class:`Upcast` (convergecast from a cell to the supervisor along the flood tree).
+:class:`Flood` (broadcast from the gateway, duplicate-suppressed by ``(origin, seq)``),
+:class:`Geocast` (the same, scoped to a rectangle of grid coordinates) and :class:`Upcast`
+(convergecast from a cell to the supervisor along the flood tree): :data:`WRAPPERS`.
 
 ``Port`` is a cell's OWN port label (N, E, S, W in its mounting frame). ``GATEWAY`` is the
 pseudo-port through which the gateway cell talks to the supervisor; it is not a ``Port``
@@ -61,9 +62,11 @@ __all__ = [
     "MAX_RESULTS",
     "MESSAGE_TYPES",
     "SUPERVISOR",
+    "WRAPPERS",
     "Command",
     "Flood",
     "Gateway",
+    "Geocast",
     "Heartbeat",
     "LocAck",
     "LocAnnounce",
@@ -210,7 +213,7 @@ def _results(name: str, v: Any) -> tuple[tuple[int, tuple[int, int], int], ...]:
 
 
 def _inner(name: str, v: Any) -> Message:
-    if not isinstance(v, Message) or isinstance(v, (Flood, Upcast)):
+    if not isinstance(v, Message) or isinstance(v, WRAPPERS):
         raise MessageError(f"{name} must be an application message, got {type(v).__name__}")
     return v
 
@@ -498,6 +501,46 @@ class Upcast(Message):
     SCHEMA: ClassVar = (("origin", "origin"), ("hops", "u16"), ("inner", "msg"))
 
 
+@dataclass(frozen=True, slots=True)
+class Geocast(Message):
+    """Network layer: a broadcast scoped to the grid rectangle ``lo`` .. ``hi`` (inclusive
+    ``(row, col)`` corners), flooded from ``origin`` like a :class:`Flood` and sharing its
+    ``(origin, seq)`` numbering, having crossed ``hops`` links so far, carrying ``inner``.
+
+    A cell that knows its coordinate takes and forwards it only inside the rectangle
+    (:meth:`covers`); a cell that does not know it yet takes and forwards it like a flood
+    (``cellnet.endpoints``)."""
+
+    origin: int
+    seq: int
+    hops: int
+    lo: tuple[int, int]
+    hi: tuple[int, int]
+    inner: Message
+    TAG: ClassVar[int] = 18
+    SCHEMA: ClassVar = (
+        ("origin", "origin"),
+        ("seq", "u32"),
+        ("hops", "u16"),
+        ("lo", "coord"),
+        ("hi", "coord"),
+        ("inner", "msg"),
+    )
+
+    def __post_init__(self) -> None:
+        Message.__post_init__(self)
+        if self.lo[0] > self.hi[0] or self.lo[1] > self.hi[1]:
+            raise MessageError(f"Geocast: lo {self.lo} must not exceed hi {self.hi}")
+
+    def covers(self, coord: tuple[int, int]) -> bool:
+        """True if grid coordinate ``coord`` lies in the rectangle."""
+        lo, hi = self.lo, self.hi
+        return lo[0] <= coord[0] <= hi[0] and lo[1] <= coord[1] <= hi[1]
+
+
+#: the network-layer wrappers (handled by the endpoints, never seen by firmware)
+WRAPPERS: tuple[type[Message], ...] = (Flood, Upcast, Geocast)
+
 MESSAGE_TYPES: dict[int, type[Message]] = {
     c.TAG: c
     for c in (
@@ -516,5 +559,6 @@ MESSAGE_TYPES: dict[int, type[Message]] = {
         UserMessage,
         Flood,
         Upcast,
+        Geocast,
     )
 }

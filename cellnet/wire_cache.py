@@ -9,7 +9,7 @@ Theory of operation: a broadcast crosses every link of the array with the same i
 message; a convergecast keeps its inner message across every hop; a relayed message object
 may be sent again unchanged. :meth:`WireCache.encoded` and :meth:`WireCache.framed` keep
 ``encode(msg)`` / ``frame(encode(msg))`` by identity; :meth:`WireCache.forward` keeps the
-forwarded copy of a flood (``hops + 1``) and its frame, shared by every cell that forwards
+forwarded copy of a flood or geocast (``hops + 1``) and its frame, shared by every cell that forwards
 the same flood at the same hop count.
 """
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from .codec import encode, encode_wrapper
 from .framing import frame
-from .messages import Flood, Message
+from .messages import Flood, Geocast, Message
 
 __all__ = ["CACHE_MAX", "WireCache"]
 
@@ -32,8 +32,8 @@ class WireCache:
     def __init__(self) -> None:
         self._inner_bytes: dict[int, tuple[Message, bytes]] = {}
         self._wire: dict[int, tuple[Message, bytes]] = {}
-        # (origin, seq, hops of the copy) -> (inner, forwarded Flood, its frame)
-        self._forwards: dict[tuple[int, int, int], tuple[Message, Flood, bytes]] = {}
+        # (origin, seq, hops of the copy) -> (inner, forwarded Flood or Geocast, its frame)
+        self._forwards: dict[tuple[int, int, int], tuple[Message, Flood | Geocast, bytes]] = {}
 
     def sizes(self) -> dict[str, int]:
         """Entries per cache (for tests and benchmarks)."""
@@ -67,18 +67,22 @@ class WireCache:
         cache[id(msg)] = (msg, w)
         return w
 
-    def forward(self, msg: Flood) -> tuple[Flood, bytes]:
-        """The copy of the received flood ``msg`` to forward — ``Flood(origin, seq, hops + 1,
-        inner)`` — and its frame."""
+    def forward(self, msg: Flood | Geocast) -> tuple[Flood | Geocast, bytes]:
+        """The copy of the received flood or geocast ``msg`` to forward — the same with
+        ``hops + 1`` — and its frame."""
         key = (msg.origin, msg.seq, msg.hops + 1)
         cache = self._forwards
         ent = cache.get(key)
         inner = msg.inner
         if ent is None or ent[0] is not inner:
-            if msg.hops < 0xFFFF:  # fields of a received (validated) Flood
-                fwd = Flood.trusted(msg.origin, msg.seq, msg.hops + 1, inner)
+            tp = type(msg)
+            if tp is Flood:
+                fields = (msg.origin, msg.seq, msg.hops + 1, inner)
             else:
-                fwd = Flood(msg.origin, msg.seq, msg.hops + 1, inner)  # raises: hops range
+                fields = (msg.origin, msg.seq, msg.hops + 1, msg.lo, msg.hi, inner)
+            # fields of a received (validated) wrapper; at the hops limit the validating
+            # constructor raises
+            fwd = tp.trusted(*fields) if msg.hops < 0xFFFF else tp(*fields)
             ent = (inner, fwd, frame(encode_wrapper(fwd, self.encoded(inner))))
             if len(cache) >= CACHE_MAX:
                 cache.clear()

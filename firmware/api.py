@@ -32,7 +32,10 @@ two things the supervisor needs from a firmware:
 * **what the cell believes about itself** — ``ctx.declare_location(coord, heading)`` (kept
   by the runtime in ``ctx.location``, cleared at every reboot). The emulator's on-board
   check (``localisation.cells_correct_onboard``) and the fixture's ``cell_states()`` read
-  it there, whatever the firmware's own state looks like;
+  it there, whatever the firmware's own state looks like; the network layer scopes the
+  supervisor's geocasts by it (``cellnet.Geocast``: a cell that declared a coordinate
+  outside the rectangle neither receives nor forwards it; one that declared none gets
+  every geocast, like a flood);
 * **the report upward** — ``ctx.report_location(epoch)`` sends the declared location to
   the supervisor as a ``cellnet.LocResult``; ``ctx.polled(msg)`` says whether ``msg`` is the
   supervisor's ``LocPoll`` asking this cell to report again. Unless the firmware class sets
@@ -253,11 +256,15 @@ class CellContext:
 
     def declare_location(self, coord, heading: int) -> Location:
         """Declare "I am at ``coord`` = (row, col), mounted with rotation ``heading``": what
-        the supervisor's on-board check and the fixture's ``cell_states()`` read. Kept by the
-        runtime until the next reboot (or :meth:`clear_location`)."""
+        the supervisor's on-board check and the fixture's ``cell_states()`` read, and what the
+        network layer scopes geocasts by (a cell outside a geocast's rectangle neither takes
+        nor forwards it). Kept by the runtime until the next reboot (or
+        :meth:`clear_location`)."""
         loc = _location(coord, heading)
         if loc != self._location:
             self._location = loc
+            if self.endpoint is not None:  # the network layer scopes geocasts by it
+                self.endpoint.location = loc.coord
             if self.log is not None:
                 self.log.localised(self.now, self.config.cell, loc)
         return loc
@@ -265,6 +272,8 @@ class CellContext:
     def clear_location(self) -> None:
         """The cell no longer knows where it is."""
         self._location = None
+        if self.endpoint is not None:
+            self.endpoint.location = None
 
     # --- the report upward ---------------------------------------------------------------------
     def report_location(self, epoch: int = LOCALISATION_EPOCH, via=None) -> bool:

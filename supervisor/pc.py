@@ -16,7 +16,9 @@ except for its cellnet endpoint, driven by the world task at every control insta
    cell's result is in, or after ``[control] start_timeout`` (default 5 s: a
    permanently crashed cell must not stall the whole run); ``"immediately"``: at the first control instant — the
    :class:`~supervisor.controller.Controller` runs on the latest camera frame and one
-   ``Command`` per object is broadcast through the gateway — no faster than the gateway
+   ``Command`` per object is sent through the gateway — a geocast to the cells near the
+   object (:mod:`supervisor.command_scope`; a flood when that is every cell, or with
+   ``[control] command_scope = "array"``) — no faster than the gateway
    link can carry them (a new set only once the previous set's airtime has passed *and*
    no frame waits for the gateway link — a duplicate copy, an acknowledgement, a poll:
    ``SupervisorEndpoint.tx_pending``; queued commands would only grow stale).
@@ -66,7 +68,14 @@ class SupervisorPC:
         self.controller: Controller | None = None
         self.sensor = None
         self._cells = None  # the sensor fed by the cells' reports, if it is one
-        self._airtime = command_airtime(spec.gateway_baud or spec.baud)
+        baud = spec.gateway_baud or spec.baud
+        self._airtime = command_airtime(baud)
+        self._geo_airtime = command_airtime(baud, scoped=True)
+        self.scope = None  # the geocast rectangle per command ([control] command_scope)
+        if spec.command_scope == "object" and spec.objects:
+            from supervisor.command_scope import CommandScope
+
+            self.scope = CommandScope.for_run(spec.layout, spec.objects, gateway_coord)
         if control and spec.objects and spec.closed_loop:
             self.controller = Controller.from_spec(spec)
             if spec.sensing == "cells":  # the cells' presence reports (docs/sensing.md)
@@ -110,6 +119,7 @@ class SupervisorPC:
             # frames wait for it: a duplicate copy, acknowledgements, polls)
         from cellnet.messages import Command
 
+        busy = 0.0
         for cmd in commands:
             msg = Command(
                 seq=self._cmd_seq & 0xFFFFFFFF,
@@ -121,11 +131,18 @@ class SupervisorPC:
                 t=frame.t,
             )
             self._cmd_seq += 1
-            if self.endpoint.broadcast(msg):
+            region = None if self.scope is None else self.scope.region(cmd.object_id, cmd.pose)
+            if region is None:
+                sent = self.endpoint.broadcast(msg)
+                busy += self._airtime
+            else:
+                sent = self.endpoint.geocast(msg, *region)
+                busy += self._geo_airtime
+            if sent:
                 self.commands_sent += 1
             else:
                 self.commands_refused += 1
-        self._next_free = t + len(commands) * self._airtime
+        self._next_free = t + busy
         if cells is not None:
             cells.commanded(t, commands)
 
@@ -135,10 +152,11 @@ class SupervisorPC:
         return list(self.reports)
 
 
-def command_airtime(baud: float) -> float:
-    """Seconds one flooded Command occupies a link at ``baud`` (8N1: 10 bits per byte)."""
+def command_airtime(baud: float, scoped: bool = False) -> float:
+    """Seconds one flooded Command (``scoped``: geocast to a rectangle of a large array)
+    occupies a link at ``baud`` (8N1: 10 bits per byte)."""
     from cellnet import Command, Flood, encode, frame
-    from cellnet.messages import SUPERVISOR
+    from cellnet.messages import SUPERVISOR, Geocast
 
     msg = Command(
         seq=0xFFFFFF,
@@ -149,5 +167,9 @@ def command_airtime(baud: float) -> float:
         rot_command=0.1,
         t=1.0,
     )
-    wire = frame(encode(Flood(SUPERVISOR, 0xFFFFFF, 0, msg)))
+    if scoped:
+        wrapper = Geocast(SUPERVISOR, 0xFFFFFF, 0, (0x7FFF, 0x7FFF), (0x7FFF, 0x7FFF), msg)
+    else:
+        wrapper = Flood(SUPERVISOR, 0xFFFFFF, 0, msg)
+    wire = frame(encode(wrapper))
     return 10.0 * len(wire) / float(baud)

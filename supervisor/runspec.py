@@ -61,6 +61,7 @@ class RunSpec:
     control_rate: float = 30.0
     control_start: str = "localised"  # | "immediately" ([control] start)
     start_timeout: float = 5.0  # s: start anyway after this long ([control] start_timeout)
+    command_scope: str = "object"  # | "array": geocast each command near its object or flood
     tolerance: tuple[float, float] = (0.005, 0.02)  # position m, angle rad
     rest_speed: float = 0.005  # CM speed (m/s) below which an object counts as at rest
     hold: float = 0.5  # s an object must stay at its target before the run stops
@@ -156,6 +157,7 @@ class RunSpec:
             control_rate=float(control.rate),
             control_start=str(_get(control, "start", "localised")),
             start_timeout=float(_get(control, "start_timeout", 5.0)),
+            command_scope=str(_get(control, "command_scope", "object")),
             tolerance=(float(tol.position), float(tol.theta)),
             rest_speed=float(_get(tol, "speed", 0.005)),
             waypoints=[[_pose3(p) for p in g] for g in scenario.goals()],

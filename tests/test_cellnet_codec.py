@@ -60,7 +60,15 @@ KIND = {
     "heading_or_unknown": st.integers(-1, 3),
     "bytes": st.binary(max_size=1024),
 }
-APP_TYPES = [c for c in MESSAGE_TYPES.values() if c not in (Flood, Upcast)]
+APP_TYPES = [c for c in MESSAGE_TYPES.values() if c not in cellnet.messages.WRAPPERS]
+
+
+def _ordered_corners(args):
+    """A Geocast's (lo, hi) drawn as any two coordinates, sorted per axis (lo <= hi)."""
+    origin, seq, hops, a, b, inner = args
+    lo = (min(a[0], b[0]), min(a[1], b[1]))
+    hi = (max(a[0], b[0]), max(a[1], b[1]))
+    return origin, seq, hops, lo, hi, inner
 
 
 def message_strategy(cls):
@@ -70,7 +78,10 @@ def message_strategy(cls):
             fields.append(st.one_of([message_strategy(c) for c in APP_TYPES]))
         else:
             fields.append(KIND[kind])
-    return st.tuples(*fields).map(lambda args: cls(*args))
+    args = st.tuples(*fields)
+    if cls is cellnet.Geocast:
+        args = args.map(_ordered_corners)
+    return args.map(lambda a: cls(*a))
 
 
 ANY_MESSAGE = st.one_of([message_strategy(c) for c in MESSAGE_TYPES.values()])
@@ -94,7 +105,7 @@ def test_round_trip_every_message_type(msg):
 
 def test_every_type_is_covered_and_tags_unique():
     tags = [c.TAG for c in MESSAGE_TYPES.values()]
-    assert len(set(tags)) == len(tags) == 15
+    assert len(set(tags)) == len(tags) == 16
     kinds = {kind for c in MESSAGE_TYPES.values() for _, kind in c.SCHEMA}
     assert kinds == set(cellnet.messages.KINDS) == set(KIND) | {"msg"}  # all fuzzed
 
@@ -136,6 +147,22 @@ def test_floats_are_single_precision_on_the_wire():
         (lambda: LocPoll(1, False, tuple(range(33))), "LocPoll.cells"),
         (lambda: Flood(-2, 0, 0, UserMessage(0)), "Flood.origin"),
         (lambda: Flood(-1, 0, 0, Flood(-1, 0, 0, UserMessage(0))), "Flood.inner"),
+        (lambda: cellnet.Geocast(-1, 0, 0, (2, 0), (1, 5), UserMessage(0)), "lo .* hi"),
+        (lambda: cellnet.Geocast(-1, 0, 0, (0, 6), (1, 5), UserMessage(0)), "lo .* hi"),
+        (lambda: cellnet.Geocast(-1, 0, 0, (0, 0), (1, 0.5), UserMessage(0)), r"hi[1]"),
+        (
+            lambda: cellnet.Geocast(-1, 0, 0, (0, 0), (1, 1), Flood(-1, 0, 0, UserMessage(0))),
+            "Geocast.inner",
+        ),
+        (
+            lambda: Flood(
+                -1,
+                0,
+                0,
+                cellnet.Geocast(-1, 0, 0, (0, 0), (0, 0), Command(1, 1, (0, 0, 0), (0, 0))),
+            ),
+            "Flood.inner",
+        ),
     ],
 )
 def test_constructors_validate_and_name_the_field(make, field):
@@ -177,6 +204,7 @@ def _samples():
             LocResults(5, 1, tuple((c, (c // 10, c % 10), c % 4) for c in range(10))),
             Upcast(9, 4, LocConflict(9, 1, GATEWAY, (1, 2), -1, (2, 2), 3)),
             Flood(-1, 13, 2, LocPoll(1, False, (3, 5, 700))),
+            cellnet.Geocast(-1, 14, 1, (3, 4), (20, 61), Command(8, 0, (0.5, 0.25, 0.0), (0.1, 0))),
         )
     ]
 

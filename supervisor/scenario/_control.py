@@ -96,6 +96,13 @@ class ControlSection(Section):
         description='with start = "localised": start anyway after this long, s, with the '
         "cells known by then (a cell that never reports must not stall the run)",
     )
+    command_scope: Literal["object", "array"] = Field(
+        "object",
+        description="closed loop, emulated actuators: which cells each object's command "
+        'reaches — "object": a geocast to the cells near the object (its radius plus two '
+        "spacings, and the way from the gateway; a flood when that is every cell), "
+        '"array": a flood to every cell',
+    )
 
     @model_validator(mode="before")
     @classmethod

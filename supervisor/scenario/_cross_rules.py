@@ -526,7 +526,9 @@ def cell_keys_need_emulation(plant, cell, run) -> Iterator[Problem]:
 
 
 def control_start_needs_emulation(plant, control) -> Iterator[Problem]:
-    """control.start waits for the cells' localisation: only emulated cells localise."""
+    """control.start waits for the cells' localisation (only emulated cells localise);
+    control.command_scope chooses the cells a command reaches (only emulated cells get
+    commands)."""
     if plant.actuators == "ideal":
         for key in ("start", "start_timeout"):
             if key in control.model_fields_set:
@@ -534,6 +536,11 @@ def control_start_needs_emulation(plant, control) -> Iterator[Problem]:
                     ("control", key),
                     "is not used with plant.actuators = 'ideal' (no localisation to wait for)",
                 )
+        if "command_scope" in control.model_fields_set:
+            yield (
+                ("control", "command_scope"),
+                "is not used with plant.actuators = 'ideal' (no network to send commands on)",
+            )
 
 
 WARNING_RULES: Table = (

@@ -1,0 +1,236 @@
+"""Geocast: commands scoped to a rectangle of grid coordinates (cellnet.Geocast,
+supervisor.command_scope), checked against brute-force counts on the grid."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trio
+
+from cellnet import Command, Fate, Flood, Geocast, Network, Topology
+from plant import ArrayLayout
+from supervisor import orchestrator
+from supervisor.command_scope import MARGIN_CELLS, CommandScope
+from supervisor.runspec import RunSpec
+
+
+def grid(rows, cols):
+    return [(r, c) for r in range(rows) for c in range(cols)]
+
+
+def inside(rc, lo, hi):
+    return lo[0] <= rc[0] <= hi[0] and lo[1] <= rc[1] <= hi[1]
+
+
+async def _geocast_once(rows, cols, gateway, lo, hi, located, *, log=False):
+    """One geocast from the supervisor; which cells got it, and the network."""
+    topo = Topology.from_grid(grid(rows, cols), rotations=[(i * 5) % 4 for i in range(rows * cols)])
+    net = Network(topo, baud=38400, gateway=gateway, seed=3, log=log)
+    for ep in net.endpoints:
+        if located(topo.indices[ep.cell]):
+            ep.location = tuple(topo.indices[ep.cell])
+    got = {}
+
+    async def cells():
+        t = 0.0
+        while t < 1.0:
+            t += 0.005
+            await trio.sleep_until(t)
+            for ep in net.endpoints:
+                for d in ep.poll_deliveries(before=t):
+                    got.setdefault(ep.cell, []).append(d)
+
+    async with trio.open_nursery() as n:
+        n.start_soon(net.run)
+        n.start_soon(cells)
+        await trio.sleep(0.01)
+        assert net.supervisor.geocast(Command(1, 0, (0.1, 0.2, 0.3), (0.0, 0.05)), lo, hi)
+        await trio.sleep(1.0)
+        n.cancel_scope.cancel()
+    return topo, net, got
+
+
+async def test_a_geocast_reaches_exactly_the_cells_of_its_rectangle(autojump_clock):
+    rows, cols, lo, hi = 7, 9, (1, 2), (4, 8)
+    gateway = (1, 2)
+    topo, net, got = await _geocast_once(rows, cols, gateway, lo, hi, lambda rc: True)
+    want = {i for i, rc in enumerate(topo.indices) if inside(rc, lo, hi)}
+    assert set(got) == want
+    for cell, ds in got.items():
+        assert len(ds) == 1 and type(ds[0].msg) is Command
+        r, c = topo.indices[cell]
+        # inside the rectangle the first copy took a shortest grid path from the gateway
+        assert ds[0].hops == abs(r - gateway[0]) + abs(c - gateway[1]) + 1
+    # every cell just outside the rectangle heard it once from inside (out of scope) and
+    # every further copy of the flood numbering was suppressed
+    outside_next = {
+        i
+        for i, (r, c) in enumerate(topo.indices)
+        if not inside((r, c), lo, hi)
+        and any(inside((r + dr, c + dc), lo, hi) for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)))
+    }
+    counts = net.counters
+    assert counts["out_of_scope"] == len(outside_next)
+    # frames sent: one down the gateway link, then every in-scope cell forwards on every
+    # neighbour link but the one it heard it on (the gateway cell: on all of its links)
+    n_links = {i: len(topo.neighbours(i)) for i in range(topo.n_cells)}
+    gw = topo.cell_at(*gateway)
+    sent = 1 + sum(n_links[i] - (0 if i == gw else 1) for i in want)
+    assert counts["sent"] == sent
+    assert counts["delivered"] == sent
+    assert counts["suppressed"] == sent - len(want) - len(outside_next)
+    # the convergecast tree is the floods': a geocast learns no parent port
+    assert all(ep.parent_port is None and ep.hops is None for ep in net.endpoints)
+
+
+async def test_cells_that_do_not_know_their_place_pass_a_geocast_on(autojump_clock):
+    rows, cols, lo, hi = 5, 6, (0, 0), (1, 1)
+    # only row 0 knows its coordinate: everything else forwards and takes it like a flood
+    topo, _, got = await _geocast_once(rows, cols, (0, 0), lo, hi, lambda rc: rc[0] == 0)
+    want = {
+        i for i, (r, c) in enumerate(topo.indices) if r > 0 or inside((r, c), lo, hi)
+    }  # row 0 outside the rectangle drops it, but is reached around by rows below
+    assert set(got) == want
+
+
+async def test_the_delivery_log_names_the_out_of_scope_fate(autojump_clock):
+    _, net, _ = await _geocast_once(4, 4, (0, 0), (0, 0), (1, 1), lambda rc: True, log=True)
+    fates = [f for *_, f in net.delivery_log]
+    # (0, 2), (1, 2), (2, 0), (2, 1): the four cells next to the 2 x 2 rectangle
+    assert fates.count(Fate.OUT_OF_SCOPE) == net.counters["out_of_scope"] == 4
+
+
+def test_a_forwarded_geocast_is_the_received_one_one_hop_further():
+    from cellnet.wire_cache import WireCache
+
+    g = Geocast(-1, 5, 3, (1, 2), (3, 4), Command(1, 0, (0.0, 0.0, 0.0), (0.1, 0.0)))
+    fwd, wire = WireCache().forward(g)
+    assert fwd == Geocast(-1, 5, 4, (1, 2), (3, 4), g.inner) and type(fwd) is Geocast
+    from cellnet import decode, frame
+    from cellnet.codec import encode
+
+    assert wire == frame(encode(fwd)) and decode(encode(fwd)) == fwd
+    fl = Flood(-1, 6, 3, g.inner)
+    assert WireCache().forward(fl)[0] == Flood(-1, 6, 4, g.inner)
+
+
+# --------------------------------------------------------------------------- the scope
+
+
+def _brute_region(layout, radius, pose, gateway, margin=MARGIN_CELLS):
+    reach = radius + margin * layout.spacing
+    rcs = [
+        tuple(int(v) for v in layout.indices[i])
+        for i in range(len(layout.positions))
+        if math.dist(layout.positions[i], pose[:2]) <= reach
+    ]
+    rcs.append(gateway)
+    lo = (min(r for r, _ in rcs), min(c for _, c in rcs))
+    hi = (max(r for r, _ in rcs), max(c for _, c in rcs))
+    rows, cols = zip(*[tuple(v) for v in layout.indices], strict=True)
+    if lo[0] <= min(rows) and lo[1] <= min(cols) and hi[0] >= max(rows) and hi[1] >= max(cols):
+        return None
+    return lo, hi
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_rectangle_is_every_cell_near_the_object_and_the_gateway(seed):
+    g = np.random.default_rng(seed)
+    rows, cols = int(g.integers(3, 30)), int(g.integers(3, 30))
+    layout = ArrayLayout.grid(rows, cols, spacing=0.1)
+    gateway = (int(g.integers(rows)), int(g.integers(cols)))
+    radii = [float(g.uniform(0.05, 0.4)), float(g.uniform(0.05, 0.4))]
+    scope = CommandScope(layout.positions, layout.indices, layout.spacing, radii, gateway)
+    for _ in range(40):
+        oid = int(g.integers(2))
+        pose = (g.uniform(-0.2, 0.1 * cols + 0.2), g.uniform(-0.2, 0.1 * rows + 0.2), 0.0)
+        assert scope.region(oid, pose) == _brute_region(layout, radii[oid], pose, gateway)
+
+
+def test_the_demo_array_is_all_in_scope_and_a_large_one_is_not():
+    from supervisor.scenario import load_scenario
+
+    demo = RunSpec.from_scenario(load_scenario(None))
+    scope = CommandScope.for_run(demo.layout, demo.objects, demo.gateway)
+    for pose in ((0.18, 0.10, 0.35), (0.40, 0.10, 0.0)):  # start and target: a flood
+        assert scope.region(0, pose) is None
+    big = ArrayLayout.grid(40, 40, spacing=0.12)
+    s = CommandScope(big.positions, big.indices, big.spacing, [0.224], (20, 20))
+    lo, hi = s.region(0, (2.4, 2.4, 0.0))
+    # radius 0.224 + 2 spacings = 0.464 m = 3.87 spacings around cell (20, 20)
+    assert lo == (17, 17) and hi == (23, 23)
+
+
+# --------------------------------------------------------------------------- whole runs
+
+
+def _grid_spec(scope: str, duration: float, **changes) -> RunSpec:
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from grids import grid_scenario
+
+    spec = RunSpec.from_scenario(grid_scenario(10, 10, 1, duration))
+    return spec.replace(command_scope=scope, **changes)
+
+
+@pytest.fixture(scope="module")
+def scoped_and_flooded():
+    return tuple(
+        orchestrator.run(_grid_spec(scope, 2.0), progress=False) for scope in ("object", "array")
+    )
+
+
+def test_far_cells_get_no_command_and_the_box_moves_the_same(scoped_and_flooded):
+    scoped, flooded = scoped_and_flooded
+    spec = _grid_spec("object", 2.0)
+    layout, obj = spec.layout, spec.objects[0]
+    radius = float(np.sqrt(((np.asarray(obj.shape.vertices) - obj.cm) ** 2).sum(1)).max())
+    t0 = scoped.localisation["control_started_at_s"]
+    poses = scoped.states[scoped.t >= t0, 0, :3]
+    # the rectangles of the true poses, the camera's error (1 mm noise, 20 ms latency at
+    # a few cm/s) taken off / added to the reach: inside every small one a cell must be
+    # commanded, outside every large one it must not be
+    small, large = set(), set()
+    for pose in poses[::5]:
+        for slack, into in ((-0.01, small), (0.01, large)):
+            rect = _brute_region(layout, radius + slack, pose, spec.gateway)
+            into.update(
+                i for i, rc in enumerate(layout.indices) if rect is None or inside(rc, *rect)
+            )
+    commanded = {i for i, (n, *_) in enumerate(scoped.cell_command_age) if n > 0}
+    assert small <= commanded <= large, (len(small), len(commanded), len(large))
+    assert len(large) < layout.positions.shape[0]  # some cells were out of every scope
+    assert all(n > 0 for n, *_ in flooded.cell_command_age)  # a flood reaches every cell
+    assert scoped.network["sent"] < 0.8 * flooded.network["sent"]
+    # the cells under the box got the same commands, up to when frames arrived on links the
+    # flood kept busier: the paths agree to well under the camera's noise
+    a, b = scoped.states[-1, 0, :3], flooded.states[-1, 0, :3]
+    assert math.dist(a[:2], b[:2]) < 1e-3 and abs(a[2] - b[2]) < 2e-3
+
+
+def test_commands_are_geocast_only_when_scoped():
+    frames = {}
+    for scope in ("object", "array"):
+        spec = _grid_spec(scope, 0.6, events=True, events_types=["Command"])
+        res = orchestrator.run(spec.replace(control_start="immediately"), progress=False)
+        frames[scope] = {r[10] for r in res.frames}  # the wrapper column
+    assert frames["object"] == {"geocast"}
+    assert frames["array"] == {"flood"}
+
+
+def test_command_scope_with_ideal_actuators_is_reported_unused():
+    import tomllib
+
+    from supervisor.scenario import SCENARIO_DIR, parse_scenario
+
+    d = tomllib.loads((SCENARIO_DIR / "closed_loop_kinematic.toml").read_text())
+    assert d["plant"].get("actuators", "ideal") == "ideal"
+    d["control"]["command_scope"] = "array"
+    warnings = parse_scenario(d, name="x").warnings()
+    assert any("control.command_scope" in w and "no network" in w for w in warnings), warnings
+    del d["control"]["command_scope"]
+    assert not any("command_scope" in w for w in parse_scenario(d, name="x").warnings())
