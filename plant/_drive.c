@@ -169,7 +169,9 @@ PyDoc_STRVAR(drive_doc,
 "      n_steps)\n"
 "-> (steps, why)\n\n"
 "Up to n_steps coupled motor + plant steps of one object (plant/drive.py says what each\n"
-"argument holds). Returns the number of steps committed and why it stopped (0: all done,\n"
+"argument holds). add: 0 cf[act] = f at every step; 1 at the first step cf[clear] = 0 then\n"
+"cf[act] += f, then cf[act] = f; 2 at every step cf[clear] = 0 then cf[act] += f (one of\n"
+"several objects). Returns the number of steps committed and why it stopped (0: all done,\n"
 "1: the anchor must be rebuilt at the state left in out[steps], 2: the supports changed,\n"
 "3: a non-finite value).");
 
@@ -183,10 +185,14 @@ static PyObject *drive(PyObject *self, PyObject *args)
     int add;
     Buf bufs[A_N];
     memset(bufs, 0, sizeof bufs);
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOpOOn", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOiOOn", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
                           &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &add, &o[12], &o[13],
                           &n_steps))
         return NULL;
+    if (add < 0 || add > 2) {
+        PyErr_SetString(PyExc_ValueError, "add: must be 0, 1 or 2");
+        return NULL;
+    }
     static const char *names[A_N] = {"pack", "active", "body", "v", "travel", "c", "sel",
                                      "rot", "zoh", "cf", "V", "clear", "out", "last"};
     static const char kinds[A_N] = {'d', 'q', 'd', 'd', 'd', 'd', 'q', 'q', 'd', 'd', 'd',
@@ -248,7 +254,7 @@ static PyObject *drive(PyObject *self, PyObject *args)
     const double *cd = D(A_C), *zoh = D(A_ZOH);
     const long long *rot = LEN(A_ROT) ? Q(A_ROT) : NULL;
     Py_ssize_t nclear = LEN(A_CLEAR);
-    int adding = add; /* the first step's forces: cf[prev] = 0; cf[act] += f (else cf[act] = f) */
+    int adding = add != 0; /* cf[clear] = 0; cf[act] += f (else cf[act] = f): see add */
 
     const double *Amap = pack + P_HEAD;      /* (2 nA, 9) ViscousMap.A */
     const double *M = Amap + 2 * nA * 9;     /* (nA, 3) SupportGeometry.M */
@@ -456,7 +462,8 @@ static PyObject *drive(PyObject *self, PyObject *args)
                     cf[2 * ci + 1] = fy;
                 }
             }
-            adding = 0; /* from now on the same rows: cf[act] = f */
+            if (add != 2)
+                adding = 0; /* from now on the same rows: cf[act] = f */
         }
         continue;
     bail: /* the step is not committed: the wheel speeds as they were */

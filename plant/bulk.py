@@ -64,6 +64,8 @@ __all__ = [
     "chunk_operators",
     "linear_recurrence",
     "lockstep",
+    "restore",
+    "snapshot",
 ]
 
 CHUNK_MIN = 512
@@ -367,11 +369,13 @@ def lockstep(integ: Integrator, bodies, contacts: Contacts, V: np.ndarray, k: in
 _SNAP_FIELDS = tuple(f for f in Body.__slots__ if f not in ("obj", "outline", "sets", "W"))
 
 
-def _snapshot(b: Body) -> tuple:
+def snapshot(b: Body) -> tuple:
+    """Everything a step may change in ``b`` (for :func:`restore`: a rolled-back block)."""
     return tuple(list(getattr(b, f)) if f == "switches" else getattr(b, f) for f in _SNAP_FIELDS)
 
 
-def _restore(b: Body, snap: tuple) -> None:
+def restore(b: Body, snap: tuple) -> None:
+    """Put ``b`` back as :func:`snapshot` found it."""
     for f, v in zip(_SNAP_FIELDS, snap, strict=True):
         setattr(b, f, v)
 
@@ -410,7 +414,7 @@ def advance_in_contact(
             size = CHUNK_MIN
             continue
         m = min(size, n - done)
-        snaps = [_snapshot(b) for b in bodies]
+        snaps = [snapshot(b) for b in bodies]
         tracks = [np.empty((m, 6)) for _ in bodies]
         nsups = [
             advance_body(integ, b, V, base + done, m, 1, tracks[i], ws)
@@ -421,7 +425,7 @@ def advance_in_contact(
         whole = j >= m
         if not whole:
             for b, snap in zip(bodies, snaps, strict=True):
-                _restore(b, snap)
+                restore(b, snap)
             if j == 0:
                 one_step()
                 done += 1

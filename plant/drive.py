@@ -17,8 +17,14 @@ Rules
   end the current anchor and lift certificate (:mod:`plant.certificates`) decide. At the
   first step that needs anything else (a new anchor, a support switch, a stop, a
   non-finite value) it returns *before* committing that step, and that step goes through
-  the reference; then the kernel goes on. Everything else (Coulomb and no-slip friction,
-  the traction limit, several objects, walls) is the reference, step by step.
+  the reference; then the kernel goes on. Several objects (and walls) take it in blocks:
+  each object in turn on its own wheels (:func:`split`: the cells carrying it, object 0
+  also every wheel that carries none), where the reference's lockstep is provably the
+  same — no two objects, nor an object and a wall, come near each other in the block (its
+  contact certificate is then false at every step end), and no cell carries two objects;
+  a block that does not qualify is rolled back to where it still did (:meth:`plant.Plant.
+  drive`). Everything else (Coulomb and no-slip friction, the traction limit, objects near
+  each other) is the reference, step by step.
 - The kernel is optional: without the built module (no C compiler at install time), with a
   stale build (the SHA-256 of ``_drive.c`` compiled into it is not the source's), or with
   ``MDMS_KERNEL=python`` in the environment (or ``Plant.kernel = "python"``), every step is
@@ -61,7 +67,7 @@ from .dynamics import lifted_dynamics
 from .integrator import Integrator
 from .motor import MotorParams, WheelSubset, WheelZOH
 
-__all__ = ["COMPILED", "KERNELS", "STATUS", "STOPS", "Kernel", "pack_of"]
+__all__ = ["COMPILED", "KERNELS", "STATUS", "STOPS", "Kernel", "WheelPart", "pack_of", "split"]
 
 #: what ``Plant.kernel`` may be: "auto" (the compiled kernel where it applies) or "python"
 KERNELS = ("auto", "python")
@@ -102,6 +108,50 @@ def pack_of(ss, vm: ViscousMap) -> np.ndarray:
     parts = [np.array(head, dtype=float), vm.A.ravel(), ss.geom.M.ravel(), ss.perp.ravel()]
     parts += [ss.Q.ravel(), ss.active_mask.astype(float)]
     return np.ascontiguousarray(np.concatenate(parts))
+
+
+class WheelPart:
+    """The wheels of one object in a several-object :meth:`plant.Plant.drive` (one part of
+    a :class:`plant.motor.WheelSubset`, made by :func:`split`): copies of the subset's rows
+    ``v``, ``travel``, ``c``, ``index``, ``rot`` at the positions ``pos``; :meth:`put`
+    writes the stepped speeds and travel back into the subset."""
+
+    __slots__ = ("c", "index", "pos", "rot", "travel", "v", "zoh")
+
+    def __init__(self, wheels: WheelSubset, pos: np.ndarray) -> None:
+        self.pos = pos
+        self.v = wheels.v[pos]
+        self.travel = wheels.travel[pos]
+        self.c = wheels.c[pos]
+        self.index = wheels.index[pos]
+        self.rot = None if wheels.rot is None else wheels.rot[pos]
+        self.zoh = wheels.zoh
+
+    def put(self, wheels: WheelSubset) -> None:
+        wheels.v[self.pos] = self.v
+        wheels.travel[self.pos] = self.travel
+
+
+def split(wheels: WheelSubset, actives) -> list[WheelPart] | None:
+    """The wheels of ``wheels`` shared out among objects whose supports are the cell sets
+    ``actives`` (sorted int64): part i holds the wheels of ``actives[i]``, part 0 also every
+    wheel that carries no object. None if a support cell is not in the subset or carries
+    two objects (then the objects cannot be stepped one after the other)."""
+    idx = wheels.index
+    owner = np.zeros(len(idx), dtype=np.int64)  # 0: part 0 (object 0, or no object)
+    for i, act in enumerate(actives):
+        pos = np.searchsorted(idx, act)
+        if pos.size and (pos[-1] >= len(idx) or not np.array_equal(idx[pos], act)):
+            return None
+        if i and (owner[pos] != 0).any():
+            return None
+        owner[pos] = i
+    first = actives[0] if actives else np.zeros(0, dtype=np.int64)
+    if len(actives) > 1 and first.size:  # object 0's cells must not be another's
+        pos0 = np.searchsorted(idx, first)
+        if (owner[pos0] != 0).any():
+            return None
+    return [WheelPart(wheels, np.flatnonzero(owner == i)) for i in range(len(actives))]
 
 
 class _NoMotors:
@@ -147,10 +197,19 @@ class Kernel:
         the reference must take it."""
         return self.run(b, _NoMotors, V, k, 1, self.out1) == 1
 
-    def run(self, b: Body, wheels: WheelSubset, V: np.ndarray, k0: int, n: int, out) -> int:
+    def run(
+        self, b: Body, wheels: WheelSubset, V: np.ndarray, k0: int, n: int, out, shared=False
+    ) -> int:
         """Up to ``n`` coupled steps of ``b`` from step index ``k0`` (the module docstring);
         ``out`` (>= n, 6) receives the states. Returns the number of steps committed (0: the
-        next step is not the kernel's)."""
+        next step is not the kernel's).
+
+        ``shared``: ``b`` is one of several objects, each stepped on its own wheels in turn
+        (:meth:`plant.Plant.drive`, :func:`split`): the cell-force buffer holds every
+        object's forces of the last step, this body's in the rows of its support set; at
+        every step those rows are cleared and the new forces added (what
+        ``CellForces.update`` does for several objects), the other rows are left alone, and
+        the caller declares the buffer written once every object has run."""
         if self.module is None or b.status != "moving" or b.n_sub != 1 or k0 < b.chatter_until:
             return 0
         ss = b.sset
@@ -167,11 +226,14 @@ class Kernel:
                 vm = ss.vmap = ViscousMap(ss.geom, integ.mu * b.W)
             pack = ss.pack = pack_of(ss, vm)
         cf = self.cf
-        if not cf.valid:
-            cf.update((b,))
-        rows = cf.rows
-        add = not (len(rows) == 1 and rows[0] is ss.active)  # CellForces.update's two cases
-        clear = np.concatenate(rows) if add and rows else self.no_rows
+        if shared:
+            add, clear = 2, ss.active
+        else:
+            if not cf.valid:
+                cf.update((b,))
+            rows = cf.rows
+            add = not (len(rows) == 1 and rows[0] is ss.active)  # CellForces.update's cases
+            clear = np.concatenate(rows) if add and rows else self.no_rows
         la = b.lift
         lift = la is not None and la.sset is ss
         body = self.body
@@ -193,7 +255,7 @@ class Kernel:
             )  # fmt: skip
             if j:
                 done += j
-                add = False
+                add = 2 if shared else 0
             if why != _ANCHOR or (j == 0 and rebuilt):
                 break
             # the anchor ran out at the end of the next step: certificates.changed's new
@@ -222,5 +284,6 @@ class Kernel:
         b.consts = None
         b.acc = lifted_dynamics(coeffs, b.inv_m, b.inv_J)
         b.substeps = [Substep(ss, coeffs, V_A, tuple(last[:6]), dt, tuple(last[6:26]))]
-        cf.written((ss.active,))
+        if not shared:
+            cf.written((ss.active,))
         return done

@@ -61,11 +61,11 @@ import numpy as np
 
 from ._checks import number
 from .body import Body
-from .bulk import Workspace, advance_body, advance_in_contact, lockstep
+from .bulk import Workspace, advance_body, advance_in_contact, lockstep, restore, snapshot
 from .cell_forces import CellForces
 from .constants_of_motion import ConstantsOfMotion
 from .contacts import Contacts, Wall
-from .drive import COMPILED, KERNELS, Kernel
+from .drive import COMPILED, KERNELS, Kernel, split
 from .integrator import Integrator
 from .layout import ArrayLayout
 from .motor import WheelSubset
@@ -190,9 +190,10 @@ class Plant:
         #: "python": always the reference
         self.kernel = "auto"
         self._kernel = None
-        # the kernel's common path: one object, no walls, viscous friction, no traction limit
-        alone = self._contacts is None and len(objects) == 1
-        if COMPILED is not None and alone and self.friction == "viscous" and limit is None:
+        # the kernel's common path: viscous friction, no traction limit; one object and no
+        # walls in every call, several objects (or walls) in blocks where none can touch
+        self._alone = self._contacts is None and len(objects) == 1
+        if COMPILED is not None and self.friction == "viscous" and limit is None:
             self._kernel = Kernel(COMPILED, self._integrator, self._cell_forces)
 
     # ------------------------------------------------------------------ public state
@@ -299,7 +300,7 @@ class Plant:
         if V.shape != (self.layout.n_cells, 2):
             raise ValueError(f"V: must have shape ({self.layout.n_cells}, 2), got {V.shape}")
         k = self._n_steps
-        kern = self._kernel if self.kernel == "auto" else None
+        kern = self._kernel if self.kernel == "auto" and self._alone else None
         if kern is not None and kern.step(self._bodies[0], np.ascontiguousarray(V), k):
             self._n_steps = k + 1  # the compiled step (plant.drive): the cell forces with it
             return
@@ -343,6 +344,8 @@ class Plant:
             raise ValueError(f"kernel: must be one of {', '.join(KERNELS)}, got {self.kernel!r}")
         n = int(n_steps)
         kern = self._kernel if self.kernel == "auto" else None
+        if kern is not None and not self._alone:
+            return self._drive_apart(kern, wheels, V, n, out)
         flat = None
         if kern is not None:
             if out is None:
@@ -366,6 +369,89 @@ class Plant:
             if not self.moving:
                 break
         return done
+
+    def _drive_apart(self, kern: Kernel, wheels: WheelSubset, V, n: int, out) -> int:
+        """:meth:`drive` with several objects (or walls): blocks of steps in which each
+        object runs the compiled kernel on its own wheels (:func:`plant.drive.split`), one
+        object after the other; a block is the reference's lockstep exactly when no two
+        objects (or an object and a wall) come near each other in it and every object
+        stays on its supports (the contact certificate of :func:`plant.bulk.lockstep` is
+        then false at every step end, and a support cell carries one object only, so the
+        motors and the forces of the objects never meet). A block that does not qualify
+        is rolled back to where it still did; the step there is the reference's."""
+        bodies = self._bodies
+        k = len(bodies)
+        contacts = self._contacts
+        cf = self._cell_forces
+        pad = float(self.layout.spacing)
+        dt = self.dt
+        tracks = [np.empty((n, 6)) for _ in range(k)]
+        done = 0
+        while done < n:
+            j = self._apart_block(kern, wheels, V, n - done, tracks, contacts, cf, pad)
+            if j:
+                if out is not None:
+                    for i in range(k):
+                        out[done : done + j, i] = tracks[i][:j]
+                done += j
+                continue
+            wheels.step(self.cell_forces, dt, V)
+            self._reference_step(V, self._n_steps)
+            if out is not None:
+                out[done] = [b.s for b in bodies]
+            done += 1
+            if not self.moving:
+                break
+        return done
+
+    def _apart_block(self, kern, wheels, V, m, tracks, contacts, cf, pad) -> int:
+        """Up to ``m`` steps of every object through the kernel, one object after the other
+        (:meth:`_drive_apart`); the number of steps committed (0: the next step is the
+        reference's)."""
+        bodies = self._bodies
+        if not self.moving or (contacts is not None and contacts.near(bodies, pad)):
+            return 0
+        if not cf.valid:
+            cf.update(bodies)
+        rows = cf.rows
+        if len(rows) != len(bodies) or any(
+            b.sset is None or r is not b.sset.active for r, b in zip(rows, bodies, strict=True)
+        ):
+            return 0  # a step with several substeps, or lift-off, last time: the reference
+        parts = split(wheels, rows)
+        if parts is None:
+            return 0
+        k0 = self._n_steps
+        snaps = [snapshot(b) for b in bodies]
+        keep = (V[wheels.index], cf.buffer[np.concatenate(rows)], kern.steps)
+        while True:
+            done = [
+                kern.run(b, p, V, k0, m, t, shared=True)
+                for b, p, t in zip(bodies, parts, tracks, strict=True)
+            ]
+            j = min(done)
+            if j and contacts is not None:
+                j = min(
+                    j, contacts.first_near([t[:j] for t in tracks], [True] * len(bodies), 0.5 * pad)
+                )
+            if j == max(done):
+                break
+            # an object ran further than another could (or than the objects stay apart):
+            # back to the block's start, then every object to the common step
+            for b, snap in zip(bodies, snaps, strict=True):
+                restore(b, snap)
+            V[wheels.index] = keep[0]
+            cf.buffer[np.concatenate(rows)] = keep[1]
+            kern.steps = keep[2]
+            if j == 0:
+                return 0
+            parts = split(wheels, rows)
+            m = j
+        for p in parts:
+            p.put(wheels)
+        cf.written(tuple(b.sset.active for b in bodies))
+        self._n_steps = k0 + j
+        return j
 
     def advance(self, V, n_steps: int, record_every: int = 0):
         """Advance every moving object by ``n_steps * dt`` with constant wheel velocities V.

@@ -215,3 +215,106 @@ def test_plant_step_through_the_kernel_gives_the_references_bits(seed):
     assert c1.tolist() == c2.tolist() and k2 == 0
     if drive.COMPILED is not None:
         assert k1 > 300
+
+
+# --------------------------------------------------------------------------- several objects
+
+
+def _setup_many(rng, kernel):
+    """Two or three boxes in a row on a 6..9 x 12..16 array, some runs with a fence
+    across the far end; a duty pattern per block drives each box towards its neighbour
+    or away, so the boxes meet, bounce and part (and reach the fence)."""
+    rows, cols = int(rng.integers(6, 10)), int(rng.integers(12, 17))
+    sp = 0.12
+    lay = plant.ArrayLayout.grid(rows, cols, sp)
+    k = int(rng.integers(2, 4))
+    boxes, poses = [], []
+    for i in range(k):
+        w, h = rng.uniform(2.1, 2.8) * sp, rng.uniform(2.1, 2.8) * sp
+        boxes.append(plant.RigidObject(f"b{i}", plant.Shape.rectangle(w, h), rng.uniform(0.6, 1.5)))
+        x = sp * (cols - 1) * (i + 0.5) / k
+        poses.append((x, sp * (rows - 1) / 2 + rng.uniform(-0.05, 0.05), rng.uniform(-0.4, 0.4)))
+    walls = []
+    if rng.random() < 0.5:
+        x1 = sp * (cols - 1) + 0.02
+        walls.append(
+            plant.Wall([(x1, -0.1), (x1 + 0.02, -0.1), (x1 + 0.02, sp * rows), (x1, sp * rows)])
+        )
+    p = plant.Plant(lay, boxes, poses, mu=float(rng.uniform(3, 6)), walls=walls)
+    p.kernel = kernel
+    rot = rng.integers(0, 4, lay.n_cells) if rng.random() < 0.5 else None
+    return p, WheelBank(lay.n_cells, MotorParams(), rotations=rot)
+
+
+def _run_many(seed: int, kernel: str):
+    rng = np.random.default_rng(100 + seed)
+    p, bank = _setup_many(rng, kernel)
+    P = p.layout.positions
+    n = p.layout.n_cells
+    states = []
+    for blk in range(160):
+        xs = p.state[:, 0]
+        duty = rng.uniform(-0.1, 0.1, (n, 2))
+        phase = 1.0 if (blk // 40) % 2 == 0 else -1.0  # towards the middle, then apart
+        centre = xs.mean()
+        duty[:, 0] += 0.9 * phase * np.sign(centre - P[:, 0])
+        cells = None
+        if rng.random() < 0.7:  # the cells near any box, as the emulated hardware loads
+            near = np.zeros(n, dtype=bool)
+            for x, y in p.state[:, :2]:
+                near |= np.hypot(P[:, 0] - x, P[:, 1] - y) < 0.45
+            cells = np.flatnonzero(near)
+        sub = bank.subset(duty, cells)
+        V = bank.surface_velocity
+        m = int(rng.integers(1, 13))
+        out = np.full((m, len(p.bodies), 6), np.nan)
+        done = p.drive(sub, V, m, out)
+        states.append(out[:done].copy())
+        sub.write_back()
+        if done < m:
+            break
+    return {
+        "states": np.concatenate(states),
+        "v": bank.velocity_local.copy(),
+        "travel": bank.travel.copy(),
+        "cf": np.array(p.cell_forces),
+        "V": bank.surface_velocity.copy(),
+        "changes": p.n_support_changes.tolist(),
+        "status": p.status,
+        "kernel_steps": p.kernel_steps,
+        "steps": round(p.t / p.dt),
+    }
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_several_objects_through_the_kernel_give_the_references_bits(seed):
+    """Plant.drive with two or three objects (and a fence): blocks through the kernel one
+    object after the other where they stay apart, the reference's lockstep with contacts
+    where they meet — the same bytes (signed zeros included) as the reference all along."""
+    fast = _run_many(seed, "auto")
+    ref = _run_many(seed, "python")
+    assert ref["kernel_steps"] == 0
+    for key in ("states", "v", "travel", "cf", "V"):
+        assert fast[key].shape == ref[key].shape
+        assert fast[key].tobytes() == ref[key].tobytes(), key
+    for key in ("changes", "status", "steps"):
+        assert fast[key] == ref[key], key
+    n_steps, k = fast["states"].shape[:2]
+    if drive.COMPILED is not None and k == 2:  # two boxes: mostly apart, the kernel's
+        assert fast["kernel_steps"] > 0.8 * n_steps * k
+
+
+def test_the_several_object_runs_meet_and_switch():
+    """The runs above bring objects into contact and across support switches (else the
+    rollback to the reference's lockstep would go untested)."""
+    met = switched = 0
+    for seed in range(10):
+        p, _ = _setup_many(np.random.default_rng(100 + seed), "python")
+        r = _run_many(seed, "python")
+        S = r["states"]
+        radii = [b.obj.shape.radius for b in p.bodies]  # about the centroid = the CM here
+        for i in range(len(radii) - 1):  # neighbours in the row: bounding circles overlap
+            d = np.hypot(S[:, i, 0] - S[:, i + 1, 0], S[:, i, 1] - S[:, i + 1, 1])
+            met += bool((d < radii[i] + radii[i + 1]).any())
+        switched += sum(r["changes"])
+    assert met >= 3 and switched > 50, (met, switched)
