@@ -13,7 +13,7 @@ Rules
 - The compiled kernel (``plant._drive``, source ``plant/_drive.c``, built by setup.py)
   repeats the reference's *common path* operation by operation, in the same order, with no
   fused multiply-add: one object on one support set, viscous friction, no traction limit,
-  no contacts (one object, no walls), one RK4 sub-step, no sliding mode, and a step whose
+  no contact at the step's end, one RK4 sub-step, no sliding mode, and a step whose
   end the current anchor and lift certificate (:mod:`plant.certificates`) decide. At the
   first step that needs anything else (a new anchor, a support switch, a stop, a
   non-finite value) it returns *before* committing that step, and that step goes through
