@@ -14,11 +14,13 @@ under the object now and those it can reach before the next command: with ``R`` 
 object's radius about its centre of mass, every cell whose centre lies within
 ``R + margin · spacing`` of the measured centre of mass (``margin`` = :data:`MARGIN_CELLS`
 lattice spacings, several command periods of travel at the fields' wheel speeds), found on
-the layout's true positions. The geocast travels from the gateway to those cells inside its
-rectangle, so the rectangle is the bounding box, in ``(row, col)``, of those cells *and*
-of the gateway cell (a cell forwards a geocast only inside the rectangle, and a rectangle
-holding both ends holds a shortest grid path between them). A rectangle that covers the
-whole grid is sent as a plain flood (``None``).
+the layout's true positions. The geocast enters the array through one gateway — with
+several (``[network] gateways``), the one nearest those cells in grid steps (the first of
+equals) — and travels from it to the cells inside its rectangle, so the rectangle is the
+bounding box, in ``(row, col)``, of those cells *and* of that gateway cell (a cell forwards
+a geocast only inside the rectangle, and a rectangle holding both ends holds a shortest
+grid path between them). A rectangle that covers the whole grid is sent as a plain flood
+(``None``), through every gateway.
 
 ``[control] command_scope = "array"`` turns scoping off (every command a flood).
 """
@@ -26,13 +28,23 @@ whole grid is sent as a plain flood (``None``).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["MARGIN_CELLS", "CommandScope"]
+__all__ = ["MARGIN_CELLS", "CommandScope", "Region"]
 
 #: lattice spacings beyond the object's radius that a command still reaches
 MARGIN_CELLS = 2.0
+
+
+class Region(NamedTuple):
+    """Where one command goes: the rectangle ``lo`` .. ``hi`` (inclusive ``(row, col)``
+    corners) through the gateway cell at ``gateway`` (its ``(row, col)``)."""
+
+    lo: tuple[int, int]
+    hi: tuple[int, int]
+    gateway: tuple[int, int]
 
 
 class CommandScope:
@@ -40,8 +52,8 @@ class CommandScope:
 
     ``positions`` (n, 2) and ``indices`` (n, 2): the cells' true positions (m) and grid
     ``(row, col)``; ``spacing``: the lattice spacing (m); ``radii``: each object's radius
-    about its centre of mass (m), by object id; ``gateway``: the gateway cell's ``(row,
-    col)``.
+    about its centre of mass (m), by object id; ``gateways``: the gateway cells' ``(row,
+    col)`` (one pair: the only gateway).
     """
 
     def __init__(
@@ -50,7 +62,7 @@ class CommandScope:
         indices,
         spacing: float,
         radii: Sequence[float],
-        gateway: tuple[int, int],
+        gateways,
         margin: float = MARGIN_CELLS,
     ) -> None:
         self.positions = np.asarray(positions, dtype=float)
@@ -58,35 +70,55 @@ class CommandScope:
         if self.positions.shape != self.indices.shape or self.positions.shape[1:] != (2,):
             raise ValueError("positions and indices must both be (n, 2) arrays")
         self.reach = [float(r) + float(margin) * float(spacing) for r in radii]
-        self.gateway = (int(gateway[0]), int(gateway[1]))
+        g = np.asarray(gateways, dtype=np.int64).reshape(-1, 2)
+        if len(g) == 0:
+            raise ValueError("gateways: at least one gateway cell")
+        self.gateways = [(int(r), int(c)) for r, c in g]
         self._grid_lo = tuple(int(v) for v in self.indices.min(axis=0))
         self._grid_hi = tuple(int(v) for v in self.indices.max(axis=0))
 
     @classmethod
-    def for_run(cls, layout, objects, gateway: tuple[int, int]) -> CommandScope:
+    def for_run(cls, layout, objects, gateways) -> CommandScope:
         """The scope of a run: ``layout`` a ``plant.ArrayLayout``, ``objects`` its
-        ``plant`` rigid objects (object id = position in the list)."""
+        ``plant`` rigid objects (object id = position in the list), ``gateways`` the
+        gateway cells' ``(row, col)``."""
         radii = []
         for obj in objects:
             v = np.asarray(obj.shape.vertices, dtype=float) - np.asarray(obj.cm, dtype=float)
             radii.append(float(np.sqrt((v * v).sum(axis=1)).max()))
-        return cls(layout.positions, layout.indices, layout.spacing, radii, gateway)
+        return cls(layout.positions, layout.indices, layout.spacing, radii, gateways)
 
-    def region(
-        self, object_id: int, pose: Sequence[float]
-    ) -> tuple[tuple[int, int], tuple[int, int]] | None:
-        """``(lo, hi)``: the rectangle the command for object ``object_id`` at measured pose
-        ``pose`` must reach, or None for the whole array."""
+    def region(self, object_id: int, pose: Sequence[float]) -> Region | None:
+        """Where the command for object ``object_id`` at measured pose ``pose`` must go,
+        or None for the whole array (a flood through every gateway)."""
         d = self.positions - np.array([float(pose[0]), float(pose[1])])
         near = (d * d).sum(axis=1) <= self.reach[object_id] ** 2
-        gr, gc = self.gateway
         if near.any():
             idx = self.indices[near]
-            lo = (min(int(idx[:, 0].min()), gr), min(int(idx[:, 1].min()), gc))
-            hi = (max(int(idx[:, 0].max()), gr), max(int(idx[:, 1].max()), gc))
+            nlo = (int(idx[:, 0].min()), int(idx[:, 1].min()))
+            nhi = (int(idx[:, 0].max()), int(idx[:, 1].max()))
         else:  # measured off the array: only the gateway itself is in scope
+            nlo = nhi = None
+        gr, gc = self._nearest_gateway(nlo, nhi)
+        if nlo is None:
             lo = hi = (gr, gc)
+        else:
+            lo = (min(nlo[0], gr), min(nlo[1], gc))
+            hi = (max(nhi[0], gr), max(nhi[1], gc))
         (r0, c0), (r1, c1) = self._grid_lo, self._grid_hi
         if lo[0] <= r0 and lo[1] <= c0 and hi[0] >= r1 and hi[1] >= c1:
             return None  # every cell is in scope: a plain flood
-        return lo, hi
+        return Region(lo, hi, (gr, gc))
+
+    def _nearest_gateway(self, lo, hi) -> tuple[int, int]:
+        """The gateway fewest grid steps from the rectangle ``lo`` .. ``hi`` (the first of
+        equals; the first gateway when there is no rectangle)."""
+        gws = self.gateways
+        if lo is None or len(gws) == 1:
+            return gws[0]
+
+        def steps(g):
+            r, c = g
+            return max(lo[0] - r, 0, r - hi[0]) + max(lo[1] - c, 0, c - hi[1])
+
+        return min(gws, key=steps)

@@ -75,7 +75,7 @@ class SupervisorPC:
         if spec.command_scope == "object" and spec.objects:
             from supervisor.command_scope import CommandScope
 
-            self.scope = CommandScope.for_run(spec.layout, spec.objects, gateway_coord)
+            self.scope = CommandScope.for_run(spec.layout, spec.objects, [gateway_coord])
         if control and spec.objects and spec.closed_loop:
             self.controller = Controller.from_spec(spec)
             if spec.sensing == "cells":  # the cells' presence reports (docs/sensing.md)
@@ -136,7 +136,7 @@ class SupervisorPC:
                 sent = self.endpoint.broadcast(msg)
                 busy += self._airtime
             else:
-                sent = self.endpoint.geocast(msg, *region)
+                sent = self.endpoint.geocast(msg, region.lo, region.hi)
                 busy += self._geo_airtime
             if sent:
                 self.commands_sent += 1

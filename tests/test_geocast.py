@@ -142,23 +142,26 @@ def test_the_rectangle_is_every_cell_near_the_object_and_the_gateway(seed):
     layout = ArrayLayout.grid(rows, cols, spacing=0.1)
     gateway = (int(g.integers(rows)), int(g.integers(cols)))
     radii = [float(g.uniform(0.05, 0.4)), float(g.uniform(0.05, 0.4))]
-    scope = CommandScope(layout.positions, layout.indices, layout.spacing, radii, gateway)
+    scope = CommandScope(layout.positions, layout.indices, layout.spacing, radii, [gateway])
     for _ in range(40):
         oid = int(g.integers(2))
         pose = (g.uniform(-0.2, 0.1 * cols + 0.2), g.uniform(-0.2, 0.1 * rows + 0.2), 0.0)
-        assert scope.region(oid, pose) == _brute_region(layout, radii[oid], pose, gateway)
+        got = scope.region(oid, pose)
+        want = _brute_region(layout, radii[oid], pose, gateway)
+        assert (got if got is None else (got.lo, got.hi)) == want
+        assert got is None or got.gateway == gateway
 
 
 def test_the_demo_array_is_all_in_scope_and_a_large_one_is_not():
     from supervisor.scenario import load_scenario
 
     demo = RunSpec.from_scenario(load_scenario(None))
-    scope = CommandScope.for_run(demo.layout, demo.objects, demo.gateway)
+    scope = CommandScope.for_run(demo.layout, demo.objects, [demo.gateway])
     for pose in ((0.18, 0.10, 0.35), (0.40, 0.10, 0.0)):  # start and target: a flood
         assert scope.region(0, pose) is None
     big = ArrayLayout.grid(40, 40, spacing=0.12)
-    s = CommandScope(big.positions, big.indices, big.spacing, [0.224], (20, 20))
-    lo, hi = s.region(0, (2.4, 2.4, 0.0))
+    s = CommandScope(big.positions, big.indices, big.spacing, [0.224], [(20, 20)])
+    lo, hi, _ = s.region(0, (2.4, 2.4, 0.0))
     # radius 0.224 + 2 spacings = 0.464 m = 3.87 spacings around cell (20, 20)
     assert lo == (17, 17) and hi == (23, 23)
 
@@ -234,3 +237,33 @@ def test_command_scope_with_ideal_actuators_is_reported_unused():
     assert any("control.command_scope" in w and "no network" in w for w in warnings), warnings
     del d["control"]["command_scope"]
     assert not any("command_scope" in w for w in parse_scenario(d, name="x").warnings())
+
+
+def test_with_several_gateways_a_command_enters_at_the_nearest():
+    """Four gateways at the corners of a 40 x 40 grid: each command goes through the
+    gateway fewest grid steps from the cells near the object (brute force over the four),
+    and its rectangle holds those cells and that gateway only."""
+    layout = ArrayLayout.grid(40, 40, spacing=0.1)
+    gws = [(0, 0), (0, 39), (39, 0), (39, 39)]
+    scope = CommandScope(layout.positions, layout.indices, layout.spacing, [0.15], gws)
+    g = np.random.default_rng(5)
+    for _ in range(60):
+        pose = (g.uniform(0.0, 3.9), g.uniform(0.0, 3.9), 0.0)
+        got = scope.region(0, pose)
+        reach = 0.15 + MARGIN_CELLS * 0.1
+        near = [
+            tuple(rc)
+            for p, rc in zip(layout.positions, layout.indices, strict=True)
+            if math.dist(p, pose[:2]) <= reach
+        ]
+        rows, cols = [r for r, _ in near], [c for _, c in near]
+
+        def steps(gw, rows=rows, cols=cols):
+            return max(min(rows) - gw[0], 0, gw[0] - max(rows)) + max(
+                min(cols) - gw[1], 0, gw[1] - max(cols)
+            )
+
+        best = min(gws, key=steps)  # min keeps the first of equals, as the scope must
+        assert got.gateway == best
+        assert got.lo == (min(*rows, best[0]), min(*cols, best[1]))
+        assert got.hi == (max(*rows, best[0]), max(*cols, best[1]))
