@@ -48,6 +48,7 @@ scenario file's folder is importable); :func:`load_firmware` resolves such a spe
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import inspect
@@ -163,8 +164,7 @@ class CellConfig:
     params: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.cell, int) or self.cell < 0:
-            raise ValueError(f"cell must be an int >= 0, got {self.cell!r}")
+        _check_cell(self.cell)
         for name in ("spacing", "rti_period", "counts_per_metre", "command_timeout"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -184,6 +184,23 @@ class CellConfig:
             if bad:
                 raise ValueError(bad)
             object.__setattr__(self, "params", _frozen(self.params))
+
+    def for_cell(self, cell: int) -> CellConfig:
+        """This configuration burnt into cell ``cell``: ``dataclasses.replace(self,
+        cell=cell)``, with only ``cell`` validated again (the rest was when ``self`` was
+        made) — an array builds one per cell from one template."""
+        _check_cell(cell)
+        if type(self) is not CellConfig:  # a subclass may validate more: the general way
+            return dataclasses.replace(self, cell=cell)
+        new = object.__new__(CellConfig)
+        new.__dict__.update(self.__dict__)  # the same field values (params, extra shared)
+        new.__dict__["cell"] = cell
+        return new
+
+
+def _check_cell(cell) -> None:
+    if not isinstance(cell, int) or cell < 0:
+        raise ValueError(f"cell must be an int >= 0, got {cell!r}")
 
 
 class Location(NamedTuple):

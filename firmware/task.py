@@ -56,7 +56,6 @@ with ``runtimes = make_runtimes(...)``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -522,7 +521,7 @@ def make_runtimes(
         log = CellLog(int(n_cells))
     out = []
     for i in range(int(n_cells)):
-        cfg = config(i) if callable(config) else dataclasses.replace(config, cell=i)
+        cfg = config(i) if callable(config) else config.for_cell(i)
         if endpoints is None:
             ep = None
         elif callable(endpoints):

@@ -276,3 +276,38 @@ def test_result_relay_timeout_adapts_to_a_slow_link():
     assert r.srtt == pytest.approx(0.15)
     assert r.rto >= 2 * 0.15 - 1e-9
     assert retransmitted and max(t for t, _ in retransmitted) < 0.3  # only at the start
+
+
+@pytest.mark.parametrize(
+    "template",
+    [
+        {},
+        {"spacing": 0.1, "pi_mode": "float", "v_max": None, "params": {"a": [1, {"b": 2}]}},
+        {"extra": {"x": 1}, "debounce_ticks": 5, "kp": 0.0},
+    ],
+)
+def test_config_for_a_cell_is_the_replaced_template(template):
+    """CellConfig.for_cell (validation of ``cell`` only) is dataclasses.replace: equal
+    fields, the same shared params and extra, the same refusal of a bad cell."""
+    import dataclasses
+
+    from firmware.api import CellConfig
+
+    base = CellConfig(cell=0, **template)
+    for cell in (0, 1, 9999):
+        fast, plain = base.for_cell(cell), dataclasses.replace(base, cell=cell)
+        assert type(fast) is CellConfig and fast == plain and fast.cell == cell
+        assert fast.params is plain.params and fast.extra is plain.extra
+        for f in dataclasses.fields(CellConfig):
+            assert getattr(fast, f.name) == getattr(plain, f.name), f.name
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            fast.cell = 3
+    assert base.cell == 0
+    for bad in (-1, 1.0, "2", None):
+        with pytest.raises(ValueError) as plain_err:
+            dataclasses.replace(base, cell=bad)
+        with pytest.raises(ValueError) as fast_err:
+            base.for_cell(bad)
+        assert (
+            str(fast_err.value) == str(plain_err.value) == f"cell must be an int >= 0, got {bad!r}"
+        )
