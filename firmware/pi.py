@@ -73,12 +73,16 @@ def _rshift_round(x: int, s: int) -> int:
 
 
 def _check_positive(name: str, value) -> float:
+    if type(value) is float and 0.0 < value < math.inf:  # the common case, checked at once
+        return value
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return float(value)
 
 
 def _check_nonneg(name: str, value) -> float:
+    if type(value) is float and 0.0 <= value < math.inf:
+        return value
     if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
@@ -159,13 +163,13 @@ class FixedPI:
             raise ValueError(f"duty_max must be an int in [1, {INT16_MAX >> OUT_FRAC}]")
         self.duty_max = duty_max
         self._anti_windup = bool(anti_windup)
-        self._kp_q = self._ki_q = 0
         scale = 1 << (OUT_FRAC - SPEED_FRAC + GAIN_FRAC)
         kp_c = kp * duty_max / (self.counts_per_metre * self.period)
         ki_c = ki * duty_max / self.counts_per_metre
-        self.kp_q = round(kp_c * scale)
-        self.ki_q = round(ki_c * scale)
-        for name, q in (("kp", self.kp_q), ("ki", self.ki_q)):
+        self._kp_q = round(kp_c * scale)  # (the setters' work, done once: _bounds below)
+        self._ki_q = round(ki_c * scale)
+        self._bounds()
+        for name, q in (("kp", self._kp_q), ("ki", self._ki_q)):
             if q > INT16_MAX:
                 raise ValueError(
                     f"{name} too large for the 16-bit fixed-point PI at this period and encoder "
@@ -315,13 +319,15 @@ class WheelPI:
         self.counts_per_metre = _check_positive("counts_per_metre", counts_per_metre)
         self.duty_max = duty_max
         self._q = FixedPI(kp, ki, period, counts_per_metre, duty_max, anti_windup)
-        self._float = FloatPI(kp, ki, period, 1.0, anti_windup)
+        # (FixedPI has validated every argument FloatPI takes: built only where it is used)
+        self._float = FloatPI(kp, ki, period, 1.0, anti_windup) if mode == "float" else None
         self._ref = 0.0
         self._ref_q = 0
 
     def reset(self) -> None:
         self._q.reset()
-        self._float.reset()
+        if self._float is not None:
+            self._float.reset()
 
     @property
     def fixed(self) -> FixedPI | None:

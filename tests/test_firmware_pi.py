@@ -173,6 +173,67 @@ def test_gains_that_do_not_fit_16_bits_are_refused() -> None:
         FloatPI(1, 1, 0.0)
 
 
+@pytest.mark.parametrize(
+    ("value", "positive_ok", "nonneg_ok"),
+    [
+        (0.01, True, True),
+        (3, True, True),
+        (np.float64(0.5), True, True),
+        (True, True, True),  # a bool is an int (as it always was)
+        (0.0, False, True),
+        (0, False, True),
+        (-1e-9, False, False),
+        (float("inf"), False, False),
+        (float("nan"), False, False),
+        (np.float32(0.5), False, False),  # neither int nor float
+        ("1", False, False),
+        (None, False, False),
+    ],
+)
+def test_each_setting_is_validated_with_its_name(value, positive_ok, nonneg_ok) -> None:
+    """Every numeric setting of the three loops is checked alike, with a message naming it
+    (the quick path for a plain float must refuse exactly what the general check does)."""
+    cpm = P.counts_per_metre
+    cases = [  # (build with `value` in one place, its name, must be > 0)
+        (lambda v: FixedPI(v, 1.0, T, cpm), "kp", False),
+        (lambda v: FixedPI(1.0, v, T, cpm), "ki", False),
+        (lambda v: FixedPI(1.0, 1.0, v, cpm), "period", True),
+        (lambda v: FixedPI(1.0, 1.0, T, v), "counts_per_metre", True),
+        (lambda v: FloatPI(v, 1.0, T), "kp", False),
+        (lambda v: FloatPI(1.0, v, T), "ki", False),
+        (lambda v: FloatPI(1.0, 1.0, v), "period", True),
+        (lambda v: FloatPI(1.0, 1.0, T, v), "u_max", True),
+        (lambda v: WheelPI(v, 1.0, T, cpm), "kp", False),
+        (lambda v: WheelPI(1.0, v, T, cpm, mode="float"), "ki", False),
+        (lambda v: WheelPI(1.0, 1.0, v, cpm), "period", True),
+        (lambda v: WheelPI(1.0, 1.0, T, v, mode="float"), "counts_per_metre", True),
+    ]
+    for build, name, positive in cases:
+        ok = positive_ok if positive else nonneg_ok
+        if ok:  # accepted (a fixed-point loop may still find the scaled gains too large)
+            try:
+                build(value)
+            except ValueError as exc:
+                assert "too large for the 16-bit" in str(exc), (name, exc)
+            continue
+        bound = "> 0" if positive else ">= 0"
+        with pytest.raises(ValueError) as err:
+            build(value)
+        assert str(err.value) == f"{name} must be a finite number {bound}, got {value!r}"
+
+
+def test_wheel_loops_start_alike_in_both_modes() -> None:
+    """A WheelPI in either mode starts at rest: duty 0 for no reference and no motion, and
+    a reset returns it there."""
+    for mode in ("fixed", "float"):
+        pi = WheelPI(KP, KI, T, P.counts_per_metre, mode=mode)
+        assert (pi.fixed is not None) == (mode == "fixed")
+        assert pi.update(0.0, 0) == 0
+        assert pi.update(0.2, 0) > 0
+        pi.reset()
+        assert pi.update(0.0, 0) == 0
+
+
 @pytest.mark.parametrize("anti_windup", [True, False])
 @pytest.mark.parametrize(("kp", "ki"), [(KP, KI), (0.5, 5.0), (6.0, 300.0), (0.0, 0.0)])
 def test_fast_fixed_point_update_is_bit_exact_with_the_reference_transcription(
