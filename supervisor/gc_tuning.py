@@ -10,7 +10,11 @@ Theory of operation
 -------------------
 An emulated array holds tens of GC-tracked objects per cell, and trio allocates on every
 task wake-up, so with the default thresholds the collector runs full collections that
-traverse the whole array over and over. Once the array is built, the world calls
+traverse the whole array over and over — while the array is being built, too: every full
+collection then walks everything built so far. Before it builds the array the world calls
+:meth:`GcTuning.building`, which raises the thresholds to at least :data:`THRESHOLDS` at
+once (young collections still run, over a larger young generation). Once the array is
+built, the world calls
 :meth:`GcTuning.settle`: a full collection first on larger arrays (it also resets the
 collector's count of long-lived objects, without which full collections come far more
 often; on small arrays it is not worth its own cost), then ``gc.freeze()`` moves everything
@@ -48,6 +52,14 @@ class GcTuning:
         self._frozen = False
         return self
 
+    def building(self) -> None:
+        """The run is about to build its array (hundreds of thousands of long-lived
+        objects on a large one): raise the thresholds now, so that full collections do not
+        walk the half-built array over and over; :meth:`settle` follows once it is built."""
+        if self._saved is None:
+            raise RuntimeError("GcTuning.building outside its with block")
+        self._raise()
+
     def settle(self, n_cells: int) -> None:
         """The run's long-lived objects (its array of ``n_cells`` cells) are built: collect
         (large arrays), freeze them, raise the thresholds."""
@@ -57,6 +69,10 @@ class GcTuning:
             gc.collect()
         gc.freeze()
         self._frozen = True
+        self._raise()
+
+    @staticmethod
+    def _raise() -> None:
         current = gc.get_threshold()
         gc.set_threshold(*(max(a, b) for a, b in zip(current, THRESHOLDS, strict=True)))
 

@@ -302,6 +302,43 @@ def test_gc_tuning_raises_the_thresholds_during_the_run_and_restores_them():
     assert after == (900, 11, 12) and frozen_after == 0
 
 
+def test_gc_tuning_raises_the_thresholds_while_the_array_is_built(monkeypatch):
+    """The array is built under the raised thresholds (full collections would walk the
+    half-built array over and over), before anything is frozen; leaving the context puts
+    the thresholds back even when the build fails."""
+    import gc
+
+    import supervisor.worlds.emulated as world
+
+    seen = []
+
+    class Watched(world.EmulatedArray):
+        def __init__(self, *args, **kw):
+            seen.append((gc.get_threshold(), gc.get_freeze_count()))
+            super().__init__(*args, **kw)
+
+    monkeypatch.setattr(world, "EmulatedArray", Watched)
+    before = gc.get_threshold()
+    spec = RunSpec.from_scenario(load_scenario(None))
+    try:
+        gc.set_threshold(900, 11, 12)
+        frozen = gc.get_freeze_count()
+        with GcTuning() as tuning:
+            orchestrator.run(spec, duration=0.02, progress=False, gc_tuning=tuning)
+        orchestrator.run(spec, duration=0.02, progress=False)  # no tuning: left alone
+        with pytest.raises(RuntimeError, match="build failed"), GcTuning() as tuning:
+            tuning.building()
+            assert gc.get_threshold() == THRESHOLDS
+            raise RuntimeError("build failed")
+        after = gc.get_threshold()
+    finally:
+        gc.set_threshold(*before)
+    assert seen == [(THRESHOLDS, frozen), ((900, 11, 12), frozen)]
+    assert after == (900, 11, 12)
+    with pytest.raises(RuntimeError, match="outside its with block"):
+        GcTuning().building()
+
+
 def test_mdms_run_enters_the_gc_tuning(tmp_path, monkeypatch):
     import argparse
 

@@ -41,8 +41,8 @@ could stop the run (:func:`steps_before_at_target`). At each one, in this order:
 
 An outside stop (Ctrl-C, ``rs.stop``) is seen at the next boundary with work.
 
-Once the array is built, the run may tune the cyclic garbage collector
-(:meth:`supervisor.gc_tuning.GcTuning.settle`) — only if the caller handed it a
+While the array is built and once it is, the run may tune the cyclic garbage collector
+(:meth:`supervisor.gc_tuning.GcTuning.building`, ``settle``) — only if the caller handed it a
 :class:`~supervisor.gc_tuning.GcTuning` (the CLI does; a library call does not).
 """
 
@@ -122,6 +122,8 @@ async def emulated_world(
     :class:`EmulatedArray` of ``rs.spec`` (or drives ``array``), starts its cell tasks in
     ``nursery`` and runs it to its end."""
     spec = rs.spec
+    if rs.gc_tuning is not None and array is None:
+        rs.gc_tuning.building()
     arr = array if array is not None else EmulatedArray(spec)
     hw = arr.hardware
     pc = arr.pc
