@@ -126,6 +126,8 @@ class RotMode(IntEnum):
 
 
 def _int(name: str, v: Any, lo: int, hi: int) -> int:
+    if type(v) is int and lo <= v <= hi:  # the common case (a bool is not an int here)
+        return v
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
         raise MessageError(f"{name} must be an int, got {type(v).__name__}")
     v = int(v)
@@ -168,6 +170,10 @@ def _bool(name: str, v: Any) -> bool:
 
 def _coord(name: str, v: Any) -> tuple[int, int]:
     t = _seq(name, v, 2)
+    r, c = t
+    lo, hi = I32
+    if type(r) is int and type(c) is int and lo <= r <= hi and lo <= c <= hi:
+        return t  # (what the checks below return: the same ints)
     return (_int(f"{name}[0]", t[0], *I32), _int(f"{name}[1]", t[1], *I32))
 
 
@@ -224,7 +230,7 @@ KINDS: dict[str, Callable[[str, Any], Any]] = {
     "origin": lambda name, v: _int(name, v, SUPERVISOR, I32[1]),  # a cell or SUPERVISOR
     "f32": _float,
     "bool": _bool,
-    "port": lambda name, v: Port(_int(name, v, 0, 3)),
+    "port": lambda name, v: v if type(v) is Port else Port(_int(name, v, 0, 3)),
     "port_or_gateway": _port_or_gateway,  # a Port, or GATEWAY (4)
     "heading": lambda name, v: _int(name, v, 0, 3),
     "heading_or_unknown": lambda name, v: _int(name, v, -1, 3),  # -1: unknown
@@ -246,11 +252,18 @@ class Message:
     TAG: ClassVar[int]
     SCHEMA: ClassVar[tuple[tuple[str, str], ...]]
 
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        schema = getattr(cls, "SCHEMA", None)
+        if schema is not None:  # each field's check and the name its messages give it
+            cls._checks = tuple((name, f"{cls.__name__}.{name}", KINDS[k]) for name, k in schema)
+
     def __post_init__(self) -> None:
-        cls = type(self).__name__
-        for name, kind in self.SCHEMA:
-            value = KINDS[kind](f"{cls}.{name}", getattr(self, name))
-            object.__setattr__(self, name, value)
+        for name, label, check in self._checks:
+            value = getattr(self, name)
+            checked = check(label, value)
+            if checked is not value:  # normalised (e.g. a list to a tuple, an IntEnum to int)
+                object.__setattr__(self, name, checked)
 
     @classmethod
     def trusted(cls, *values: Any) -> Message:

@@ -176,3 +176,82 @@ def test_caches_change_no_byte_and_no_order(monkeypatch):
     assert cached == plain
     assert net1.counters == net2.counters
     assert net1.delivery_log == net2.delivery_log
+
+
+def _int_reference(name, v, lo, hi):
+    """The integer check as it was written before its quick path (isinstance first)."""
+    import numbers
+
+    from cellnet.errors import MessageError
+
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        raise MessageError(f"{name} must be an int, got {type(v).__name__}")
+    v = int(v)
+    if not lo <= v <= hi:
+        raise MessageError(f"{name} must be in [{lo}, {hi}], got {v}")
+    return v
+
+
+def _outcome(fn, *args):
+    from cellnet.errors import MessageError
+
+    try:
+        out = fn(*args)
+    except MessageError as exc:
+        return "error", str(exc)
+    return "ok", out, type(out), [type(x) for x in out] if isinstance(out, tuple) else None
+
+
+def test_field_checks_quick_paths_are_the_plain_checks():
+    """The quick paths of the field checks (an exact int in range, a coord of two such
+    ints, a Port) give what the plain checks give — value, type, element types, or the
+    same error — over ints at and beyond each bound, bools, numpy ints, IntEnums, floats
+    and strings; and the validating constructors name the field as before."""
+    from cellnet.errors import MessageError
+    from cellnet.messages import I32, KINDS, U8, U32, LocAck
+
+    ints = [0, 1, 3, 4, -1, 255, 256, 2**31 - 1, 2**31, -(2**31), -(2**31) - 1, 2**32 - 1]
+    ints += [2**32, 10**30, True, False, np.int64(7), np.int64(-3), np.uint8(3), Port.W]
+    ints += [ReportKind.USER, 2.0, "1", None]
+    for v in ints:
+        for kind, (lo, hi) in {
+            "u8": U8,
+            "u32": U32,
+            "heading": (0, 3),
+            "origin": (-1, I32[1]),
+        }.items():
+            assert _outcome(KINDS[kind], "M.f", v) == _outcome(_int_reference, "M.f", v, lo, hi)
+
+        def port_ref(name, v):
+            return Port(_int_reference(name, v, 0, 3))
+
+        assert _outcome(KINDS["port"], "M.p", v) == _outcome(port_ref, "M.p", v)
+        if type(v) is Port:
+            assert KINDS["port"]("M.p", v) is v
+
+    def coord_ref(name, v):
+        if not isinstance(v, (tuple, list)) or len(v) != 2:
+            return KINDS["coord"](name, v)  # (the sequence checks are unchanged)
+        return (_int_reference(f"{name}[0]", v[0], *I32), _int_reference(f"{name}[1]", v[1], *I32))
+
+    for a in ints:
+        for b in (0, 5, 2**31, np.int64(2), True):
+            for seq in ((a, b), [a, b], (b, a)):
+                assert _outcome(KINDS["coord"], "M.c", seq) == _outcome(coord_ref, "M.c", seq)
+    for bad, text in [
+        (lambda: LocAnnounce((1, 2**31), 0, Port.N, 1), "LocAnnounce.coord[1] must be in"),
+        (lambda: LocAnnounce((1, 2), 4, Port.N, 1), "LocAnnounce.heading must be in [0, 3]"),
+        (lambda: LocAck((1, 2), 5, 1), "LocAck.port must be in [0, 3], got 5"),
+        (lambda: LocResult(-1, (0, 0), 0, 1), "LocResult.cell must be in"),
+        (lambda: LocResultAck(True, (0, 0), 0, 1), "LocResultAck.cell must be an int, got bool"),
+    ]:
+        try:
+            bad()
+        except MessageError as exc:
+            assert str(exc).startswith(text), (str(exc), text)
+        else:
+            raise AssertionError(text)
+    m = LocAnnounce([np.int64(3), 4], np.int64(1), 2, ReportKind.LOCALISATION)
+    assert m == LocAnnounce((3, 4), 1, Port.S, 1)
+    assert [type(x) for x in m.coord] == [int, int] and type(m.coord) is tuple
+    assert type(m.heading) is int and m.port is Port.S and type(m.epoch) is int
