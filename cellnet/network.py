@@ -34,6 +34,7 @@ import math
 import numbers
 from collections.abc import Callable, Iterable
 from functools import partial
+from operator import itemgetter
 from typing import Any
 
 from .endpoints import CellEndpoint, Delivery, SupervisorEndpoint
@@ -284,10 +285,8 @@ class Network:
         """Totals over all link directions (the seven docs/architecture.md names first, then extras)."""
         q = self._queue
         q.advance(q.now())
-        tot = dict.fromkeys(ALL_COUNTER_NAMES, 0)
-        for d in self._dirs:
-            for k, v in d.counts.items():
-                tot[k] += v
+        counts = [d.counts for d in self._dirs]  # (one sum per counter, over every direction)
+        tot = {k: sum(map(itemgetter(k), counts)) for k in ALL_COUNTER_NAMES}
         tot["no_route"] += sum(ep.no_route for ep in self._endpoints)
         return tot
 

@@ -239,3 +239,25 @@ def test_crash_faults_are_scheduled_not_applied():
     )
     assert net.crash_schedule() == [(1.0, 1, False), (2.0, 1, True)]
     assert all(ep.up for ep in net.endpoints)
+
+
+def test_network_counters_are_the_sums_of_the_link_counters():
+    """Network.counters (one sum per counter) equals the plain sum over link_counters, key
+    order included, with every kind of counter non-zero somewhere, plus no_route."""
+    topo = Topology.from_grid([(r, c) for r in range(3) for c in range(3)])
+    faults = [Fault("drop", p=0.2), Fault("duplicate", p=0.2), Fault("corrupt", p=0.1)]
+    net = make(topo, faults, rx_buffer=40)
+    for k in range(400):
+        net._t = k * 0.002
+        net.endpoint(k % 9).send(Port(k % 4), MSG)
+        net.endpoint((k + 4) % 9).send_up(MSG)  # no flood heard yet: no_route
+    net._t = 10.0
+    plain = {}
+    for counts in net.link_counters.values():
+        for key, v in counts.items():
+            plain[key] = plain.get(key, 0) + v
+    plain["no_route"] += sum(net.endpoint(i).no_route for i in range(9))
+    got = net.counters
+    assert list(got) == list(plain) and got == plain
+    assert all(got[k] > 0 for k in ("sent", "delivered", "dropped", "duplicated", "no_route"))
+    assert got["corrupted"] > 0 and got["crc_rejected"] == got["corrupted"]
