@@ -75,6 +75,7 @@ EXTRA_COUNTER_NAMES = (
 )
 #: every counter, in the order ``Network.counters`` lists them
 ALL_COUNTER_NAMES = COUNTER_NAMES + EXTRA_COUNTER_NAMES
+_ZERO_COUNTS = dict.fromkeys(ALL_COUNTER_NAMES, 0)  # (only ever copied: each direction's start)
 _INF = math.inf
 
 
@@ -180,7 +181,7 @@ class LinkDirection:
         self.waiting: deque[float] = deque()  # start times of frames not yet started
         self.frames = 0  # per-direction frame counter (the event queue's third key)
         self.wire_bytes = 0
-        self.counts = dict.fromkeys(ALL_COUNTER_NAMES, 0)
+        self.counts = _ZERO_COUNTS.copy()
         self.faults: LinkFaults | None = None
 
     def queued(self, t: float) -> int:

@@ -22,21 +22,24 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .messages import Port
 
 __all__ = ["Link", "Topology", "array_direction", "own_port"]
 
 _STEP = {Port.N: (1, 0), Port.E: (0, 1), Port.S: (-1, 0), Port.W: (0, -1)}  # (drow, dcol)
+_PORTS = tuple(Port)  # Port(k) for k = 0..3, without an Enum call
 
 
 def array_direction(port: int, rotation: int) -> Port:
     """The array direction faced by own port ``port`` of a cell turned ``rotation`` x 90° CCW."""
-    return Port((int(port) - int(rotation)) % 4)
+    return _PORTS[(int(port) - int(rotation)) % 4]
 
 
 def own_port(direction: int, rotation: int) -> Port:
     """The own port of a cell turned ``rotation`` x 90° CCW that faces array ``direction``."""
-    return Port((int(direction) + int(rotation)) % 4)
+    return _PORTS[(int(direction) + int(rotation)) % 4]
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +52,22 @@ class Link:
     port_a: Port
     b: int
     port_b: Port
+
+
+def _pairs(indices: Any) -> list[tuple[int, int]]:
+    """``indices`` as (row, col) pairs of Python ints, each checked."""
+    try:
+        rows = [tuple(rc) for rc in indices]
+    except TypeError:
+        raise ValueError("indices must be a sequence of (row, col) pairs") from None
+    idx: list[tuple[int, int]] = []
+    for i, rc in enumerate(rows):
+        if len(rc) != 2 or not all(
+            isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in rc
+        ):
+            raise ValueError(f"indices[{i}] must be a (row, col) pair of ints, got {rc!r}")
+        idx.append((int(rc[0]), int(rc[1])))
+    return idx
 
 
 class Topology:
@@ -79,17 +98,15 @@ class Topology:
     def from_grid(cls, indices: Any, rotations: Sequence[int] | None = None) -> Topology:
         """Topology of cells at grid ``indices`` ((n, 2) ints, (row, col)), each turned
         ``rotations[i]`` quarter turns CCW (ints 0..3; default all 0)."""
-        try:
-            rows = [tuple(rc) for rc in indices]
-        except TypeError:
-            raise ValueError("indices must be a sequence of (row, col) pairs") from None
-        idx: list[tuple[int, int]] = []
-        for i, rc in enumerate(rows):
-            if len(rc) != 2 or not all(
-                isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in rc
-            ):
-                raise ValueError(f"indices[{i}] must be a (row, col) pair of ints, got {rc!r}")
-            idx.append((int(rc[0]), int(rc[1])))
+        if (
+            isinstance(indices, np.ndarray)
+            and indices.ndim == 2
+            and indices.shape[1] == 2
+            and indices.dtype.kind in "iu"
+        ):  # (n, 2) integers (a layout's indices): every pair is valid, as Python ints
+            idx = list(map(tuple, indices.tolist()))
+        else:
+            idx = _pairs(indices)
         if len(set(idx)) != len(idx):
             raise ValueError("indices must not contain duplicate (row, col) pairs")
         if rotations is None:
@@ -119,6 +136,8 @@ class Topology:
         return len(self.indices)
 
     def _check_cell(self, cell: int) -> int:
+        if type(cell) is int and 0 <= cell < len(self.indices):  # the common case
+            return cell
         if isinstance(cell, bool) or not isinstance(cell, numbers.Integral):
             raise ValueError(f"cell must be an int, got {cell!r}")
         if not 0 <= cell < len(self.indices):
@@ -156,4 +175,4 @@ class Topology:
     def direction_name(self, cell: int, port: int) -> str:
         """Stable name of the link direction leaving ``cell`` through own ``port``."""
         r, c = self.indices[cell]
-        return f"link:{r},{c}:{Port(port).name}"
+        return f"link:{r},{c}:{(port if type(port) is Port else Port(port)).name}"

@@ -89,3 +89,48 @@ def test_validation(kwargs, field):
         Topology.from_grid(**kwargs)
     with pytest.raises(ValueError, match="cell"):
         Topology.from_grid([(0, 0)]).neighbours(3)
+
+
+@pytest.mark.parametrize("dtype", [np.int64, np.int32, np.uint16])
+def test_an_integer_array_of_indices_is_the_list_of_pairs(dtype):
+    """Indices given as an (n, 2) integer array (a layout's, checked as a whole) make the
+    topology the same pairs give as Python ints (checked one by one): indices, their
+    types, links, neighbours, direction names."""
+    gen = np.random.default_rng(3)
+    pairs = [(r, c) for r in range(7) for c in range(6) if gen.random() > 0.2]
+    rot = [int(k) for k in gen.integers(0, 4, len(pairs))]
+    fast = Topology.from_grid(np.array(pairs, dtype=dtype), rot)
+    plain = Topology.from_grid(pairs, rot)
+    assert fast.indices == plain.indices and fast.links == plain.links
+    assert all(type(v) is int for rc in fast.indices for v in rc)
+    for i in range(len(pairs)):
+        assert fast.neighbours(i) == plain.neighbours(i)
+        assert fast.ports(i) == plain.ports(i)
+        for p in fast.ports(i):
+            assert fast.direction_name(i, p) == plain.direction_name(i, int(p))
+    with pytest.raises(ValueError, match="duplicate"):
+        Topology.from_grid(np.array([(0, 0), (0, 0)], dtype=dtype))
+    for bad in (np.array([(0, 0.5)]), np.array([(True, False)]), np.zeros((2, 3), dtype=int)):
+        with pytest.raises(ValueError, match=r"indices\[0\] must be a \(row, col\) pair of ints"):
+            Topology.from_grid(bad)
+
+
+def test_port_arithmetic_and_cell_checks():
+    """own_port / array_direction are Port((d ± k) % 4) for any ints and IntEnums; a cell
+    index is accepted as an int or a numpy int in range and refused otherwise."""
+    for d in [*range(-5, 9), Port.W]:
+        for k in [*range(-4, 8), np.int64(2)]:
+            assert own_port(d, k) is Port((int(d) + int(k)) % 4)
+            assert array_direction(d, k) is Port((int(d) - int(k)) % 4)
+    t = Topology.from_grid([(0, 0), (0, 1), (1, 0)])
+    assert t.ports(np.int64(1)) == t.ports(1) == (Port.W,)
+    for bad, text in [
+        (3, r"in \[0, 2\]"),
+        (-1, r"in \[0, 2\]"),
+        (True, "must be an int"),
+        (1.0, "int"),
+    ]:
+        with pytest.raises(ValueError, match=text):
+            t.ports(bad)
+    with pytest.raises(ValueError):
+        t.direction_name(0, 7)
