@@ -257,6 +257,7 @@ class Message:
         schema = getattr(cls, "SCHEMA", None)
         if schema is not None:  # each field's check and the name its messages give it
             cls._checks = tuple((name, f"{cls.__name__}.{name}", KINDS[k]) for name, k in schema)
+            cls._field_names = tuple(name for name, _ in schema)
 
     def __post_init__(self) -> None:
         for name, label, check in self._checks:
@@ -276,8 +277,9 @@ class Message:
         the result equals, field for field and type for type, what the validating
         constructor builds (tests/test_cellnet_fastpaths.py checks the callers' cases)."""
         obj = object.__new__(cls)
-        for (name, _), v in zip(cls.SCHEMA, values, strict=True):
-            object.__setattr__(obj, name, v)
+        setattr_ = object.__setattr__
+        for name, v in zip(cls._field_names, values, strict=True):
+            setattr_(obj, name, v)
         return obj
 
 
