@@ -27,7 +27,7 @@ import msgpack
 from .errors import MessageError
 from .messages import MESSAGE_TYPES, Flood, Message, Upcast
 
-__all__ = ["SCHEMA_VERSION", "MessageError", "decode", "encode", "encode_wrapper"]
+__all__ = ["SCHEMA_VERSION", "Encoder", "MessageError", "decode", "encode", "encode_wrapper"]
 
 SCHEMA_VERSION = 1
 _MAX_LEN = 4096
@@ -41,11 +41,32 @@ def _to_wire(msg: Message) -> list[Any]:
     return out
 
 
-def encode(msg: Message) -> bytes:
-    """The msgpack bytes of ``msg``."""
+_PACKING = {"use_bin_type": True, "use_single_float": True}  # the wire format's options
+
+
+def _message_wire(msg: Message) -> list[Any]:
     if not isinstance(msg, Message):
         raise ValueError(f"msg must be a cellnet message, got {type(msg).__name__}")
-    return msgpack.packb(_to_wire(msg), use_bin_type=True, use_single_float=True)
+    return _to_wire(msg)
+
+
+def _wrapper_head(wrapper: Message) -> list[Any]:
+    if type(wrapper) is not Flood and type(wrapper) is not Upcast:
+        raise ValueError(f"wrapper must be a Flood or an Upcast, got {type(wrapper).__name__}")
+    head: list[Any] = [SCHEMA_VERSION, wrapper.TAG]
+    for name, _kind in wrapper.SCHEMA[:-1]:
+        head.append(getattr(wrapper, name))
+    return head
+
+
+def _join(head_bytes: bytes, inner_bytes: bytes) -> bytes:
+    # fixarray header 0x90 | n (n <= 15 here: 5 or 6 elements), one element more
+    return bytes((head_bytes[0] + 1,)) + head_bytes[1:] + inner_bytes
+
+
+def encode(msg: Message) -> bytes:
+    """The msgpack bytes of ``msg``."""
+    return msgpack.packb(_message_wire(msg), **_PACKING)
 
 
 def encode_wrapper(wrapper: Message, inner_bytes: bytes) -> bytes:
@@ -57,14 +78,26 @@ def encode_wrapper(wrapper: Message, inner_bytes: bytes) -> bytes:
     element short, whose header byte is bumped by one, and the inner bytes appended —
     byte for byte ``encode(wrapper)``, without re-walking the inner message (a forwarded
     broadcast or convergecast keeps its inner message across every hop)."""
-    if type(wrapper) is not Flood and type(wrapper) is not Upcast:
-        raise ValueError(f"wrapper must be a Flood or an Upcast, got {type(wrapper).__name__}")
-    head: list[Any] = [SCHEMA_VERSION, wrapper.TAG]
-    for name, _kind in wrapper.SCHEMA[:-1]:
-        head.append(getattr(wrapper, name))
-    b = msgpack.packb(head, use_bin_type=True, use_single_float=True)
-    # fixarray header 0x90 | n (n <= 15 here: 5 or 6 elements)
-    return bytes((b[0] + 1,)) + b[1:] + inner_bytes
+    return _join(msgpack.packb(_wrapper_head(wrapper), **_PACKING), inner_bytes)
+
+
+class Encoder:
+    """:func:`encode` and :func:`encode_wrapper` — the same bytes — with one msgpack packer
+    kept for every call instead of one made per call. A packer has a buffer: an encoder is
+    for one owner in one thread (each network's :class:`~cellnet.wire_cache.WireCache`)."""
+
+    __slots__ = ("_pack",)
+
+    def __init__(self) -> None:
+        self._pack = msgpack.Packer(autoreset=True, **_PACKING).pack
+
+    def encode(self, msg: Message) -> bytes:
+        """``encode(msg)``."""
+        return self._pack(_message_wire(msg))
+
+    def encode_wrapper(self, wrapper: Message, inner_bytes: bytes) -> bytes:
+        """``encode_wrapper(wrapper, inner_bytes)``."""
+        return _join(self._pack(_wrapper_head(wrapper)), inner_bytes)
 
 
 def _ext_hook(code: int, data: bytes) -> Any:

@@ -40,7 +40,7 @@ from typing import Any, NamedTuple
 
 import trio
 
-from .codec import decode, encode, encode_wrapper
+from .codec import decode, encode
 from .errors import FrameError, MessageError
 from .events import EventQueue
 from .fate import Fate
@@ -316,7 +316,7 @@ class CellEndpoint(_Endpoint):
                 queue.log.unroutable(self, now, msg)
             return False
         up = Upcast(self.cell, 0, msg)
-        return d.submit(now, frame(encode_wrapper(up, self._cache.encoded(msg))), up)
+        return d.submit(now, self._cache.wrapped(up), up)
 
     # -- receiving --------------------------------------------------------------------
     def poll(self, before: float) -> list[tuple[Any, Message]]:
@@ -401,7 +401,7 @@ class CellEndpoint(_Endpoint):
                 up = Upcast.trusted(msg.origin, msg.hops + 1, msg.inner)
             else:
                 up = Upcast(msg.origin, msg.hops + 1, msg.inner)  # raises: hops out of range
-            out.submit(t, frame(encode_wrapper(up, self._cache.encoded(msg.inner))), up)
+            out.submit(t, self._cache.wrapped(up), up)
             return _DELIVERED
         return self._deliver_app(d, t, port, msg, tr.nbytes, None, None)
 

@@ -53,9 +53,10 @@ def crc16(data: bytes) -> int:
 
 def frame(payload: bytes) -> bytes:
     """The wire bytes of one frame carrying ``payload`` (delimiter included)."""
-    if not isinstance(payload, (bytes, bytearray, memoryview)):
-        raise ValueError(f"payload must be bytes, got {type(payload).__name__}")
-    payload = bytes(payload)
+    if type(payload) is not bytes:
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            raise ValueError(f"payload must be bytes, got {type(payload).__name__}")
+        payload = bytes(payload)
     body = payload + (binascii.crc_hqx(payload, CRC_INIT) ^ CRC_XOROUT).to_bytes(2, "big")
     return cobs.encode(body) + b"\x00"
 

@@ -15,9 +15,9 @@ the same flood at the same hop count.
 
 from __future__ import annotations
 
-from .codec import encode, encode_wrapper
+from .codec import Encoder
 from .framing import frame
-from .messages import Flood, Message
+from .messages import Flood, Message, Upcast
 
 __all__ = ["CACHE_MAX", "WireCache"]
 
@@ -27,9 +27,10 @@ CACHE_MAX = 4096  # entries of each cache before it is cleared
 class WireCache:
     """The encoding caches of one network (see the module docstring)."""
 
-    __slots__ = ("_forwards", "_inner_bytes", "_wire")
+    __slots__ = ("_encoder", "_forwards", "_inner_bytes", "_wire")
 
     def __init__(self) -> None:
+        self._encoder = Encoder()  # (one packer for every encoding of this network)
         self._inner_bytes: dict[int, tuple[Message, bytes]] = {}
         self._wire: dict[int, tuple[Message, bytes]] = {}
         # (origin, seq, hops of the copy) -> (inner, forwarded Flood, its frame)
@@ -49,7 +50,7 @@ class WireCache:
         ent = cache.get(id(msg))
         if ent is not None and ent[0] is msg:
             return ent[1]
-        b = encode(msg)
+        b = self._encoder.encode(msg)
         if len(cache) >= CACHE_MAX:
             cache.clear()
         cache[id(msg)] = (msg, b)
@@ -61,11 +62,16 @@ class WireCache:
         ent = cache.get(id(msg))
         if ent is not None and ent[0] is msg:
             return ent[1]
-        w = frame(encode(msg))
+        w = frame(self._encoder.encode(msg))
         if len(cache) >= CACHE_MAX:
             cache.clear()
         cache[id(msg)] = (msg, w)
         return w
+
+    def wrapped(self, wrapper: Flood | Upcast) -> bytes:
+        """``frame(encode(wrapper))`` of a :class:`Flood` or :class:`Upcast`, its inner
+        message's bytes from :meth:`encoded`."""
+        return frame(self._encoder.encode_wrapper(wrapper, self.encoded(wrapper.inner)))
 
     def forward(self, msg: Flood) -> tuple[Flood, bytes]:
         """The copy of the received flood ``msg`` to forward — ``Flood(origin, seq, hops + 1,
@@ -79,7 +85,7 @@ class WireCache:
                 fwd = Flood.trusted(msg.origin, msg.seq, msg.hops + 1, inner)
             else:
                 fwd = Flood(msg.origin, msg.seq, msg.hops + 1, inner)  # raises: hops range
-            ent = (inner, fwd, frame(encode_wrapper(fwd, self.encoded(inner))))
+            ent = (inner, fwd, self.wrapped(fwd))
             if len(cache) >= CACHE_MAX:
                 cache.clear()
             cache[key] = ent

@@ -73,6 +73,32 @@ def test_encode_wrapper_is_byte_for_byte_encode():
             assert Upcast.trusted(origin, hops, inner) == up
 
 
+def test_an_encoder_is_encode_and_the_cache_frames_are_the_plain_frames():
+    """Encoder (one packer kept) writes what encode / encode_wrapper write, also after a
+    call that raised; WireCache.wrapped is frame(encode(wrapper)); frame takes any bytes."""
+    from cellnet.codec import Encoder
+
+    rng = np.random.default_rng(5)
+    enc, cache = Encoder(), WireCache()
+    for k, inner in enumerate(_inners(rng)):
+        ib = encode(inner)
+        assert enc.encode(inner) == ib
+        if k % 7 == 0:  # a refused call leaves nothing behind in the packer
+            for bad in (object(), None):
+                try:
+                    enc.encode(bad)
+                except ValueError:
+                    pass
+                else:
+                    raise AssertionError("encoded a non-message")
+        for wrapper in (Flood(5, k, 3, inner), Upcast(k, 9, inner)):
+            assert enc.encode(wrapper) == encode(wrapper)
+            assert enc.encode_wrapper(wrapper, ib) == encode_wrapper(wrapper, ib)
+            assert cache.wrapped(wrapper) == frame(encode(wrapper))
+        assert cache.framed(inner) == frame(ib) == frame(bytearray(ib)) == frame(memoryview(ib))
+        assert unframe(cache.framed(inner)) == ib
+
+
 def _same(trusted, ref):
     """Equal, encoded alike, and with the same field types."""
     assert trusted == ref and encode(trusted) == encode(ref)
