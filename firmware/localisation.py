@@ -147,6 +147,8 @@ Action = SendAnnounce | SendAck | SendRequest | ReportResult | ReportConflict
 
 
 def _check_interval(name: str, value) -> float:
+    if type(value) is float and 0.0 < value < math.inf:  # the common case, checked at once
+        return value
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return float(value)
@@ -383,12 +385,14 @@ class Localiser:
 
     def next_deadline(self) -> float | None:
         """Earliest time at which :meth:`poll` would do something (None: nothing pending)."""
-        dues = [t.due for t in self._announce.values()]
-        if not self._announce:
-            dues += [t.due for t in self._request.values()]
-        if self._report_due is not None and self._reports_left > 0:
-            dues.append(self._report_due)
-        return min(dues) if dues else None
+        best = None  # the announce timers', or without any the request timers', and the report's
+        for t in (self._announce or self._request).values():
+            if best is None or t.due < best:
+                best = t.due
+        due = self._report_due
+        if due is not None and self._reports_left > 0 and (best is None or due < best):
+            best = due
+        return best
 
 
 # --------------------------------------------------------------------------- supervisor side

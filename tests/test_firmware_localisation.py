@@ -127,6 +127,48 @@ def test_rebooted_cell_requests_until_answered() -> None:
     assert loc.coord == (0, 0) and not any(isinstance(a, SendRequest) for a in res)
 
 
+def test_next_deadline_is_when_poll_first_does_something() -> None:
+    """Over random sequences of events (seeds, announces, acks, requests, polls, fresh and
+    rebooted cells), next_deadline() is the earliest time poll() acts: a copy polled just
+    before it does nothing, one polled at it acts; None: nothing ever comes due."""
+    import copy
+
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        ports = [p for p in range(4) if rng.random() < 0.8] or [0]
+        loc = Localiser(
+            ports,
+            rebooted=bool(trial % 3 == 0),
+            max_reports=int(rng.integers(1, 4)),
+            report_interval=0.2,
+            now=0.0,
+        )
+        now = 0.0
+        for _ in range(25):
+            d = loc.next_deadline()
+            if d is None:
+                assert copy.deepcopy(loc).poll(1e9) == []
+            else:
+                assert copy.deepcopy(loc).poll(math.nextafter(d, -math.inf)) == []
+                assert copy.deepcopy(loc).poll(d) != []
+            now += float(rng.exponential(0.05))
+            k = int(rng.integers(0, 6))
+            p = int(rng.choice(ports))
+            epoch = int(rng.integers(1, 3))
+            if k == 0:
+                loc.seed((3, 4), int(rng.integers(0, 4)), epoch, now)
+            elif k == 1:
+                loc.receive_announce(p, (3, 5), 0, 3, epoch, now)
+            elif k == 2 and loc.localised:
+                loc.receive_ack(p, (0, 0), loc.epoch, now)  # (a conflicting ack at times)
+            elif k == 3:
+                loc.receive_request(p, now)
+            elif k == 4:
+                loc.receive_poll(epoch, None, 0, now, confirmed=bool(rng.random() < 0.3))
+            else:
+                loc.poll(now)
+
+
 def test_tracker_knows_completion_and_scores_against_truth() -> None:
     tr = LocalisationTracker(range(3), gateway=0)
     assert tr.seed_due(0.0) and not tr.seed_due(0.1) and tr.seed_due(0.25)
