@@ -261,10 +261,11 @@ class CellEndpoint(_Endpoint):
         """Queue ``msg`` on own ``port`` (non-blocking). False if the cell is down or the
         port's sender queue is full (counted ``queue_full``). A port without a link accepts
         the frame and the bytes go nowhere (True)."""
-        port = self._check_port(port)
+        if type(port) is not Port:  # (per frame: the common case inlined)
+            port = self._check_port(port)
         if not isinstance(msg, Message) or isinstance(msg, (Flood, Upcast)):  # (per frame:
             _application_message(msg)  # the check inlined, the message built only to raise)
-        return self._send_frame(port, lambda: self._cache.framed(msg), msg)
+        return self._send_frame(port, self._cache.framed, msg, msg)
 
     def tx_pending(self, port: Any) -> int:
         """Frames queued on own ``port`` whose transmission has not started yet (the level
@@ -279,11 +280,12 @@ class CellEndpoint(_Endpoint):
     def send_raw(self, port: Any, payload: bytes) -> bool:
         """Send arbitrary payload bytes in a good frame (for testing receivers)."""
         port = self._check_port(port)
-        return self._send_frame(port, lambda: frame(payload), None)
+        return self._send_frame(port, frame, payload, None)
 
-    def _send_frame(self, port, make_wire, msg) -> bool:
+    def _send_frame(self, port, make_wire, source, msg) -> bool:
         """The common tail of :meth:`send` and :meth:`send_raw`: catch the network up to now,
-        then queue the frame ``make_wire()`` on ``port`` (built only if it goes somewhere)."""
+        then queue the frame ``make_wire(source)`` on ``port`` (built only if it goes
+        somewhere)."""
         if not self._up:
             return False
         d = self._out.get(port)
@@ -296,7 +298,7 @@ class CellEndpoint(_Endpoint):
             if queue.log is not None:
                 d.refused(now, msg, None)
             return False
-        return d.enqueue(now, make_wire(), msg)
+        return d.enqueue(now, make_wire(source), msg)
 
     def send_up(self, msg: Message) -> bool:
         """Convergecast ``msg`` to the supervisor along the flood tree (via ``parent_port``).

@@ -103,6 +103,7 @@ __all__ = [
 #: cells a poll lists by id (:data:`cellnet.messages.MAX_CELLS`); with more missing, the
 #: poll asks every cell
 POLL_LIST_MAX = MAX_CELLS
+_PORTS = tuple(Port)  # Port(k) for k = 0..3
 
 
 def make_seed(coord, heading: int, epoch: int = 1) -> LocAnnounce:
@@ -369,11 +370,13 @@ class BuiltinFirmware(CellFirmware):
         cell = self.config.cell
         for a in actions:
             if isinstance(a, SendAnnounce):
-                ctx.send(a.port, LocAnnounce(a.coord, a.heading, Port(a.port), a.epoch))
+                port = _PORTS[a.port]  # (the localiser's ports are 0..3: Port(a.port))
+                ctx.send(port, LocAnnounce(a.coord, a.heading, port, a.epoch))
             elif isinstance(a, SendAck):
-                ctx.send(a.port, LocAck(a.coord, Port(a.port), a.epoch))
+                port = _PORTS[a.port]
+                ctx.send(port, LocAck(a.coord, port, a.epoch))
             elif isinstance(a, SendRequest):
-                ctx.send(a.port, LocRequest(0))
+                ctx.send(_PORTS[a.port], LocRequest(0))
             elif isinstance(a, ReportResult):  # sent by the relay at the end of the tick
                 self.uplink.submit(cell, a.coord, a.heading, a.epoch, ctx.now)
             elif isinstance(a, ReportConflict):
