@@ -45,7 +45,7 @@ from typing import Any, NamedTuple
 
 import trio
 
-from .codec import decode, encode, encode_wrapper
+from .codec import decode, encode
 from .errors import FrameError, MessageError
 from .events import EventQueue
 from .fate import Fate
@@ -271,10 +271,11 @@ class CellEndpoint(_Endpoint):
         """Queue ``msg`` on own ``port`` (non-blocking). False if the cell is down or the
         port's sender queue is full (counted ``queue_full``). A port without a link accepts
         the frame and the bytes go nowhere (True)."""
-        port = self._check_port(port)
+        if type(port) is not Port:  # (per frame: the common case inlined)
+            port = self._check_port(port)
         if not isinstance(msg, Message) or isinstance(msg, WRAPPERS):  # (per frame:
             _application_message(msg)  # the check inlined, the message built only to raise)
-        return self._send_frame(port, lambda: self._cache.framed(msg), msg)
+        return self._send_frame(port, self._cache.framed, msg, msg)
 
     def tx_pending(self, port: Any) -> int:
         """Frames queued on own ``port`` whose transmission has not started yet (the level
@@ -289,11 +290,12 @@ class CellEndpoint(_Endpoint):
     def send_raw(self, port: Any, payload: bytes) -> bool:
         """Send arbitrary payload bytes in a good frame (for testing receivers)."""
         port = self._check_port(port)
-        return self._send_frame(port, lambda: frame(payload), None)
+        return self._send_frame(port, frame, payload, None)
 
-    def _send_frame(self, port, make_wire, msg) -> bool:
+    def _send_frame(self, port, make_wire, source, msg) -> bool:
         """The common tail of :meth:`send` and :meth:`send_raw`: catch the network up to now,
-        then queue the frame ``make_wire()`` on ``port`` (built only if it goes somewhere)."""
+        then queue the frame ``make_wire(source)`` on ``port`` (built only if it goes
+        somewhere)."""
         if not self._up:
             return False
         d = self._out.get(port)
@@ -306,7 +308,7 @@ class CellEndpoint(_Endpoint):
             if queue.log is not None:
                 d.refused(now, msg, None)
             return False
-        return d.enqueue(now, make_wire(), msg)
+        return d.enqueue(now, make_wire(source), msg)
 
     def send_up(self, msg: Message) -> bool:
         """Convergecast ``msg`` to the supervisor along the flood tree (via ``parent_port``).
@@ -326,7 +328,7 @@ class CellEndpoint(_Endpoint):
                 queue.log.unroutable(self, now, msg)
             return False
         up = Upcast(self.cell, 0, msg)
-        return d.submit(now, frame(encode_wrapper(up, self._cache.encoded(msg))), up)
+        return d.submit(now, self._cache.wrapped(up), up)
 
     # -- receiving --------------------------------------------------------------------
     def poll(self, before: float) -> list[tuple[Any, Message]]:
@@ -413,7 +415,7 @@ class CellEndpoint(_Endpoint):
                 up = Upcast.trusted(msg.origin, msg.hops + 1, msg.inner)
             else:
                 up = Upcast(msg.origin, msg.hops + 1, msg.inner)  # raises: hops out of range
-            out.submit(t, frame(encode_wrapper(up, self._cache.encoded(msg.inner))), up)
+            out.submit(t, self._cache.wrapped(up), up)
             return _DELIVERED
         return self._deliver_app(d, t, port, msg, tr.nbytes, None, None)
 

@@ -15,9 +15,9 @@ the same flood at the same hop count.
 
 from __future__ import annotations
 
-from .codec import encode, encode_wrapper
+from .codec import Encoder
 from .framing import frame
-from .messages import Flood, Geocast, Message
+from .messages import Flood, Geocast, Message, Upcast
 
 __all__ = ["CACHE_MAX", "WireCache"]
 
@@ -27,9 +27,10 @@ CACHE_MAX = 4096  # entries of each cache before it is cleared
 class WireCache:
     """The encoding caches of one network (see the module docstring)."""
 
-    __slots__ = ("_forwards", "_inner_bytes", "_wire")
+    __slots__ = ("_encoder", "_forwards", "_inner_bytes", "_wire")
 
     def __init__(self) -> None:
+        self._encoder = Encoder()  # (one packer for every encoding of this network)
         self._inner_bytes: dict[int, tuple[Message, bytes]] = {}
         self._wire: dict[int, tuple[Message, bytes]] = {}
         # (origin, seq, hops of the copy) -> (inner, forwarded Flood or Geocast, its frame)
@@ -49,7 +50,7 @@ class WireCache:
         ent = cache.get(id(msg))
         if ent is not None and ent[0] is msg:
             return ent[1]
-        b = encode(msg)
+        b = self._encoder.encode(msg)
         if len(cache) >= CACHE_MAX:
             cache.clear()
         cache[id(msg)] = (msg, b)
@@ -61,11 +62,16 @@ class WireCache:
         ent = cache.get(id(msg))
         if ent is not None and ent[0] is msg:
             return ent[1]
-        w = frame(encode(msg))
+        w = frame(self._encoder.encode(msg))
         if len(cache) >= CACHE_MAX:
             cache.clear()
         cache[id(msg)] = (msg, w)
         return w
+
+    def wrapped(self, wrapper: Flood | Geocast | Upcast) -> bytes:
+        """``frame(encode(wrapper))`` of a network-layer wrapper, its inner message's bytes
+        from :meth:`encoded`."""
+        return frame(self._encoder.encode_wrapper(wrapper, self.encoded(wrapper.inner)))
 
     def forward(self, msg: Flood | Geocast) -> tuple[Flood | Geocast, bytes]:
         """The copy of the received flood or geocast ``msg`` to forward — the same with
@@ -83,7 +89,7 @@ class WireCache:
             # fields of a received (validated) wrapper; at the hops limit the validating
             # constructor raises
             fwd = tp.trusted(*fields) if msg.hops < 0xFFFF else tp(*fields)
-            ent = (inner, fwd, frame(encode_wrapper(fwd, self.encoded(inner))))
+            ent = (inner, fwd, self.wrapped(fwd))
             if len(cache) >= CACHE_MAX:
                 cache.clear()
             cache[key] = ent
