@@ -23,7 +23,15 @@ import importlib
 from .codec import SCHEMA_VERSION, decode, encode
 from .errors import FrameError, MessageError
 from .fate import Fate
-from .faults import DELAY_DISTRIBUTIONS, FAULT_KINDS, Cut, Fault, LinkFaults, corrupt_wire
+from .faults import (
+    DELAY_DISTRIBUTIONS,
+    FAULT_KINDS,
+    Cut,
+    Fault,
+    GatewayLink,
+    LinkFaults,
+    corrupt_wire,
+)
 from .flooding import FloodFilter
 from .frame_log import FRAME_COLUMNS, FrameLog
 from .framing import Deframer, crc16, frame, unframe
@@ -78,6 +86,7 @@ __all__ = [
     "FrameError",
     "FrameLog",
     "Gateway",
+    "GatewayLink",
     "Heartbeat",
     "Link",
     "LinkFaults",

@@ -60,13 +60,15 @@ _SUPPRESSED = Fate.SUPPRESSED
 class Delivery(NamedTuple):
     """A message handed to an endpoint: arrival time ``t`` (end of its last byte), the port it
     came in on (``GATEWAY`` for the gateway link; ``None`` at the supervisor), the message,
-    and for broadcasts/convergecasts the ``origin`` and the ``hops`` it travelled."""
+    for broadcasts/convergecasts the ``origin`` and the ``hops`` it travelled, and at the
+    supervisor the ``gateway`` cell whose link it came up (``None`` at a cell)."""
 
     t: float
     port: Any
     msg: Message
     origin: int | None = None
     hops: int | None = None
+    gateway: int | None = None
 
 
 def _application_message(msg: Any) -> None:
@@ -166,7 +168,7 @@ class CellEndpoint(_Endpoint):
 
     ``cell`` is the cell's index in the topology, ``ports`` its own ports that have a link
     (plus nothing for the gateway link: see ``is_gateway``). ``parent_port`` / ``hops`` are
-    learned from the last new flood (``GATEWAY`` / 1 for the gateway cell; ``None`` before the
+    learned from the last new flood (``GATEWAY`` / 1 for a gateway cell; ``None`` before the
     first flood or after a reboot). ``up`` is the crash hook."""
 
     __slots__ = (
@@ -251,7 +253,7 @@ class CellEndpoint(_Endpoint):
             return port
         if port == GATEWAY and isinstance(port, int) and not isinstance(port, bool):
             if not self.is_gateway:
-                raise ValueError(f"port GATEWAY: cell {self.cell} is not the gateway cell")
+                raise ValueError(f"port GATEWAY: cell {self.cell} is not a gateway cell")
             return GATEWAY
         if isinstance(port, bool) or not isinstance(port, numbers.Integral) or not 0 <= port <= 3:
             raise ValueError(f"port must be a Port (0..3) or GATEWAY, got {port!r}")
@@ -407,42 +409,76 @@ class CellEndpoint(_Endpoint):
 
 
 class SupervisorEndpoint(_Endpoint):
-    """The supervisor PC's end of the gateway link (the PC never crashes)."""
+    """The supervisor PC's end of the gateway links (the PC never crashes).
 
-    __slots__ = ("next_seq",)
+    With several gateways (:attr:`gateways`, in the network's order) a flood goes out on
+    every gateway link — the same frame, one origin and sequence number, so each cell keeps
+    the first copy and suppresses the others — while :meth:`send` goes to one gateway cell
+    (default the first). What comes up is delivered with the ``gateway`` it came through."""
+
+    __slots__ = ("_down", "_downs", "next_seq")
 
     def __init__(self, queue: EventQueue, cache: WireCache, verify: bool = False) -> None:
         super().__init__(queue, cache, verify)
         self.next_seq = 0
+        self._downs: list[LinkDirection] = []  # one per gateway, in the network's order
+        self._down: dict[int, LinkDirection] = {}  # gateway cell -> its down link
+
+    def connect(self, port: Any, direction: LinkDirection) -> None:
+        """The network wires the down link of one gateway (``port`` is ``GATEWAY``); called
+        once per gateway, in the network's order."""
+        self._out.setdefault(port, direction)
+        self._downs.append(direction)
+        self._down[direction.dst.cell] = direction
 
     @property
     def up(self) -> bool:
         return self._up
 
+    @property
+    def gateways(self) -> tuple[int, ...]:
+        """The gateway cells, in the network's order (the first is :meth:`send`'s default)."""
+        return tuple(self._down)
+
     def broadcast(self, msg: Message) -> bool:
-        """Flood ``msg`` to every reachable cell (origin ``SUPERVISOR``, next sequence number).
-        False if the gateway link's sender queue is full."""
+        """Flood ``msg`` to every reachable cell (origin ``SUPERVISOR``, next sequence number)
+        through every gateway link. False if no gateway link took it (its sender queue
+        full)."""
         _application_message(msg)
         queue = self._queue
         now = queue.now()
         queue.advance(now)
         fl = Flood(SUPERVISOR, self.next_seq, 0, msg)
         self.next_seq = (self.next_seq + 1) & 0xFFFFFFFF
-        return self._out[GATEWAY].submit(now, frame(encode(fl)), fl)
+        wire = frame(encode(fl))
+        downs = self._downs
+        if len(downs) == 1:
+            return downs[0].submit(now, wire, fl)
+        sent = False
+        for d in downs:
+            sent = d.submit(now, wire, fl) or sent
+        return sent
 
     def tx_pending(self) -> int:
-        """Frames queued on the gateway link whose transmission has not started yet (the
-        frame on the line is not counted)."""
-        queue = self._queue
-        return self._out[GATEWAY].queued(queue.now())
+        """Frames queued on the gateway links whose transmission has not started yet (the
+        frame on a line is not counted), summed over every gateway link."""
+        now = self._queue.now()
+        return sum(d.queued(now) for d in self._downs)
 
-    def send(self, msg: Message) -> bool:
-        """Send ``msg`` to the gateway cell only (it receives it on port ``GATEWAY``)."""
+    def send(self, msg: Message, gateway: int | None = None) -> bool:
+        """Send ``msg`` to one gateway cell only (it receives it on port ``GATEWAY``):
+        ``gateway`` (a cell index of :attr:`gateways`; default the first)."""
         _application_message(msg)
+        if gateway is None:
+            d = self._downs[0]
+        else:
+            d = self._down.get(gateway)
+            if d is None:
+                raise ValueError(f"gateway: cell {gateway!r} is not a gateway cell")
         queue = self._queue
         now = queue.now()
         queue.advance(now)
-        return self._out[GATEWAY].submit(now, frame(encode(msg)), msg)
+        return d.submit(now, frame(encode(msg)), msg)
 
     def poll(self, before: float) -> list[Message]:
         """Messages (reports) that arrived strictly before ``before``, in arrival order."""
@@ -465,9 +501,10 @@ class SupervisorEndpoint(_Endpoint):
             if type(msg) is Fate:
                 return msg
         d = tr.direction
+        gw = d.src.cell
         if type(msg) is Upcast or type(msg) is Flood:
-            item = Delivery(t, None, msg.inner, msg.origin, msg.hops + 1)
+            item = Delivery(t, None, msg.inner, msg.origin, msg.hops + 1, gw)
         else:
-            item = Delivery(t, None, msg, d.src.cell, 1)
+            item = Delivery(t, None, msg, gw, 1, gw)
         self._push_inbox(d, item, tr.nbytes)
         return _DELIVERED

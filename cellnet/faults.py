@@ -7,10 +7,11 @@ copies travel is ``cellnet.links``' business.
 Theory of operation: a :class:`Fault` is a plain, validated record that a scenario's
 ``[[faults]]`` table maps onto one-to-one (:meth:`Fault.from_dict`; the keys are the field
 names). It applies to a set of ``links`` — ``"all"`` (every cell-to-cell link and the
-gateway link), ``"gateway"``, a list of ``[[r, c], [r, c]]`` neighbour pairs, or a
-:class:`Cut` (the links whose two cell centres lie strictly on opposite sides of the
-infinite line through two points given in (row, col) grid coordinates, e.g.
-``{cut = [[0, 2.5], [2, 2.5]]}``) — in both directions, during ``start <= t < end``.
+gateway links), ``"gateway"`` (every gateway link), a list of ``[[r, c], [r, c]]``
+neighbour pairs, a :class:`Cut` (the links whose two cell centres lie strictly on opposite
+sides of the infinite line through two points given in (row, col) grid coordinates, e.g.
+``{cut = [[0, 2.5], [2, 2.5]]}``) or a :class:`GatewayLink` (the link of one gateway cell,
+``{gateway = [r, c]}``) — in both directions, during ``start <= t < end``.
 
 Kinds (parameters):
 
@@ -66,6 +67,7 @@ __all__ = [
     "SENSOR_FAULT_KINDS",
     "Cut",
     "Fault",
+    "GatewayLink",
     "LinkFaults",
     "corrupt_wire",
 ]
@@ -103,6 +105,13 @@ class Cut:
         return self.side(a) * self.side(b) < 0
 
 
+@dataclass(frozen=True)
+class GatewayLink:
+    """The link pair between the supervisor and the gateway cell at ``cell`` (row, col)."""
+
+    cell: tuple[int, int]
+
+
 def _num(name: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(float(v)):
         raise ValueError(f"{name} must be a number, got {v!r}")
@@ -133,9 +142,15 @@ def _links(v: Any) -> Any:
         return v
     if isinstance(v, Cut):
         return Cut(_rc("links.cut[0]", v.p0, False), _rc("links.cut[1]", v.p1, False))
+    if isinstance(v, GatewayLink):
+        return GatewayLink(_rc("links.gateway", v.cell))
     if isinstance(v, dict):
+        if set(v) == {"gateway"}:
+            return GatewayLink(_rc("links.gateway", v["gateway"]))
         if set(v) != {"cut"}:
-            raise ValueError(f"links table must have exactly the key 'cut', got {sorted(v)}")
+            raise ValueError(
+                f"links table must have exactly the key 'cut' or 'gateway', got {sorted(v)}"
+            )
         pts = v["cut"]
         if not isinstance(pts, (list, tuple)) or len(pts) != 2:
             raise ValueError("links.cut must be two [row, col] points")

@@ -1,11 +1,18 @@
 """The emulated serial network of a topology: builds it, runs it, counts what happens.
 
 Rules: this module only assembles the parts and reports on them — the link directions of
-every neighbour link and of the gateway link (``cellnet.links``: timing, sender queues,
+every neighbour link and of each gateway link (``cellnet.links``: timing, sender queues,
 faults), the endpoints (``cellnet.endpoints``: what a frame does on arrival), the one event
 queue (``cellnet.events``: the order of arrivals) and the encoding caches
 (``cellnet.wire_cache``). It decides which link directions a fault applies to, keeps the
 crash schedule, and logs each frame's :class:`~cellnet.fate.Fate`.
+
+*Gateways.* The supervisor is wired to one or more gateway cells, each by its own link
+pair, ``gateway:down`` / ``gateway:up`` with one gateway (the names and direction ids it
+always had), ``gateway:r,c:down`` / ``gateway:r,c:up`` with several; they come after every
+neighbour link, in the order given. The fault selector ``"gateway"`` means all of them.
+What goes on which gateway link is the supervisor endpoint's business
+(:class:`~cellnet.endpoints.SupervisorEndpoint`).
 
 *Crashed cells.* ``Fault(kind="crash")`` records are exposed, not applied:
 :meth:`Network.crash_schedule` gives the times at which the firmware sets
@@ -39,7 +46,7 @@ from typing import Any
 from .endpoints import CellEndpoint, Delivery, SupervisorEndpoint
 from .events import EventQueue
 from .fate import Fate
-from .faults import SENSOR_FAULT_KINDS, Cut, Fault, LinkFaults
+from .faults import SENSOR_FAULT_KINDS, Cut, Fault, GatewayLink, LinkFaults
 from .frame_log import FrameLog
 from .links import (
     ALL_COUNTER_NAMES,
@@ -81,8 +88,9 @@ class Network:
     """The whole emulated network of a :class:`~cellnet.topology.Topology`.
 
     ``baud``: cell-to-cell line rate (bit/s, 8N1); ``gateway``: the (row, col) of the cell the
-    supervisor is wired to (default: cell 0); ``gateway_baud``: its line rate (default
-    ``baud``); ``faults``: :class:`~cellnet.faults.Fault` records (or dicts); ``seed``: the
+    supervisor is wired to (default: cell 0), or ``gateways``: several distinct cells, each
+    wired to the supervisor by its own link pair (not both); ``gateway_baud``: the line rate
+    of every gateway link (default ``baud``); ``faults``: :class:`~cellnet.faults.Fault` records (or dicts); ``seed``: the
     scenario seed for every random stream; ``queue_frames``: sender queue bound (frames not
     yet started, per link direction); ``rx_buffer``: receive buffer per port (bytes);
     ``clock``: a zero-argument function giving the current time (default
@@ -99,6 +107,7 @@ class Network:
         faults: Iterable[Fault | dict] = (),
         seed: int = 0,
         gateway: tuple[int, int] | None = None,
+        gateways: Iterable[tuple[int, int]] | None = None,
         gateway_baud: float | None = None,
         queue_frames: int = 8,
         rx_buffer: int = 256,
@@ -128,17 +137,31 @@ class Network:
             raise ValueError(f"frame_log must be a cellnet.FrameLog, got {frame_log!r}")
         self.frame_log = frame_log
         logging = log or frame_log is not None
-        if gateway is None:
-            gw = 0
+        if gateway is not None and gateways is not None:
+            raise ValueError("give gateway or gateways, not both")
+        if gateways is None:
+            places = [gateway] if gateway is not None else []
         else:
+            places = list(gateways)
+            if not places:
+                raise ValueError("gateways must list at least one (row, col) cell")
+        cells: list[int] = []
+        for j, place in enumerate(places):
+            key = "gateway" if gateways is None else f"gateways[{j}]"
             try:
-                r, c = gateway
+                r, c = place
             except (TypeError, ValueError):
-                raise ValueError(f"gateway must be a (row, col) pair, got {gateway!r}") from None
-            gw = topology.cell_at(r, c)
-            if gw is None:
-                raise ValueError(f"gateway: there is no cell at (row, col) = ({r}, {c})")
-        self.gateway_cell = gw
+                raise ValueError(f"{key} must be a (row, col) pair, got {place!r}") from None
+            cell = topology.cell_at(r, c)
+            if cell is None:
+                raise ValueError(f"{key}: there is no cell at (row, col) = ({r}, {c})")
+            if cell in cells:
+                raise ValueError(f"{key}: ({r}, {c}) is already a gateway")
+            cells.append(cell)
+        #: the cells the supervisor is wired to, in the order given (the first is
+        #: :attr:`gateway_cell`; default cell 0)
+        self.gateway_cells: tuple[int, ...] = tuple(cells) or (0,)
+        self.gateway_cell = self.gateway_cells[0]
 
         self._queue = EventQueue(clock, self._arrive_logged if logging else None)
         self._queue.log = frame_log
@@ -173,13 +196,22 @@ class Network:
                 self.baud,
             )
             self._link_dirs[link.id] = (ab, ba)
-        gwe = self._endpoints[gw]
-        gwe.is_gateway = True
-        down = self._new_dir(
-            "gateway:down", self._supervisor, None, gwe, GATEWAY, self.gateway_baud
-        )
-        up = self._new_dir("gateway:up", gwe, GATEWAY, self._supervisor, None, self.gateway_baud)
-        self._gateway_dirs = (down, up)
+        # one link pair per gateway, after every neighbour link (one gateway: the names and
+        # direction ids it always had)
+        self._gateway_dirs: list[LinkDirection] = []
+        several = len(self.gateway_cells) > 1
+        for gw in self.gateway_cells:
+            gwe = self._endpoints[gw]
+            gwe.is_gateway = True
+            r, c = topology.indices[gw]
+            name = f"gateway:{r},{c}:{{}}" if several else "gateway:{}"
+            down = self._new_dir(
+                name.format("down"), self._supervisor, None, gwe, GATEWAY, self.gateway_baud
+            )
+            up = self._new_dir(
+                name.format("up"), gwe, GATEWAY, self._supervisor, None, self.gateway_baud
+            )
+            self._gateway_dirs += (down, up)
 
         self.faults: tuple[Fault, ...] = tuple(
             f if isinstance(f, Fault) else Fault.from_dict(f) for f in faults
@@ -233,6 +265,13 @@ class Network:
         if spec == "gateway":
             return list(self._gateway_dirs)
         out: list[LinkDirection] = []
+        if isinstance(spec, GatewayLink):
+            r, c = spec.cell
+            cell = topo.cell_at(r, c)
+            if cell is None or cell not in self.gateway_cells:
+                raise ValueError(f"faults[{i}].links.gateway: [{r}, {c}] is not a gateway cell")
+            k = self.gateway_cells.index(cell)
+            return list(self._gateway_dirs[2 * k : 2 * k + 2])
         if isinstance(spec, Cut):
             for link in topo.links:
                 if spec.cuts(topo.indices[link.a], topo.indices[link.b]):

@@ -10,8 +10,8 @@ A cell's firmware is a class with four handlers, called by the cell's runtime
 (:class:`firmware.task.CellRuntime`) once per emulated real-time interrupt (RTI):
 
 1. ``on_message(ctx, port, msg)`` for every message that arrived on the cell's ports
-   (``port`` a ``cellnet.Port``; ``cellnet.GATEWAY`` for the supervisor link of the gateway
-   cell; floods from the supervisor are delivered with the port they came in on) strictly
+   (``port`` a ``cellnet.Port``; ``cellnet.GATEWAY`` for the supervisor link of a gateway
+   cell — with ``[network] gateways`` several cells have one; floods from the supervisor are delivered with the port they came in on) strictly
    before this tick, in the network's deterministic delivery order;
 2. ``on_sensor(ctx, present)`` if the latched presence bit changed since the last tick (raw,
    not debounced: debouncing is firmware policy);

@@ -482,21 +482,44 @@ class LocalisationDriver:
     :meth:`step` once per supervisor tick).
 
     It broadcasts an empty poll first (which builds the flood tree the convergecast uses),
-    acknowledges every relayed result to the gateway (the last hop of
+    acknowledges every relayed result to the gateway it came up through (the last hop of
     :class:`firmware.relay.ResultRelay`),
-    sends the seed :func:`make_seed` to the gateway with backoff until the gateway's result
+    sends each gateway its seed :func:`make_seed` with backoff until that gateway's result
     arrives, feeds every LOCALISATION report into the :class:`LocalisationTracker`, and
     broadcasts a poll for missing cells every ``tracker.poll_interval`` until complete.
     :meth:`step` returns the other (non-localisation) messages the supervisor received,
     typed with :func:`parse_report` (a presence report as a :class:`PresenceChange`,
     anything else as the message), for the caller.
+
+    ``gateway_coord``, ``gateway_heading``: the true (row, col) and heading of the gateway
+    (``tracker.gateway``); or ``seeds``: ``{gateway cell: ((row, col), heading)}`` for
+    every one of ``tracker.gateways``.
     """
 
-    def __init__(self, supervisor, tracker: LocalisationTracker, gateway_coord, gateway_heading=0):
+    def __init__(
+        self,
+        supervisor,
+        tracker: LocalisationTracker,
+        gateway_coord=None,
+        gateway_heading=0,
+        *,
+        seeds=None,
+    ):
         self.supervisor = supervisor
         self.tracker = tracker
-        self.gateway_coord = (int(gateway_coord[0]), int(gateway_coord[1]))
-        self.gateway_heading = int(gateway_heading) % 4
+        if seeds is None:
+            if gateway_coord is None:
+                raise ValueError("give gateway_coord (one gateway) or seeds")
+            seeds = {tracker.gateway: (gateway_coord, gateway_heading)}
+        self.seed_of = {
+            int(g): ((int(rc[0]), int(rc[1])), int(h) % 4) for g, (rc, h) in seeds.items()
+        }
+        if set(self.seed_of) != set(tracker.gateways):
+            raise ValueError(
+                f"seeds must name every gateway {sorted(tracker.gateways)}, got "
+                f"{sorted(self.seed_of)}"
+            )
+        self.gateway_coord, self.gateway_heading = self.seed_of[tracker.gateway]
         self._started = False
         self.polls = 0
         self.seeds = 0
@@ -508,22 +531,28 @@ class LocalisationDriver:
             self._started = True
             sup.broadcast(make_loc_poll((), tr.epoch))
         other = []
-        for msg in sup.poll(now):
+        for d in sup.poll_deliveries(now):
+            msg = d.msg
             tp = type(msg)
             if tp is LocResults:
                 for cell, coord, heading in msg.results:
-                    tr.on_result(cell, coord, heading, msg.epoch, now)
-                sup.send(LocResultsAck.trusted(msg.seq))  # the last hop of the relay
+                    tr.on_result(cell, coord, heading, msg.epoch, now, d.gateway)
+                ack = LocResultsAck.trusted(msg.seq)  # the last hop of the relay
             elif tp is LocResult:
-                tr.on_result(msg.cell, msg.coord, msg.heading, msg.epoch, now)
-                sup.send(LocResultAck.trusted(msg.cell, msg.coord, msg.heading, msg.epoch))
-            elif tp is LocConflict:
-                tr.on_conflict(msg.cell, _conflict_record(msg), now)
+                tr.on_result(msg.cell, msg.coord, msg.heading, msg.epoch, now, d.gateway)
+                ack = LocResultAck.trusted(msg.cell, msg.coord, msg.heading, msg.epoch)
             else:
-                other.append(parse_report(msg))
-        if tr.seed_due(now):
-            self.seeds += 1
-            sup.send(make_seed(self.gateway_coord, self.gateway_heading, tr.epoch))
+                if tp is LocConflict:
+                    tr.on_conflict(msg.cell, _conflict_record(msg), now)
+                else:
+                    other.append(parse_report(msg))
+                continue
+            sup.send(ack, gateway=d.gateway)  # back through the gateway it came up through
+        for g in tr.gateways:
+            if tr.seed_due(now, g):
+                self.seeds += 1
+                coord, heading = self.seed_of[g]
+                sup.send(make_seed(coord, heading, tr.epoch), gateway=g)
         missing = tr.poll_due(now)
         if missing:
             self.polls += 1

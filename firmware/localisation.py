@@ -402,12 +402,17 @@ class LocalisationTracker:
     :meth:`on_result` / :meth:`on_conflict` for every report that arrives; it records the
     latest result per cell, when the set first became complete (``converged_at``), and lists
     the unlocalised cells. :meth:`seed_due` tells the supervisor when to (re)send the seed to
-    the gateway (exponential backoff until the gateway's own result has arrived) and
+    a gateway (exponential backoff until that gateway's own result has arrived) and
     :meth:`poll_due` when to broadcast a poll for missing cells.
+
+    ``gateway``: the gateway cell, or ``gateways``: several (each is seeded on its own; the
+    results of every gateway's cells count alike: a cell is a cell, whichever gateway its
+    result came through).
     """
 
     expected: Iterable[int]
     gateway: int = 0
+    gateways: Iterable[int] | None = None
     epoch: int = 1
     seed_interval: float = 0.25
     seed_max_interval: float = 4.0
@@ -416,16 +421,25 @@ class LocalisationTracker:
     poll_quiet: float = 0.5
     results: dict[int, tuple[tuple[int, int], int]] = field(default_factory=dict)
     result_times: dict[int, float] = field(default_factory=dict)
+    #: per cell, the gateway its result (as now recorded) first came through, where known
+    result_gateways: dict[int, int] = field(default_factory=dict)
     conflicts: list[tuple[int, ReportConflict]] = field(default_factory=list)
     converged_at: float | None = None
     reports: int = 0
 
     def __post_init__(self) -> None:
         self.expected = frozenset(int(c) for c in self.expected)
-        if self.gateway not in self.expected:
-            raise ValueError(f"gateway {self.gateway!r} is not among the expected cells")
-        self._seed_due: float | None = 0.0
-        self._seed_iv = float(self.seed_interval)
+        gws = (self.gateway,) if self.gateways is None else tuple(int(g) for g in self.gateways)
+        if not gws or len(set(gws)) != len(gws):
+            raise ValueError(f"gateways must be distinct cells, at least one, got {gws!r}")
+        for g in gws:
+            if g not in self.expected:
+                raise ValueError(f"gateway {g!r} is not among the expected cells")
+        self.gateways = gws
+        self.gateway = gws[0]
+        # per gateway: when its seed is next due (None: its result is in), and the backoff
+        self._seed_due: dict[int, float | None] = dict.fromkeys(gws, 0.0)
+        self._seed_iv = dict.fromkeys(gws, float(self.seed_interval))
         # polls (which also rebuild the flood tree the convergecast needs) start after 1 s
         # and back off to poll_interval
         self._poll_iv = min(1.0, float(self.poll_interval))
@@ -433,7 +447,10 @@ class LocalisationTracker:
         self._last_new: float | None = None  # when the last new result arrived
 
     # events
-    def on_result(self, cell: int, coord, heading: int, epoch: int, now: float) -> None:
+    def on_result(
+        self, cell: int, coord, heading: int, epoch: int, now: float, gateway: int | None = None
+    ) -> None:
+        """A result arrived at ``now`` (``gateway``: the cell it came up through, if known)."""
         self.reports += 1
         cell = int(cell)
         if epoch != self.epoch or cell not in self.expected:
@@ -442,9 +459,11 @@ class LocalisationTracker:
         if self.results.get(cell) != new:
             self.results[cell] = new
             self.result_times[cell] = now
+            if gateway is not None:
+                self.result_gateways[cell] = int(gateway)
             self._last_new = now
-        if cell == self.gateway:
-            self._seed_due = None
+        if cell in self._seed_due:
+            self._seed_due[cell] = None
         if self.converged_at is None and self.complete:
             self.converged_at = now
 
@@ -456,12 +475,16 @@ class LocalisationTracker:
         self.results.pop(int(cell), None)
 
     # timers
-    def seed_due(self, now: float) -> bool:
-        """True when the supervisor should (re)send the seed to the gateway now."""
-        if self._seed_due is None or now < self._seed_due:
+    def seed_due(self, now: float, gateway: int | None = None) -> bool:
+        """True when the supervisor should (re)send the seed to ``gateway`` (default the
+        first gateway) now."""
+        g = self.gateway if gateway is None else int(gateway)
+        due = self._seed_due[g]
+        if due is None or now < due:
             return False
-        self._seed_due = now + self._seed_iv
-        self._seed_iv = min(self.seed_max_interval, self._seed_iv * 2.0)
+        iv = self._seed_iv[g]
+        self._seed_due[g] = now + iv
+        self._seed_iv[g] = min(self.seed_max_interval, iv * 2.0)
         return True
 
     def poll_due(self, now: float) -> list[int] | None:

@@ -14,9 +14,10 @@ h in round e" — enters it from the cell's own localiser (:meth:`ResultRelay.su
 from a child (:meth:`ResultRelay.receive_result` / :meth:`ResultRelay.receive_results`,
 which return the acknowledgement to send back on that link). It waits as a
 :class:`Pending` entry until the parent acknowledges it, and is sent to the parent port:
-``endpoint.parent_port`` (the flood tree; ``GATEWAY`` at the gateway cell, where the
+``endpoint.parent_port`` (the flood tree; ``GATEWAY`` at a gateway cell, where the
 supervisor is the parent) or, before the cell has heard any flood, the port it was
-localised from (the localisation wave is itself a spanning tree rooted at the gateway).
+localised from (the localisation wave is itself a spanning tree rooted at the gateway; with
+several gateways, a forest: one tree per gateway).
 
 * *Per-hop ARQ.* An entry is due at once; once sent it is due again after its interval
   unless acknowledged first — the retransmission timeout ``rto`` at its first send,

@@ -14,7 +14,7 @@ result; :meth:`ResultUplink.receive` takes a relay message that arrived (a child
 ``LocResult`` / ``LocResults``: queued and acknowledged back on its port at once; the
 parent's ``LocResultAck`` / ``LocResultsAck``: settled) and says whether it was one;
 :meth:`ResultUplink.send` sends the due frames to the parent port — the flood tree's
-``endpoint.parent_port`` (``GATEWAY`` at the gateway cell, where the supervisor's
+``endpoint.parent_port`` (``GATEWAY`` at a gateway cell, where the supervisor's
 ``LocalisationDriver`` acknowledges the last hop), or before any flood was heard the
 caller's ``fallback`` port (or the ``via`` port given to :meth:`ResultUplink.submit`, e.g. the
 port the cell learnt its location from) — one after another while the transmit queue is empty, holding

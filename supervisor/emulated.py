@@ -154,7 +154,7 @@ class EmulatedArray:
             baud=spec.baud,
             faults=[f for f in self.faults if f.kind not in _CELL_FAULTS],
             seed=spec.seed,
-            gateway=tuple(spec.gateway),
+            **spec.gateway_kwargs(),
             gateway_baud=spec.gateway_baud,
             queue_frames=queue_frames,
             rx_buffer=rx_buffer,
@@ -200,13 +200,13 @@ class EmulatedArray:
         self.tick = SharedTick(self.rti_period)
         self.sleepers = Sleepers(self.runtimes, self.hal) if wai else None
         self._dormant: dict[int, Any] = {}  # cell -> its parked task (tasks executor, WAI)
-        gw = self.gateway_cell
         self.pc = SupervisorPC(
             spec,
             self.supervisor,
-            gw,
-            tuple(int(v) for v in layout.indices[gw]),
-            int(self.rotations[gw]),
+            {
+                gw: (tuple(int(v) for v in layout.indices[gw]), int(self.rotations[gw]))
+                for gw in self.network.gateway_cells
+            },
             control=control,
         )
         self.supervise_enabled = supervise

@@ -3,22 +3,23 @@
 Theory of operation
 -------------------
 The paper's supervisor is "a PC connected to a vision system" (§4) that talks to the array
-through one gateway cell. :class:`SupervisorPC` is that side of an emulated run, sans-io
+through one gateway cell (here: one or more, ``[network] gateways``, each with its own
+link; floods go out on all of them, a seed or an acknowledgement on one). :class:`SupervisorPC` is that side of an emulated run, sans-io
 except for its cellnet endpoint, driven by the world task at every control instant
 (``1/control.rate``) with :meth:`SupervisorPC.supervise`:
 
 1. the :class:`firmware.builtin.LocalisationDriver` takes the reports that arrived before
    ``t`` (localisation results — acknowledged — and conflicts go into the
    :class:`firmware.localisation.LocalisationTracker`; anything else is kept in
-   :attr:`reports`), (re)sends the seed "you are at (row, col) with heading h" to the
+   :attr:`reports`), (re)sends the seed "you are at (row, col) with heading h" to each
    gateway and polls for missing cells;
 2. once control has started — ``[control] start = "localised"`` (the default): when every
    cell's result is in, or after ``[control] start_timeout`` (default 5 s: a
    permanently crashed cell must not stall the whole run); ``"immediately"``: at the first control instant — the
    :class:`~supervisor.controller.Controller` runs on the latest camera frame and one
-   ``Command`` per object is broadcast through the gateway — no faster than the gateway
-   link can carry them (a new set only once the previous set's airtime has passed *and*
-   no frame waits for the gateway link — a duplicate copy, an acknowledgement, a poll:
+   ``Command`` per object is broadcast through the gateways — no faster than the gateway
+   links can carry them (a new set only once the previous set's airtime has passed *and*
+   no frame waits for any gateway link — a duplicate copy, an acknowledgement, a poll:
    ``SupervisorEndpoint.tx_pending``; queued commands would only grow stale).
 
 The camera (:func:`supervisor.camera.sensor_for`) is fed by the world task at plant-step
@@ -39,8 +40,8 @@ __all__ = ["SupervisorPC", "command_airtime"]
 class SupervisorPC:
     """The supervisor's side of one emulated run (the module docstring).
 
-    ``endpoint``: the network's supervisor endpoint; ``gateway_coord``, ``gateway_heading``:
-    the gateway cell's true (row, col) and mounting rotation (the seed it is sent);
+    ``endpoint``: the network's supervisor endpoint; ``seeds``: per gateway cell (in the
+    endpoint's order) its true (row, col) and mounting rotation, the seed it is sent;
     ``control``: run the closed-loop controller (when the run has objects and is closed
     loop).
     """
@@ -49,9 +50,7 @@ class SupervisorPC:
         self,
         spec: RunSpec,
         endpoint,
-        gateway_cell: int,
-        gateway_coord: tuple[int, int],
-        gateway_heading: int,
+        seeds: dict[int, tuple[tuple[int, int], int]],
         *,
         control: bool = True,
     ) -> None:
@@ -59,8 +58,8 @@ class SupervisorPC:
         from firmware.localisation import LocalisationTracker
 
         self.endpoint = endpoint
-        self.tracker = LocalisationTracker(range(spec.layout.n_cells), gateway=gateway_cell)
-        self.driver = LocalisationDriver(endpoint, self.tracker, gateway_coord, gateway_heading)
+        self.tracker = LocalisationTracker(range(spec.layout.n_cells), gateways=tuple(seeds))
+        self.driver = LocalisationDriver(endpoint, self.tracker, seeds=seeds)
         self.reports: list[Any] = []
         self.control_started_at: float | None = None
         self.controller: Controller | None = None
@@ -106,7 +105,7 @@ class SupervisorPC:
             return
         commands = self.controller.step(t, frame.poses)
         if t + 1e-12 < self._next_free or self.endpoint.tx_pending():
-            return  # the gateway link is still busy with the previous commands (or other
+            return  # a gateway link is still busy with the previous commands (or other
             # frames wait for it: a duplicate copy, acknowledgements, polls)
         from cellnet.messages import Command
 

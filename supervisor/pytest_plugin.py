@@ -227,6 +227,7 @@ def _spec_from(
     rotations=None,
     seed=0,
     gateway=(0, 0),
+    gateways=None,
     baud=9600,
     gateway_baud=None,
     rti_period=0.01,
@@ -275,6 +276,7 @@ def _spec_from(
         waypoints=[],
         baud=float(baud),
         gateway=(int(gateway[0]), int(gateway[1])),
+        gateways=tuple((int(r), int(c)) for r, c in gateways or ()),
         gateway_baud=None if gateway_baud is None else float(gateway_baud),
         firmware=firmware,
         params=dict(params or {}),
@@ -293,8 +295,8 @@ async def start_array(
     ``faults``: cellnet Fault records or dicts (default: the scenario's, else none).
     ``supervise=False``: no built-in supervisor (no localisation seed, no commands): the
     test owns the supervisor endpoint, e.g. to drive its own protocol.
-    Keyword arguments: layout, rows, cols, spacing, holes, rotations, seed, gateway, baud,
-    gateway_baud, rti_period, dt, firmware ("module:Class", a class, or None = built-in),
+    Keyword arguments: layout, rows, cols, spacing, holes, rotations, seed, gateway (or
+    gateways: several [row, col]), baud, gateway_baud, rti_period, dt, firmware ("module:Class", a class, or None = built-in),
     params (the firmware's ``ctx.params``), on_error ("abort" | "reset" | "halt"), events
     (log frames: :meth:`ArrayHandle.frames`).
     """

@@ -74,6 +74,8 @@ class RunSpec:
     # network / cells
     baud: float = 9600.0
     gateway: tuple[int, int] = (0, 0)
+    # several gateway cells ([network] gateways), each with its own link; empty: gateway
+    gateways: tuple[tuple[int, int], ...] = ()
     gateway_baud: float | None = None
     faults: list[Any] = _field(default_factory=list)
     firmware: str | None = None  # "module:Class"
@@ -98,6 +100,13 @@ class RunSpec:
 
     def replace(self, **changes) -> RunSpec:
         return replace(self, **changes)
+
+    def gateway_kwargs(self) -> dict[str, Any]:
+        """The gateway arguments of ``cellnet.Network``: ``gateways`` when several cells
+        are listed, else ``gateway``."""
+        if self.gateways:
+            return {"gateways": [tuple(g) for g in self.gateways]}
+        return {"gateway": tuple(self.gateway)}
 
     @property
     def closed_loop(self) -> bool:
@@ -166,6 +175,7 @@ class RunSpec:
             camera_noise=tuple(float(v) for v in sensing.noise),
             baud=float(network.baud),
             gateway=(int(network.gateway[0]), int(network.gateway[1])),
+            gateways=tuple((int(r), int(c)) for r, c in _get(network, "gateways", None) or ()),
             gateway_baud=float(_get(network, "gateway_baud", network.baud)),
             faults=list(scenario.faults),
             firmware=str(cell.firmware),

@@ -10,7 +10,7 @@ import pytest
 import trio
 import trio.testing
 
-from cellnet import Network, Topology
+from cellnet import Delivery, Network, Topology
 from cellnet.messages import (
     GATEWAY,
     Command,
@@ -227,11 +227,12 @@ class FakeSupervisor:
         self.sent = []
         self.broadcasts = []
 
-    def poll(self, before):
+    def poll_deliveries(self, before):
         out, self.inbox = self.inbox, []
-        return out
+        return [Delivery(before, None, m, 0, 1, 0) for m in out]
 
-    def send(self, msg):
+    def send(self, msg, gateway=None):
+        assert gateway in (None, 0)  # the only gateway (cell 0)
         self.sent.append(msg)
         return True
 

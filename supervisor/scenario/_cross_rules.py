@@ -82,7 +82,15 @@ def control_target_over_array(array, control) -> Iterator[Problem]:
 
 
 def gateway_is_a_cell(array, network) -> Iterator[Problem]:
-    """The supervisor is wired to a cell of the array."""
+    """The supervisor is wired to cells of the array."""
+    if network.gateways is not None:
+        for j in np.flatnonzero(~array.has_cells(network.gateways)).tolist():
+            r, c = network.gateways[j]
+            yield (
+                ("network", "gateways", j),
+                f"[{r}, {c}] is not a cell of the array (a hole or off the grid)",
+            )
+        return
     if not array.has_cells([network.gateway])[0]:
         r, c = network.gateway
         yield (
@@ -101,6 +109,21 @@ def fault_places_are_cells(array, faults) -> Iterator[Problem]:
             for j in np.flatnonzero(~ok.all(axis=1)):
                 bad = pairs[j][0] if not ok[j, 0] else pairs[j][1]
                 yield ("faults", i, "links", int(j)), f"{list(bad)} is not a cell of the array"
+
+
+def fault_gateway_is_a_gateway(network, faults) -> Iterator[Problem]:
+    """A fault on one gateway's link (links = { gateway = [r, c] }) names a gateway cell."""
+    places = network.gateway_places()
+    for i, f in faults:
+        if isinstance(f.links, dict) and "gateway" in f.links:
+            r, c = f.links["gateway"]
+            if (r, c) not in places:
+                key = "network.gateways" if network.gateways is not None else "network.gateway"
+                yield (
+                    ("faults", i, "links", "gateway"),
+                    f"[{r}, {c}] is not a gateway cell ({key}: "
+                    f"{', '.join(str(list(p)) for p in places)})",
+                )
 
 
 def objects_carried(array, objects) -> Iterator[Problem]:
@@ -421,6 +444,7 @@ CROSS_RULES: Table = (
         control_target_over_array,
         gateway_is_a_cell,
         fault_places_are_cells,
+        fault_gateway_is_a_gateway,
         objects_carried,
         object_names_unique,
         closed_loop_goals,
@@ -470,7 +494,7 @@ def fault_window_in_the_run(run, faults) -> Iterator[Problem]:
 
 def fault_cut_crosses_a_link(array, faults) -> Iterator[Problem]:
     """A cut crosses at least one link of the array (else the fault acts on no link)."""
-    cuts = [(i, f) for i, f in faults if isinstance(f.links, dict)]
+    cuts = [(i, f) for i, f in faults if isinstance(f.links, dict) and "cut" in f.links]
     if not cuts:
         return
     from cellnet.faults import Cut

@@ -25,8 +25,8 @@ FaultKind = Annotated[str, Choices(owner="cellnet.faults:FAULT_KINDS")]
 
 
 _LINKS_FORMS = (
-    'must be "all", "gateway", a list of [[row, col], [row, col]] pairs or '
-    "{ cut = [[r0, c0], [r1, c1]] }"
+    'must be "all", "gateway", a list of [[row, col], [row, col]] pairs, '
+    "{ cut = [[r0, c0], [r1, c1]] } or { gateway = [row, col] }"
 )
 
 
@@ -36,12 +36,14 @@ def _links_name(v: str) -> str:
     return v
 
 
-def _links_cut(v: dict) -> dict:
+def _links_table(v: dict) -> dict:
+    if set(v) == {"gateway"}:
+        return {"gateway": _rc_pair(v["gateway"], "gateway")}
     if set(v) != {"cut"}:
-        extra = sorted(set(v) - {"cut"})
+        extra = sorted(set(v) - {"cut", "gateway"})
         raise ValueError(
-            f"a links table takes only the key 'cut', got {extra or sorted(v)}"
-            + (suggest(extra[0], ["cut"]) if extra else "")
+            f"a links table takes one key, 'cut' or 'gateway', got {extra or sorted(v)}"
+            + (suggest(extra[0], ["cut", "gateway"]) if extra else "")
         )
     pts = v["cut"]
     if not isinstance(pts, (list, tuple)) or len(pts) != 2:
@@ -95,10 +97,11 @@ class FaultSpec(Section):
     )
     links: Any = Field(
         "all",
-        description='links affected, both directions: "all" (every link and the gateway link) '
-        '| "gateway" | a list of [[row, col], [row, col]] neighbour pairs | '
-        "{ cut = [[r0, c0], [r1, c1]] } (the links crossing the line through two points in "
-        "(row, col) grid coordinates)",
+        description='links affected, both directions: "all" (every link and every gateway '
+        'link) | "gateway" (every gateway link) | a list of [[row, col], [row, col]] '
+        "neighbour pairs | { cut = [[r0, c0], [r1, c1]] } (the links crossing the line through two points in "
+        "(row, col) grid coordinates) | { gateway = [row, col] } (the link of that gateway "
+        "cell)",
     )
     start: NonNegFloat = Field(0.0, description="start of the fault window, s")
     end: NonNegFloat | None = Field(
@@ -144,7 +147,7 @@ class FaultSpec(Section):
         if isinstance(v, str):
             return _links_name(v)
         if isinstance(v, dict):
-            return _links_cut(v)
+            return _links_table(v)
         if isinstance(v, (list, tuple)):
             return _links_pairs(v)
         raise ValueError(f"{_LINKS_FORMS}, got {short(v)}")
@@ -161,7 +164,7 @@ class FaultSpec(Section):
         return self
 
     def pairs(self) -> list[tuple[tuple[int, int], tuple[int, int]]]:
-        """The explicit link pairs (empty for "all", "gateway" or a cut)."""
+        """The explicit link pairs (empty for "all", "gateway", a cut or one gateway's link)."""
         return list(self.links) if isinstance(self.links, tuple) else []
 
     def record_dict(self) -> dict[str, Any]:

@@ -44,6 +44,7 @@ __all__ = [
     "MASS_RANGE",
     "MAX_LISTED",
     "MU_RANGE",
+    "NETWORK_RULES",
     "OBJECT_RULES",
     "SPACING_RANGE",
     "STEPS_MAX",
@@ -194,6 +195,32 @@ def end_problem(end: float | None, start: float | None) -> str | None:
     if end is not None and start is not None and end <= start:
         return f"{end:g} s is not after start = {start:g} s"
     return None
+
+
+# ---------------------------------------------------------------------------------------------
+# [network]
+
+
+def gateway_or_gateways(network) -> Iterator[Problem]:
+    """One gateway cell (gateway) or several (gateways), not both keys."""
+    if network.gateways is not None and "gateway" in network.model_fields_set:
+        yield ("gateways",), "give either network.gateway or network.gateways, not both"
+
+
+def gateways_listed_once(network) -> Iterator[Problem]:
+    """gateways lists at least one cell, each once."""
+    if network.gateways is None:
+        return
+    if not network.gateways:
+        yield ("gateways",), "must list at least one cell [row, col]"
+    first: dict[tuple[int, int], int] = {}
+    for i, (r, c) in enumerate(network.gateways):
+        j = first.setdefault((r, c), i)
+        if j != i:
+            yield ("gateways", i), f"[{r}, {c}] is already network.gateways[{j}]"
+
+
+NETWORK_RULES: Table = ((gateway_or_gateways, gateways_listed_once),)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -143,10 +143,16 @@ class Scenario(Section):
         return 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
 
     def gateway_cell(self) -> int:
-        """Index (in cell order) of the gateway cell."""
+        """Index (in cell order) of the (first) gateway cell."""
+        return self.gateway_cells()[0]
+
+    def gateway_cells(self) -> list[int]:
+        """Indices (in cell order) of the gateway cells, in the order they are listed."""
         idx = self.array.cell_indices()
-        hit = np.flatnonzero((idx == np.asarray(self.network.gateway)).all(axis=1))
-        return int(hit[0])
+        return [
+            int(np.flatnonzero((idx == np.asarray(rc)).all(axis=1))[0])
+            for rc in self.network.gateway_places()
+        ]
 
     def with_overrides(self, *, seed: int | None = None, duration: float | None = None) -> Scenario:
         """A re-validated copy with ``run.seed`` / ``run.duration`` replaced (CLI overrides)."""
@@ -157,6 +163,10 @@ class Scenario(Section):
             run["duration"] = duration
         data = self.model_dump(by_alias=True, exclude_unset=False)
         data["run"] = run
+        if data["network"].get("gateways") is None:  # (the unset key: None is no value)
+            data["network"].pop("gateways", None)
+        else:  # gateways replaces gateway (both keys given is a problem)
+            data["network"].pop("gateway", None)
         try:
             return Scenario.model_validate(data)
         except ValidationError as exc:

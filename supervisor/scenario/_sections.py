@@ -15,8 +15,13 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, Strict, ValidationInfo, field_validator, model_validator
 
 from supervisor.scenario import _convert
-from supervisor.scenario._errors import refuse
-from supervisor.scenario._rules import params_problem, traction_limit_problem
+from supervisor.scenario._errors import raise_problems, refuse
+from supervisor.scenario._rules import (
+    NETWORK_RULES,
+    check,
+    params_problem,
+    traction_limit_problem,
+)
 from supervisor.scenario._types import (
     Choices,
     Index,
@@ -124,8 +129,14 @@ class NetworkSection(Section):
     gateway: Index = Field(
         (0, 0), description="cell [row, col] the supervisor PC is wired to (must be a cell)"
     )
+    gateways: list[Index] | None = Field(
+        None,
+        description="several distinct cells [[row, col], ...] the supervisor PC is wired "
+        "to, each by its own link (instead of gateway, not with it): floods go out on "
+        "every gateway link, and each cell reports through the gateway nearest to it",
+    )
     gateway_baud: PosInt = Field(
-        9600, description="baud rate of the supervisor-gateway link, bit/s; default baud"
+        9600, description="baud rate of every supervisor-gateway link, bit/s; default baud"
     )
 
     @model_validator(mode="before")
@@ -134,6 +145,16 @@ class NetworkSection(Section):
         if isinstance(data, dict) and "gateway_baud" not in data and "baud" in data:
             data = {**data, "gateway_baud": data["baud"]}
         return data
+
+    @model_validator(mode="after")
+    def _check(self) -> NetworkSection:
+        raise_problems(check(NETWORK_RULES, network=self))
+        return self
+
+    def gateway_places(self) -> list[tuple[int, int]]:
+        """The [row, col] of every gateway cell, in order: ``gateways``, else ``gateway``."""
+        places = self.gateways if self.gateways is not None else [self.gateway]
+        return [(int(r), int(c)) for r, c in places]
 
 
 class CellSection(Section):
