@@ -2,6 +2,8 @@
 
 :func:`grid_scenario` is the one definition of bench/run_bench.py's ``grid*`` rows; the golden
 trace digests (tests/golden/) run two of them too, so both always use the same shapes.
+:func:`gateway_lattice` places several gateways (``[network] gateways``) regularly, for
+bench/gateways_bench.py.
 """
 
 from __future__ import annotations
@@ -18,9 +20,21 @@ def _toml(name: str) -> dict:
         return tomllib.load(fh)
 
 
-def grid_scenario(rows: int, cols: int, boxes: int, duration: float):
+def gateway_lattice(rows: int, cols: int, g: int) -> list[list[int]]:
+    """``g x g`` gateway cells [row, col] on a regular lattice: the centre cell of each of
+    the ``g x g`` equal blocks the array is cut into (row ``(2i + 1) rows // 2g``, likewise
+    for columns), row by row. ``g = 1`` is the middle cell, bench's one gateway."""
+    if g < 1 or g > min(rows, cols):
+        raise ValueError(f"g must be in 1..{min(rows, cols)}, got {g}")
+    rs = [(2 * i + 1) * rows // (2 * g) for i in range(g)]
+    cs = [(2 * j + 1) * cols // (2 * g) for j in range(g)]
+    return [[r, c] for r in rs for c in cs]
+
+
+def grid_scenario(rows: int, cols: int, boxes: int, duration: float, gateways: list | None = None):
     """The demo's closed loop (kinematic field, camera) on a rows x cols array: 38,400 baud,
-    the gateway in the middle, one box (or two, side by side) moved 0.2 m in x."""
+    the gateway in the middle (or ``gateways``, [row, col] cells, e.g. from
+    :func:`gateway_lattice`), one box (or two, side by side) moved 0.2 m in x."""
     from supervisor.scenario import parse_scenario
 
     d = copy.deepcopy(_toml("mdms18_closed_loop.toml"))
@@ -29,6 +43,8 @@ def grid_scenario(rows: int, cols: int, boxes: int, duration: float):
     sp = d["array"]["spacing"]
     cx, cy = sp * (cols - 1) / 2, sp * (rows - 1) / 2
     d["network"] = {"baud": 38400, "gateway": [rows // 2, cols // 2]}
+    if gateways is not None:
+        d["network"] = {"baud": 38400, "gateways": [list(g) for g in gateways]}
     d["control"].pop("target", None)
     objs = []
     if boxes == 1:

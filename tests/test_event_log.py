@@ -63,7 +63,10 @@ SHIPPED_WITH_FAULTS = sorted(  # message faults (not only the cells' sensors)
 def test_frames_counts_equal_the_summary_on_shipped_scenarios(name, tmp_path):
     result = orchestrator.run(_spec(name, 4.0), progress=False)
     fates = _assert_counts_match(result)
-    assert fates["dropped"] and fates["duplicated"] and fates["corrupted"] and fates["link_down"]
+    kind_fate = {"drop": "dropped", "duplicate": "duplicated", "corrupt": "corrupted"}
+    kinds = {f.kind for f in load_scenario(SCENARIO_DIR / name).faults}
+    for kind in kinds & {"drop", "duplicate", "corrupt", "link_down"}:  # each one acted
+        assert fates[kind_fate.get(kind, kind)], kind
     # what summary.json says is what frames.csv says
     write_outputs(result, tmp_path)
     summary = json.loads((tmp_path / "summary.json").read_text())

@@ -251,3 +251,22 @@ def test_gateways_survive_the_cli_overrides_and_name_their_cells():
     assert one.with_overrides(seed=2).network.gateway_places() == [(1, 1)]
     with pytest.raises(ScenarioError, match=r"network\.gateways: give either network\.gateway"):
         loads_scenario(SCENARIO.format(gateway="gateway = [1, 1]\ngateways = [[1, 1]]"))
+
+
+def test_the_bench_lattice_puts_one_gateway_in_the_middle_of_each_block():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from grids import gateway_lattice, grid_scenario
+
+    assert gateway_lattice(100, 100, 5) == [
+        [10 + 20 * i, 10 + 20 * j] for i in range(5) for j in range(5)
+    ]
+    assert gateway_lattice(12, 12, 2) == [[3, 3], [3, 9], [9, 3], [9, 9]]
+    default = grid_scenario(32, 32, 2, 1.0)
+    assert gateway_lattice(32, 32, 1) == [list(default.network.gateway)] == [[16, 16]]
+    with_list = grid_scenario(32, 32, 2, 1.0, gateways=gateway_lattice(32, 32, 4))
+    assert with_list.network.gateway_places() == [tuple(g) for g in gateway_lattice(32, 32, 4)]
+    with pytest.raises(ValueError, match=r"g must be in 1\.\.12"):
+        gateway_lattice(12, 12, 13)

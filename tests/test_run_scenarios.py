@@ -177,6 +177,22 @@ def check_two_boxes_cells(sc, res):
     assert res.sim_time_s < 20.0
 
 
+def check_four_gateways(sc, res):
+    # 144/144 localised within 1 s through the three working gateways (their up links carry
+    # results, the cut one nothing); the box at its target within the 10 s
+    loc = res.localisation
+    assert loc["cells_total"] == loc["cells_correct"] == 144
+    assert loc["converged_at_s"] is not None and loc["converged_at_s"] < 1.0
+    links = res.network["links"]
+    assert links["gateway:3,3:down"]["link_down"] > 0
+    assert "delivered" not in links["gateway:3,3:up"]
+    for g in ("3,9", "9,3", "9,9"):
+        assert links[f"gateway:{g}:up"]["delivered"] > 0
+    assert res.stop_reason == "at_target" and res.sim_time_s < 10.0
+    dpos, dth = pose_error(res, 0, sc.targets()[0])
+    assert dpos <= 0.01 and dth <= 0.03
+
+
 def max_overlap(sc, res) -> float:
     """The deepest overlap of two objects, or of an object and a wall, over the trace."""
     from plant.contacts import convex_hull, polygon_overlap
@@ -205,6 +221,7 @@ CHECKS = {  # name: (check, duration override or None for the file's own)
     "mdms18_cells": (check_mdms18_cells, None),
     "mdms18_cells_stuck_sensor": (check_mdms18_cells_stuck_sensor, None),
     "two_boxes_cells": (check_two_boxes_cells, None),
+    "four_gateways": (check_four_gateways, None),
 }
 
 
