@@ -90,7 +90,8 @@ class Network:
     ``baud``: cell-to-cell line rate (bit/s, 8N1); ``gateway``: the (row, col) of the cell the
     supervisor is wired to (default: cell 0), or ``gateways``: several distinct cells, each
     wired to the supervisor by its own link pair (not both); ``gateway_baud``: the line rate
-    of every gateway link (default ``baud``); ``faults``: :class:`~cellnet.faults.Fault` records (or dicts); ``seed``: the
+    of every gateway link (default ``baud``); ``faults``: :class:`~cellnet.faults.Fault`
+    records (or dicts); ``seed``: the
     scenario seed for every random stream; ``queue_frames``: sender queue bound (frames not
     yet started, per link direction); ``rx_buffer``: receive buffer per port (bytes);
     ``clock``: a zero-argument function giving the current time (default

@@ -4,8 +4,9 @@ Theory of operation
 -------------------
 The paper's supervisor is "a PC connected to a vision system" (§4) that talks to the array
 through one gateway cell (here: one or more, ``[network] gateways``, each with its own
-link; floods go out on all of them, a seed or an acknowledgement on one). :class:`SupervisorPC` is that side of an emulated run, sans-io
-except for its cellnet endpoint, driven by the world task at every control instant
+link; floods go out on all of them, a seed or an acknowledgement on one).
+:class:`SupervisorPC` is that side of an emulated run, sans-io except for its cellnet
+endpoint, driven by the world task at every control instant
 (``1/control.rate``) with :meth:`SupervisorPC.supervise`:
 
 1. the :class:`firmware.builtin.LocalisationDriver` takes the reports that arrived before

@@ -296,8 +296,8 @@ async def start_array(
     ``supervise=False``: no built-in supervisor (no localisation seed, no commands): the
     test owns the supervisor endpoint, e.g. to drive its own protocol.
     Keyword arguments: layout, rows, cols, spacing, holes, rotations, seed, gateway (or
-    gateways: several [row, col]), baud, gateway_baud, rti_period, dt, firmware ("module:Class", a class, or None = built-in),
-    params (the firmware's ``ctx.params``), on_error ("abort" | "reset" | "halt"), events
+    gateways: several [row, col]), baud, gateway_baud, rti_period, dt, firmware
+    ("module:Class", a class, or None = built-in), params (the firmware's ``ctx.params``), on_error ("abort" | "reset" | "halt"), events
     (log frames: :meth:`ArrayHandle.frames`).
     """
     from supervisor.emulated import EmulatedArray

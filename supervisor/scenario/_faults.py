@@ -99,9 +99,9 @@ class FaultSpec(Section):
         "all",
         description='links affected, both directions: "all" (every link and every gateway '
         'link) | "gateway" (every gateway link) | a list of [[row, col], [row, col]] '
-        "neighbour pairs | { cut = [[r0, c0], [r1, c1]] } (the links crossing the line through two points in "
-        "(row, col) grid coordinates) | { gateway = [row, col] } (the link of that gateway "
-        "cell)",
+        "neighbour pairs | { cut = [[r0, c0], [r1, c1]] } (the links crossing the line "
+        "through two points in (row, col) grid coordinates) | { gateway = [row, col] } (the "
+        "link of that gateway cell)",
     )
     start: NonNegFloat = Field(0.0, description="start of the fault window, s")
     end: NonNegFloat | None = Field(
