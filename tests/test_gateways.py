@@ -138,6 +138,38 @@ def test_the_gateway_fault_selector_means_every_gateway_link_and_one_can_be_name
         Network(topo, gateways=gws, faults=[Fault(kind="drop", p=1.0, links={"gateway": [1, 1]})])
 
 
+def test_the_driver_seeds_each_gateway_and_acknowledges_through_the_result_s_gateway():
+    from cellnet import LocAnnounce, LocPoll, LocResult, LocResultAck, LocResults, LocResultsAck
+    from firmware.builtin import LocalisationDriver
+    from firmware.localisation import LocalisationTracker
+
+    now = [0.0]
+    topo = Topology.from_grid(grid(3, 4), rotations=[1] * 12)
+    net = Network(topo, gateways=[(0, 0), (2, 3)], clock=lambda: now[0])
+    g0, g1 = net.gateway_cells
+    tracker = LocalisationTracker(range(12), gateways=(g0, g1))
+    seeds = {g0: ((0, 0), 1), g1: ((2, 3), 1)}
+    driver = LocalisationDriver(net.supervisor, tracker, seeds=seeds)
+    driver.step(0.0)  # the tree-building poll, then one seed per gateway, each its own
+    now[0] = 0.1
+    for g, (rc, h) in seeds.items():
+        got = [m for p, m in net.endpoint(g).poll(now[0]) if p == GATEWAY]
+        assert got == [LocPoll(1), LocAnnounce(coord=rc, heading=h, port=0, epoch=1)], g
+    # results come up through g1 (a batch) and g0 (one): each acknowledged on its own link
+    net.endpoint(g1).send(GATEWAY, LocResults(7, 1, ((g1, (2, 3), 1), (6, (1, 2), 1))))
+    net.endpoint(g0).send(GATEWAY, LocResult(g0, (0, 0), 1, 1))
+    now[0] = 0.2
+    driver.step(now[0])
+    assert tracker.result_gateways == {g1: g1, 6: g1, g0: g0}
+    now[0] = 0.3
+    assert [m for p, m in net.endpoint(g1).poll(now[0]) if p == GATEWAY] == [LocResultsAck(7)]
+    assert [m for p, m in net.endpoint(g0).poll(now[0]) if p == GATEWAY] == [
+        LocResultAck(g0, (0, 0), 1, 1)
+    ]
+    # both gateways' results are in: no more seeds for either (the backoff is per gateway)
+    assert not tracker.seed_due(10.0, g0) and not tracker.seed_due(10.0, g1)
+
+
 # ------------------------------------------------------------------ the emulated array
 
 
