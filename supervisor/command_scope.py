@@ -16,7 +16,8 @@ object's radius about its centre of mass, every cell whose centre lies within
 lattice spacings, several command periods of travel at the fields' wheel speeds), found on
 the layout's true positions. The geocast enters the array through one gateway — with
 several (``[network] gateways``), the one nearest those cells in grid steps (the first of
-equals) — and travels from it to the cells inside its rectangle, so the rectangle is the
+equals) among those a report has come up through (a gateway whose link is down would
+swallow the command; before any report, a flood) — and travels from it to the cells inside its rectangle, so the rectangle is the
 bounding box, in ``(row, col)``, of those cells *and* of that gateway cell (a cell forwards
 a geocast only inside the rectangle, and a rectangle holding both ends holds a shortest
 grid path between them). A rectangle that covers the whole grid is sent as a plain flood
@@ -88,9 +89,14 @@ class CommandScope:
             radii.append(float(np.sqrt((v * v).sum(axis=1)).max()))
         return cls(layout.positions, layout.indices, layout.spacing, radii, gateways)
 
-    def region(self, object_id: int, pose: Sequence[float]) -> Region | None:
+    def region(self, object_id: int, pose: Sequence[float], usable=None) -> Region | None:
         """Where the command for object ``object_id`` at measured pose ``pose`` must go,
-        or None for the whole array (a flood through every gateway)."""
+        or None for the whole array (a flood through every gateway). ``usable``: the
+        gateways (``(row, col)``) a geocast may enter at (None: every one); with none
+        usable, a flood."""
+        gws = self.gateways if usable is None else [g for g in self.gateways if g in usable]
+        if not gws:
+            return None
         d = self.positions - np.array([float(pose[0]), float(pose[1])])
         near = (d * d).sum(axis=1) <= self.reach[object_id] ** 2
         if near.any():
@@ -99,7 +105,7 @@ class CommandScope:
             nhi = (int(idx[:, 0].max()), int(idx[:, 1].max()))
         else:  # measured off the array: only the gateway itself is in scope
             nlo = nhi = None
-        gr, gc = self._nearest_gateway(nlo, nhi)
+        gr, gc = _nearest(gws, nlo, nhi)
         if nlo is None:
             lo = hi = (gr, gc)
         else:
@@ -110,15 +116,15 @@ class CommandScope:
             return None  # every cell is in scope: a plain flood
         return Region(lo, hi, (gr, gc))
 
-    def _nearest_gateway(self, lo, hi) -> tuple[int, int]:
-        """The gateway fewest grid steps from the rectangle ``lo`` .. ``hi`` (the first of
-        equals; the first gateway when there is no rectangle)."""
-        gws = self.gateways
-        if lo is None or len(gws) == 1:
-            return gws[0]
 
-        def steps(g):
-            r, c = g
-            return max(lo[0] - r, 0, r - hi[0]) + max(lo[1] - c, 0, c - hi[1])
+def _nearest(gws, lo, hi) -> tuple[int, int]:
+    """The gateway of ``gws`` fewest grid steps from the rectangle ``lo`` .. ``hi`` (the
+    first of equals; the first gateway when there is no rectangle)."""
+    if lo is None or len(gws) == 1:
+        return gws[0]
 
-        return min(gws, key=steps)
+    def steps(g):
+        r, c = g
+        return max(lo[0] - r, 0, r - hi[0]) + max(lo[1] - c, 0, c - hi[1])
+
+    return min(gws, key=steps)

@@ -3,24 +3,27 @@
 Theory of operation
 -------------------
 The paper's supervisor is "a PC connected to a vision system" (§4) that talks to the array
-through one gateway cell. :class:`SupervisorPC` is that side of an emulated run, sans-io
-except for its cellnet endpoint, driven by the world task at every control instant
+through one gateway cell (here: one or more, ``[network] gateways``, each with its own
+link; floods go out on all of them, a seed or an acknowledgement on one).
+:class:`SupervisorPC` is that side of an emulated run, sans-io except for its cellnet
+endpoint, driven by the world task at every control instant
 (``1/control.rate``) with :meth:`SupervisorPC.supervise`:
 
 1. the :class:`firmware.builtin.LocalisationDriver` takes the reports that arrived before
    ``t`` (localisation results — acknowledged — and conflicts go into the
    :class:`firmware.localisation.LocalisationTracker`; anything else is kept in
-   :attr:`reports`), (re)sends the seed "you are at (row, col) with heading h" to the
+   :attr:`reports`), (re)sends the seed "you are at (row, col) with heading h" to each
    gateway and polls for missing cells;
 2. once control has started — ``[control] start = "localised"`` (the default): when every
    cell's result is in, or after ``[control] start_timeout`` (default 5 s: a
    permanently crashed cell must not stall the whole run); ``"immediately"``: at the first control instant — the
    :class:`~supervisor.controller.Controller` runs on the latest camera frame and one
-   ``Command`` per object is sent through the gateway — a geocast to the cells near the
-   object (:mod:`supervisor.command_scope`; a flood when that is every cell, or with
-   ``[control] command_scope = "array"``) — no faster than the gateway
-   link can carry them (a new set only once the previous set's airtime has passed *and*
-   no frame waits for the gateway link — a duplicate copy, an acknowledgement, a poll:
+   ``Command`` per object is sent through the gateways — a geocast to the cells near the
+   object through the gateway nearest them (:mod:`supervisor.command_scope`; a flood down
+   every gateway link when that is every cell, or with ``[control] command_scope =
+   "array"``) — no faster than the gateway links can carry them (a new set only once the
+   previous set's airtime has passed *and* no frame waits for any gateway link — a
+   duplicate copy, an acknowledgement, a poll:
    ``SupervisorEndpoint.tx_pending``; queued commands would only grow stale).
 
 The camera (:func:`supervisor.camera.sensor_for`) is fed by the world task at plant-step
@@ -41,8 +44,8 @@ __all__ = ["SupervisorPC", "command_airtime"]
 class SupervisorPC:
     """The supervisor's side of one emulated run (the module docstring).
 
-    ``endpoint``: the network's supervisor endpoint; ``gateway_coord``, ``gateway_heading``:
-    the gateway cell's true (row, col) and mounting rotation (the seed it is sent);
+    ``endpoint``: the network's supervisor endpoint; ``seeds``: per gateway cell (in the
+    endpoint's order) its true (row, col) and mounting rotation, the seed it is sent;
     ``control``: run the closed-loop controller (when the run has objects and is closed
     loop).
     """
@@ -51,9 +54,7 @@ class SupervisorPC:
         self,
         spec: RunSpec,
         endpoint,
-        gateway_cell: int,
-        gateway_coord: tuple[int, int],
-        gateway_heading: int,
+        seeds: dict[int, tuple[tuple[int, int], int]],
         *,
         control: bool = True,
     ) -> None:
@@ -61,8 +62,8 @@ class SupervisorPC:
         from firmware.localisation import LocalisationTracker
 
         self.endpoint = endpoint
-        self.tracker = LocalisationTracker(range(spec.layout.n_cells), gateway=gateway_cell)
-        self.driver = LocalisationDriver(endpoint, self.tracker, gateway_coord, gateway_heading)
+        self.tracker = LocalisationTracker(range(spec.layout.n_cells), gateways=tuple(seeds))
+        self.driver = LocalisationDriver(endpoint, self.tracker, seeds=seeds)
         self.reports: list[Any] = []
         self.control_started_at: float | None = None
         self.controller: Controller | None = None
@@ -75,7 +76,11 @@ class SupervisorPC:
         if spec.command_scope == "object" and spec.objects:
             from supervisor.command_scope import CommandScope
 
-            self.scope = CommandScope.for_run(spec.layout, spec.objects, [gateway_coord])
+            coords = [coord for coord, _heading in seeds.values()]
+            self.scope = CommandScope.for_run(spec.layout, spec.objects, coords)
+        # the gateway cell at each gateway's (row, col): where a geocast enters
+        self._gateway_at = {coord: cell for cell, (coord, _heading) in seeds.items()}
+        self._gateway_coord = {cell: coord for cell, (coord, _heading) in seeds.items()}
         if control and spec.objects and spec.closed_loop:
             self.controller = Controller.from_spec(spec)
             if spec.sensing == "cells":  # the cells' presence reports (docs/sensing.md)
@@ -115,11 +120,15 @@ class SupervisorPC:
             return
         commands = self.controller.step(t, frame.poses)
         if t + 1e-12 < self._next_free or self.endpoint.tx_pending():
-            return  # the gateway link is still busy with the previous commands (or other
+            return  # a gateway link is still busy with the previous commands (or other
             # frames wait for it: a duplicate copy, acknowledgements, polls)
         from cellnet.messages import Command
 
-        busy = 0.0
+        usable = None  # with several gateways: those a report came up through
+        if len(self._gateway_at) > 1:
+            usable = {self._gateway_coord[g] for g in self.tracker.gateways_heard}
+        floods = 0  # commands of this set flooded (on every gateway link)
+        scoped: dict[int, int] = {}  # commands of this set geocast, per gateway cell
         for cmd in commands:
             msg = Command(
                 seq=self._cmd_seq & 0xFFFFFFFF,
@@ -131,17 +140,22 @@ class SupervisorPC:
                 t=frame.t,
             )
             self._cmd_seq += 1
-            region = None if self.scope is None else self.scope.region(cmd.object_id, cmd.pose)
+            region = (
+                None if self.scope is None else self.scope.region(cmd.object_id, cmd.pose, usable)
+            )
             if region is None:
                 sent = self.endpoint.broadcast(msg)
-                busy += self._airtime
+                floods += 1
             else:
-                sent = self.endpoint.geocast(msg, region.lo, region.hi)
-                busy += self._geo_airtime
+                gw = self._gateway_at[region.gateway]
+                sent = self.endpoint.geocast(msg, region.lo, region.hi, gw)
+                scoped[gw] = scoped.get(gw, 0) + 1
             if sent:
                 self.commands_sent += 1
             else:
                 self.commands_refused += 1
+        # the busiest gateway link's airtime for this set
+        busy = floods * self._airtime + max(scoped.values(), default=0) * self._geo_airtime
         self._next_free = t + busy
         if cells is not None:
             cells.commanded(t, commands)

@@ -267,3 +267,17 @@ def test_with_several_gateways_a_command_enters_at_the_nearest():
         assert got.gateway == best
         assert got.lo == (min(*rows, best[0]), min(*cols, best[1]))
         assert got.hi == (max(*rows, best[0]), max(*cols, best[1]))
+
+
+def test_a_geocast_enters_only_at_a_gateway_that_has_been_heard():
+    """With several gateways, a command goes in only at a gateway a report has come up
+    through (a gateway whose link is down would swallow it): the nearest of those, and a
+    flood while none has been heard."""
+    layout = ArrayLayout.grid(20, 20, spacing=0.1)
+    gws = [(2, 2), (2, 17), (17, 2), (17, 17)]
+    scope = CommandScope(layout.positions, layout.indices, layout.spacing, [0.1], gws)
+    pose = (0.3, 0.3, 0.0)  # next to (2, 2)
+    assert scope.region(0, pose).gateway == (2, 2)
+    assert scope.region(0, pose, usable={(2, 17), (17, 2)}).gateway == (2, 17)  # first of equals
+    assert scope.region(0, pose, usable={(17, 17)}).gateway == (17, 17)
+    assert scope.region(0, pose, usable=set()) is None
