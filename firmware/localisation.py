@@ -515,7 +515,11 @@ class LocalisationTracker:
     # queries
     @property
     def complete(self) -> bool:
-        return self.expected.issubset(self.results)
+        # the count first: asked at every result, the subset test alone made the run
+        # quadratic in the number of cells (results holds expected cells only, as
+        # on_result keeps it, so the subset test runs once the count is reached)
+        results = self.results
+        return len(results) >= len(self.expected) and self.expected.issubset(results)
 
     @property
     def unlocalised(self) -> list[int]:
