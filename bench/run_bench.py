@@ -21,6 +21,12 @@ heap state do not pollute the others. Rows:
   30 Hz control period, each crossing all ~4,000 link directions, ~176,000 frames per
   emulated second). Target >= 1.
 * ``grid100x100`` — 10,000 cells, one box, full emulation, 0.5 s. Target: runs, < 2 GiB.
+* ``grid100x100_gw`` — the same array for 6 s (as long as ``grid32x32``) with 25 gateways on
+  a 5 x 5 lattice (``[network] gateways``, :func:`grids.gateway_lattice`): localisation, every
+  result in at ~1.07 s, then closed-loop control with each command geocast near the box.
+  Run with this script's code (``PORTABLE``): on a base whose scenarios do not know
+  ``[network] gateways`` the same run has its one gateway in the middle (the base's protocol:
+  the row then measures what the same task costs there; ``gateways`` in the JSON says which).
 * ``*_tasks`` — the same run with ``cell_executor = "tasks"`` (one trio task per cell; the
   default ``"auto"`` takes ``"direct"`` from 100 cells on; on a base that predates
   ``"auto"`` this is its plain row);
@@ -128,6 +134,7 @@ TARGETS = {
     "grid100x100": "< 2 GiB",
     "grid100x100_direct": "(option)",
     "grid100x100_tasks": "(option)",
+    "grid100x100_gw": "(table)",
     "plant_scaling": "<= 1.5",
     "hardware18": "(table)",
     "cli_demo18": "(table)",
@@ -142,7 +149,7 @@ ROWS = list(TARGETS)
 REPEATS = {"demo18": 3, "grid10x10": 2}  # runs per row (fastest kept); others: 1
 #: rows that a base checkout may not have: run with this script's code against the base's
 #: packages (``MDMS_BENCH_ROOT``); their code works with either API
-PORTABLE = ("hardware18", "cli_demo18", "idle100x100", "idle100x100_direct")
+PORTABLE = ("hardware18", "cli_demo18", "idle100x100", "idle100x100_direct", "grid100x100_gw")
 #: rows measured on this checkout only (the base has nothing to compare)
 THIS_ONLY = ("kernel_costs",)
 
@@ -168,6 +175,13 @@ def scenario_for(row: str):
         return grid_scenario(32, 32, 2, 6.0)
     if row == "grid100x100":
         return grid_scenario(100, 100, 1, 0.5)
+    if row == "grid100x100_gw":
+        from grids import gateway_lattice
+
+        try:
+            return grid_scenario(100, 100, 1, 6.0, gateways=gateway_lattice(100, 100, 5))
+        except Exception:  # packages that predate [network] gateways: their one gateway
+            return grid_scenario(100, 100, 1, 6.0)
     name = {
         "ideal_elliptic_orientable": "open_loop_elliptic_orientable.toml",
         "ideal_elliptic_unorientable": "open_loop_elliptic_unorientable.toml",
@@ -279,6 +293,8 @@ def run_full(row: str) -> dict:
         "ratio_run": sim / (wall - acc.get("build", 0.0)),
         "ratio_cpu": sim / acc["cpu"],
         "localised": f"{res.localisation.get('cells_correct')}/{n}",
+        "localised_at": res.localisation.get("converged_at_s"),
+        "gateways": len(getattr(spec, "gateways", None) or [None]),
         "peak_mib": peak_mib(),
     }
 
@@ -578,6 +594,10 @@ def fmt(r: dict) -> str:
         note += f", {r['ratio_cpu']:.3g}x per CPU s"
     if "localised" in r:
         note += f", localised {r['localised']}"
+        if r.get("localised_at") is not None:
+            note += f" at {r['localised_at']:.3f} s"
+        if r.get("gateways", 1) > 1:
+            note += f" ({r['gateways']} gateways)"
     if r.get("build_s", 0.0) > 0.05:
         note += f"; build {r['build_s']:.2f} s, {r['ratio_run']:.3f}x without it"
     return (
