@@ -396,14 +396,7 @@ class CellEndpoint(_Endpoint):
                 return _SUPPRESSED
             self.parent_port = port
             self.hops = msg.hops + 1
-            outs = self._flood_outs.get(port)
-            if outs is None:  # every link but the one it came in on (and the gateway's)
-                outs = [o for p, o in self._out.items() if p != port and p != GATEWAY]
-                self._flood_outs[port] = outs
-            if outs:
-                fwd, wire = self._cache.forward(msg)
-                for out in outs:
-                    out.submit(t, wire, fwd)
+            self._forward(msg, port, t)
             return self._deliver_app(d, t, port, msg.inner, tr.nbytes, msg.origin, self.hops)
         if tp is Geocast:
             return self._on_geocast(d, t, port, msg, tr.nbytes)
@@ -435,15 +428,20 @@ class CellEndpoint(_Endpoint):
             d.counts["delivered"] += 1
             d.counts["out_of_scope"] += 1
             return Fate.OUT_OF_SCOPE
+        self._forward(msg, port, t)
+        return self._deliver_app(d, t, port, msg.inner, nbytes, msg.origin, msg.hops + 1)
+
+    def _forward(self, msg: Flood | Geocast, port: Any, t: float) -> None:
+        """The first copy of a flood or geocast, which came in on ``port`` at ``t``: on every
+        other link (not the gateway's), one hop further."""
         outs = self._flood_outs.get(port)
-        if outs is None:
+        if outs is None:  # every link but the one it came in on (and the gateway's)
             outs = [o for p, o in self._out.items() if p != port and p != GATEWAY]
             self._flood_outs[port] = outs
         if outs:
             fwd, wire = self._cache.forward(msg)
             for out in outs:
                 out.submit(t, wire, fwd)
-        return self._deliver_app(d, t, port, msg.inner, nbytes, msg.origin, msg.hops + 1)
 
 
 class SupervisorEndpoint(_Endpoint):
