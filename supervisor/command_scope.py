@@ -21,7 +21,9 @@ swallow the command; before any report, a flood) — and travels from it to the 
 bounding box, in ``(row, col)``, of those cells *and* of that gateway cell (a cell forwards
 a geocast only inside the rectangle, and a rectangle holding both ends holds a shortest
 grid path between them). A rectangle that covers the whole grid is sent as a plain flood
-(``None``), through every gateway.
+(``None``), through every gateway; so is one that holes in the array (grid places without
+a cell) cut, so that some cell near the object cannot be reached from the gateway inside it
+(checked on the grid's four-neighbour links, only for arrays with holes).
 
 ``[control] command_scope = "array"`` turns scoping off (every command a flood).
 """
@@ -77,6 +79,10 @@ class CommandScope:
         self.gateways = [(int(r), int(c)) for r, c in g]
         self._grid_lo = tuple(int(v) for v in self.indices.min(axis=0))
         self._grid_hi = tuple(int(v) for v in self.indices.max(axis=0))
+        (r0, c0), (r1, c1) = self._grid_lo, self._grid_hi
+        self._cells = {(int(r), int(c)) for r, c in self.indices}
+        #: some grid places have no cell: a rectangle may not hold a path (checked per command)
+        self.holes = len(self._cells) < (r1 - r0 + 1) * (c1 - c0 + 1)
 
     @classmethod
     def for_run(cls, layout, objects, gateways) -> CommandScope:
@@ -114,7 +120,30 @@ class CommandScope:
         (r0, c0), (r1, c1) = self._grid_lo, self._grid_hi
         if lo[0] <= r0 and lo[1] <= c0 and hi[0] >= r1 and hi[1] >= c1:
             return None  # every cell is in scope: a plain flood
+        if self.holes and nlo is not None:
+            want = {(int(r), int(c)) for r, c in self.indices[near]}
+            if not want <= self._reached(lo, hi, (gr, gc)):
+                return None  # holes cut the rectangle: a flood goes round them
         return Region(lo, hi, (gr, gc))
+
+    def _reached(self, lo, hi, start) -> set[tuple[int, int]]:
+        """The cells a geocast from the gateway at ``start`` reaches inside the rectangle
+        ``lo`` .. ``hi`` over the grid's links (four neighbours, no holes crossed)."""
+        cells = self._cells
+        seen = {start}
+        todo = [start]
+        while todo:
+            r, c = todo.pop()
+            for nb in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+                if (
+                    nb not in seen
+                    and lo[0] <= nb[0] <= hi[0]
+                    and lo[1] <= nb[1] <= hi[1]
+                    and nb in cells
+                ):
+                    seen.add(nb)
+                    todo.append(nb)
+        return seen
 
 
 def _nearest(gws, lo, hi) -> tuple[int, int]:

@@ -281,3 +281,37 @@ def test_a_geocast_enters_only_at_a_gateway_that_has_been_heard():
     assert scope.region(0, pose, usable={(2, 17), (17, 2)}).gateway == (2, 17)  # first of equals
     assert scope.region(0, pose, usable={(17, 17)}).gateway == (17, 17)
     assert scope.region(0, pose, usable=set()) is None
+
+
+def test_holes_that_cut_the_rectangle_make_it_a_flood():
+    """A column of holes between the gateway and the object, open only far outside the
+    rectangle: no path inside it reaches the object's cells, so the command is a flood; with
+    the gap inside the rectangle it is a geocast again (paths checked on the grid)."""
+    rows, cols = 30, 30
+    wall = [(r, 10) for r in range(rows) if r != 28]  # a gap at row 28 only
+    layout = ArrayLayout.grid(rows, cols, spacing=0.1, holes=wall)
+    scope = CommandScope(layout.positions, layout.indices, layout.spacing, [0.1], [(5, 2)])
+    assert scope.holes
+    pose = (2.0, 0.5, 0.0)  # col 20, row 5: across the wall from the gateway
+    assert scope.region(0, pose) is None
+    open_wall = [(r, 10) for r in range(rows) if r != 5]  # the gap on the gateway's row
+    layout2 = ArrayLayout.grid(rows, cols, spacing=0.1, holes=open_wall)
+    scope2 = CommandScope(layout2.positions, layout2.indices, layout2.spacing, [0.1], [(5, 2)])
+    got = scope2.region(0, pose)
+    assert got is not None and got.gateway == (5, 2) and got.lo[1] == 2 and got.hi[1] >= 20
+    # and the network agrees: the geocast from (5, 2) reaches every near cell of scope2's
+    # rectangle (brute-force BFS on the layout's grid links inside it)
+    cells = {tuple(int(v) for v in rc) for rc in layout2.indices}
+    seen, todo = {(5, 2)}, [(5, 2)]
+    while todo:
+        r, c = todo.pop()
+        for nb in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+            if nb in cells and nb not in seen and inside(nb, got.lo, got.hi):
+                seen.add(nb)
+                todo.append(nb)
+    near = {
+        tuple(int(v) for v in rc)
+        for p, rc in zip(layout2.positions, layout2.indices, strict=True)
+        if math.dist(p, pose[:2]) <= 0.1 + MARGIN_CELLS * 0.1
+    }
+    assert near <= seen
