@@ -488,7 +488,10 @@ class LocalisationDriver:
     acknowledges every relayed result to the gateway it came up through (the last hop of
     :class:`firmware.relay.ResultRelay`),
     sends each gateway its seed :func:`make_seed` with backoff until that gateway's result
-    arrives, feeds every LOCALISATION report into the :class:`LocalisationTracker`, and
+    arrives (with several gateways, then again every ``tracker.probe_interval`` as a probe:
+    a gateway that stops answering has a failed link or cell,
+    :meth:`LocalisationTracker.live_gateways`), notes every gateway something comes up
+    through, feeds every LOCALISATION report into the :class:`LocalisationTracker`, and
     broadcasts a poll for missing cells every ``tracker.poll_interval`` until complete.
     :meth:`step` returns the other (non-localisation) messages the supervisor received,
     typed with :func:`parse_report` (a presence report as a :class:`PresenceChange`,
@@ -537,6 +540,8 @@ class LocalisationDriver:
         for d in sup.poll_deliveries(now):
             msg = d.msg
             tp = type(msg)
+            if d.gateway is not None:
+                tr.heard(d.gateway, now)
             if tp is LocResults:
                 for cell, coord, heading in msg.results:
                     tr.on_result(cell, coord, heading, msg.epoch, now, d.gateway)
@@ -552,7 +557,7 @@ class LocalisationDriver:
                 continue
             sup.send(ack, gateway=d.gateway)  # back through the gateway it came up through
         for g in tr.gateways:
-            if tr.seed_due(now, g):
+            if tr.seed_due(now, g) or tr.probe_due(now, g):  # the seed, or a probe
                 self.seeds += 1
                 coord, heading = self.seed_of[g]
                 sup.send(make_seed(coord, heading, tr.epoch), gateway=g)

@@ -427,8 +427,11 @@ class LocalisationTracker:
     result_times: dict[int, float] = field(default_factory=dict)
     #: per cell, the gateway its result (as now recorded) first came through, where known
     result_gateways: dict[int, int] = field(default_factory=dict)
-    #: the gateways any result has come up through (their links carry traffic up)
-    gateways_heard: set[int] = field(default_factory=set)
+    #: with several gateways, each gateway is probed (its seed sent again: a localised
+    #: gateway cell answers with its result) every ``probe_interval`` s once its result is in
+    probe_interval: float = 0.5
+    #: per gateway, when anything last came up through it [s]
+    heard_at: dict[int, float] = field(default_factory=dict)
     conflicts: list[tuple[int, ReportConflict]] = field(default_factory=list)
     converged_at: float | None = None
     reports: int = 0
@@ -446,6 +449,8 @@ class LocalisationTracker:
         # per gateway: when its seed is next due (None: its result is in), and the backoff
         self._seed_due: dict[int, float | None] = dict.fromkeys(gws, 0.0)
         self._seed_iv = dict.fromkeys(gws, float(self.seed_interval))
+        # per gateway: when it is next probed (None: not yet localised, or one gateway)
+        self._probe_due: dict[int, float | None] = dict.fromkeys(gws)
         # polls (which also rebuild the flood tree the convergecast needs) start after 1 s
         # and back off to poll_interval
         self._poll_iv = min(1.0, float(self.poll_interval))
@@ -460,7 +465,7 @@ class LocalisationTracker:
         self.reports += 1
         cell = int(cell)
         if gateway is not None:
-            self.gateways_heard.add(int(gateway))
+            self.heard(gateway, now)
         if epoch != self.epoch or cell not in self.expected:
             return
         new = ((int(coord[0]), int(coord[1])), int(heading) % 4)
@@ -471,6 +476,8 @@ class LocalisationTracker:
                 self.result_gateways[cell] = int(gateway)
             self._last_new = now
         if cell in self._seed_due:
+            if self._seed_due[cell] is not None and len(self.gateways) > 1:
+                self._probe_due[cell] = now + self.probe_interval
             self._seed_due[cell] = None
         if self.converged_at is None and self.complete:
             self.converged_at = now
@@ -494,6 +501,28 @@ class LocalisationTracker:
         self._seed_due[g] = now + iv
         self._seed_iv[g] = min(self.seed_max_interval, iv * 2.0)
         return True
+
+    def heard(self, gateway: int, now: float) -> None:
+        """Something came up through ``gateway`` at ``now`` (its link carries traffic up)."""
+        self.heard_at[int(gateway)] = now
+
+    def probe_due(self, now: float, gateway: int) -> bool:
+        """True when the supervisor should probe ``gateway`` now (send its seed again: the
+        localised gateway cell answers with its result). Only with several gateways, every
+        ``probe_interval`` once that gateway's result is in."""
+        g = int(gateway)
+        due = self._probe_due.get(g)
+        if due is None or now < due:
+            return False
+        self._probe_due[g] = now + self.probe_interval
+        return True
+
+    def live_gateways(self, now: float) -> set[int]:
+        """The gateways something came up through in the last ``2.5 probe_interval`` s (two
+        unanswered probes and a round trip): with several gateways, the ones a command may
+        enter at (a gateway whose link or cell has failed goes quiet)."""
+        window = 2.5 * self.probe_interval
+        return {g for g, t in self.heard_at.items() if now - t <= window}
 
     def poll_due(self, now: float) -> list[int] | None:
         """Missing cells to poll now (a list, possibly long), or None when not due.

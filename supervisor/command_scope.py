@@ -16,8 +16,9 @@ object's radius about its centre of mass, every cell whose centre lies within
 lattice spacings, several command periods of travel at the fields' wheel speeds), found on
 the layout's true positions. The geocast enters the array through one gateway — with
 several (``[network] gateways``), the one nearest those cells in grid steps (the first of
-equals) among those a report has come up through (a gateway whose link is down would
-swallow the command; before any report, a flood) — and travels from it to the cells inside its rectangle, so the rectangle is the
+equals) among those that answer (the supervisor probes each gateway every
+``LocalisationTracker.probe_interval``; a gateway whose link or cell has failed goes quiet and
+would swallow the command; with none answering, a flood) — and travels from it to the cells inside its rectangle, so the rectangle is the
 bounding box, in ``(row, col)``, of those cells *and* of that gateway cell (a cell forwards
 a geocast only inside the rectangle, and a rectangle holding both ends holds a shortest
 grid path between them). A rectangle that covers the whole grid is sent as a plain flood

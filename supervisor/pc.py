@@ -124,9 +124,9 @@ class SupervisorPC:
             # frames wait for it: a duplicate copy, acknowledgements, polls)
         from cellnet.messages import Command
 
-        usable = None  # with several gateways: those a report came up through
+        usable = None  # with several gateways: those that answer (a failed one goes quiet)
         if len(self._gateway_at) > 1:
-            usable = {self._gateway_coord[g] for g in self.tracker.gateways_heard}
+            usable = {self._gateway_coord[g] for g in self.tracker.live_gateways(t)}
         floods = 0  # commands of this set flooded (on every gateway link)
         scoped: dict[int, int] = {}  # commands of this set geocast, per gateway cell
         for cmd in commands:

@@ -315,3 +315,39 @@ def test_holes_that_cut_the_rectangle_make_it_a_flood():
         if math.dist(p, pose[:2]) <= 0.1 + MARGIN_CELLS * 0.1
     }
     assert near <= seen
+
+
+def test_a_gateway_that_stops_answering_is_no_longer_used():
+    """Sans-io: with several gateways each one is probed every probe_interval once its own
+    result is in; a gateway silent for 2.5 intervals drops out of the live set."""
+    from firmware.localisation import LocalisationTracker
+
+    tr = LocalisationTracker(range(10), gateways=(0, 5), probe_interval=0.5)
+    assert not tr.probe_due(0.0, 0)  # not localised yet: seeds, not probes
+    tr.on_result(0, (0, 0), 0, 1, 0.1, gateway=0)
+    tr.on_result(5, (0, 5), 0, 1, 0.2, gateway=5)
+    assert tr.live_gateways(0.3) == {0, 5}
+    assert not tr.probe_due(0.5, 0) and tr.probe_due(0.6, 0) and not tr.probe_due(0.7, 0)
+    assert tr.probe_due(1.1, 0) and tr.probe_due(0.7, 5)
+    tr.heard(0, 1.2)  # gateway 0 answers, gateway 5 never again
+    assert tr.live_gateways(1.45) == {0, 5}
+    assert tr.live_gateways(1.46) == {0}  # 5 last heard at 0.2: 1.25 s ago
+    one = LocalisationTracker(range(4), gateway=0)
+    one.on_result(0, (0, 0), 0, 1, 0.1, gateway=0)
+    assert not any(one.probe_due(t, 0) for t in (0.6, 1.1, 5.0))  # one gateway: no probes
+
+
+def test_a_gateway_link_that_fails_after_localisation_is_routed_round():
+    """four_gateways with its gateway link failing only after localisation (at 1.5 s): the
+    probes find it silent, the commands enter at another gateway and the box still reaches
+    its target (before this, every command after 1.5 s went into the dead link)."""
+    import tomllib
+
+    from supervisor.scenario import SCENARIO_DIR, parse_scenario
+
+    d = tomllib.loads((SCENARIO_DIR / "four_gateways.toml").read_text())
+    assert d["faults"][0]["kind"] == "link_down"
+    d["faults"][0]["start"] = 1.5
+    res = orchestrator.run(RunSpec.from_scenario(parse_scenario(d, name="late")), progress=False)
+    assert res.localisation["converged_at_s"] < 1.5
+    assert res.stop_reason == "at_target"
