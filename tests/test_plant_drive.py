@@ -318,3 +318,10 @@ def test_the_several_object_runs_meet_and_switch():
             met += bool((d < radii[i] + radii[i + 1]).any())
         switched += sum(r["changes"])
     assert met >= 3 and switched > 50, (met, switched)
+    if drive.COMPILED is not None:  # and the kernel runs mixed both paths (rolled back)
+        mixed = 0
+        for seed in range(10):
+            r = _run_many(seed, "auto")
+            object_steps = r["states"].shape[0] * r["states"].shape[1]
+            mixed += 0 < r["kernel_steps"] < object_steps
+        assert mixed >= 5
