@@ -105,3 +105,26 @@ def test_the_scenario_runs_from_its_folder(tmp_path):
     for fate, n in fates.items():
         assert summary["network"][counter.get(fate, fate)] == n, fate
     assert fates["dropped"] > 0 and fates["duplicated"] > 0 and fates["corrupted"] > 0
+
+
+@pytest.mark.trio
+async def test_gateway_cells_answer_the_supervisors_probes(mdms_array, autojump_clock):
+    # with several gateways the supervisor sends each gateway its seed again every 0.5 s
+    # once it is localised (docs/firmware.md); the gateway cell answers by reporting its
+    # location up its own gateway link, so the supervisor keeps using that gateway
+    gws = [[0, 0], [3, 5]]
+    arr = await mdms_array(rows=4, cols=6, gateways=gws, firmware=WaveLocaliser, events=True)
+    t0 = await arr.wait_localised(timeout=10.0)
+    await arr.run_for(2.0)
+    for r, c in gws:
+        cell = str(arr.cell_index(r, c))
+        answers = [
+            row
+            for row in arr.frames()
+            if row[6] == "LocResult"
+            and row[2] == cell
+            and row[4] == "supervisor"
+            and row[1] > t0 + 0.6
+            and row[8] == "delivered"
+        ]
+        assert len(answers) >= 2, (r, c, len(answers))

@@ -20,7 +20,9 @@ The protocol (an alternative to the built-in localisation, without acknowledgeme
 * a cell that rebooted (``ctx.reset_cause != "power_on"``: RAM lost) asks its neighbours
   with ``LocRequest`` every ``announce_interval`` until it knows again; a localised cell
   that hears a request gossips again;
-* the supervisor's ``LocPoll`` (``ctx.polled``) is answered with ``ctx.report_location``.
+* the supervisor's ``LocPoll`` (``ctx.polled``) is answered with ``ctx.report_location``,
+  and so is a repeated seed of the same round at the gateway cell (with several gateways
+  the supervisor probes each one that way).
 
 Settings (``[cell] params`` / the fixture's ``params=``): ``announce_interval`` (s, default
 0.05) and ``announce_repeats`` (default 8).
@@ -54,7 +56,10 @@ class WaveLocaliser(CellFirmware):
     def on_message(self, ctx, port, msg):
         if type(msg) is LocAnnounce:
             if port == GATEWAY:  # the supervisor's seed: "you are at coord, heading h"
-                self._learn(ctx, port, msg.coord, msg.heading, msg.epoch)
+                if ctx.location is not None and msg.epoch == self.epoch:
+                    ctx.report_location(msg.epoch, via=port)  # a repeat or a probe: answer
+                else:
+                    self._learn(ctx, port, msg.coord, msg.heading, msg.epoch)
             else:
                 d = (int(msg.port) - msg.heading) % 4
                 r, c = msg.coord
