@@ -258,6 +258,11 @@ class BuiltinFirmware(CellFirmware):
         was = loc.coord, loc.heading
         if isinstance(msg, LocAnnounce):
             if port == GATEWAY:
+                if self._probe(msg):  # answered up our own gateway link, not the relay's
+                    ctx.send(
+                        GATEWAY, LocResult(self.config.cell, loc.coord, loc.heading, loc.epoch)
+                    )
+                    return
                 actions = loc.seed(msg.coord, msg.heading, msg.epoch, now)
             else:
                 actions = loc.receive_announce(
@@ -281,6 +286,19 @@ class BuiltinFirmware(CellFirmware):
         if (loc.coord, loc.heading) != was:
             ctx.declare_location(loc.coord, loc.heading)
             self._update_reference(now)
+
+    def _probe(self, seed: LocAnnounce) -> bool:
+        """Is ``seed`` (a LocAnnounce on GATEWAY) the supervisor's probe of this gateway: the
+        same seed again after our own result was acknowledged? (With several gateways the
+        supervisor probes each one; the answer must come up this gateway's own link, which
+        the relay's parent port need not be.)"""
+        loc = self.loc
+        return (
+            loc.localised
+            and seed.epoch == loc.epoch
+            and (seed.coord, seed.heading) == (loc.coord, loc.heading)
+            and self.config.cell in self.relay.done
+        )
 
     def on_sensor(self, ctx: CellContext, present: bool) -> None:
         self._raw = present

@@ -351,3 +351,21 @@ def test_a_gateway_link_that_fails_after_localisation_is_routed_round():
     res = orchestrator.run(RunSpec.from_scenario(parse_scenario(d, name="late")), progress=False)
     assert res.localisation["converged_at_s"] < 1.5
     assert res.stop_reason == "at_target"
+
+
+def test_a_gateway_whose_flood_came_late_still_answers_up_its_own_link():
+    """four_gateways with the link of [9, 9] down for its first 0.2 s only: that gateway
+    cell learns its parent port from a neighbour's flood copy, yet answers every probe up its
+    own gateway link (the built-in firmware sends the answer there itself), so the
+    supervisor hears it and may use it again (found by review: it stayed silent all run)."""
+    import tomllib
+
+    from supervisor.scenario import SCENARIO_DIR, parse_scenario
+
+    d = tomllib.loads((SCENARIO_DIR / "four_gateways.toml").read_text())
+    d["faults"] = [{"kind": "link_down", "links": {"gateway": [9, 9]}, "start": 0.0, "end": 0.2}]
+    spec = RunSpec.from_scenario(parse_scenario(d, name="late"))
+    res = orchestrator.run(spec.replace(events=True, events_types=["LocResult"]), progress=False)
+    up = [r for r in res.frames if r[11] == "gateway:9,9:up" and r[8] == "delivered"]
+    assert len([r for r in up if r[1] > 1.0]) >= 4  # the probes' answers, every 0.5 s
+    assert res.stop_reason == "at_target"
