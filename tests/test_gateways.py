@@ -302,3 +302,23 @@ def test_the_bench_lattice_puts_one_gateway_in_the_middle_of_each_block():
     assert with_list.network.gateway_places() == [tuple(g) for g in gateway_lattice(32, 32, 4)]
     with pytest.raises(ValueError, match=r"g must be in 1\.\.12"):
         gateway_lattice(12, 12, 13)
+
+
+def test_a_long_bad_gateway_list_is_reported_in_a_few_lines():
+    """Like holes: the first MAX_LISTED bad gateways are named, then how many more."""
+    import tomllib
+
+    from supervisor.scenario import SCENARIO_DIR, parse_scenario
+    from supervisor.scenario._rules import MAX_LISTED
+
+    d = tomllib.loads((SCENARIO_DIR / "four_gateways.toml").read_text())
+    d["faults"] = []
+    for gws, tail in (
+        ([[0, 0]] * 60, "and 39 more gateways listed twice"),
+        ([[100 + i, 0] for i in range(50)], "and 30 more gateways that are not cells"),
+    ):
+        d["network"] = {"baud": 19200, "gateways": gws}
+        with pytest.raises(ScenarioError) as e:
+            parse_scenario(d, name="x")
+        lines = [p for p in e.value.problems if p.startswith("network.gateways")]
+        assert len(lines) == MAX_LISTED + 1 and lines[-1].endswith(tail), lines[-2:]

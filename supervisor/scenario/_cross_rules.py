@@ -25,6 +25,7 @@ from supervisor.scenario import _convert
 from supervisor.scenario._errors import Problem
 from supervisor.scenario._rules import (
     DT_RANGE,
+    MAX_LISTED,
     MU_RANGE,
     STEPS_MAX,
     Table,
@@ -84,12 +85,16 @@ def control_target_over_array(array, control) -> Iterator[Problem]:
 def gateway_is_a_cell(array, network) -> Iterator[Problem]:
     """The supervisor is wired to cells of the array."""
     if network.gateways is not None:
-        for j in np.flatnonzero(~array.has_cells(network.gateways)).tolist():
+        bad = np.flatnonzero(~array.has_cells(network.gateways)).tolist()
+        for j in bad[:MAX_LISTED]:
             r, c = network.gateways[j]
             yield (
                 ("network", "gateways", j),
                 f"[{r}, {c}] is not a cell of the array (a hole or off the grid)",
             )
+        if len(bad) > MAX_LISTED:
+            more = len(bad) - MAX_LISTED
+            yield ("network", "gateways"), f"and {more} more gateways that are not cells"
         return
     if not array.has_cells([network.gateway])[0]:
         r, c = network.gateway
@@ -121,9 +126,15 @@ def fault_gateway_is_a_gateway(network, faults) -> Iterator[Problem]:
                 key = "network.gateways" if network.gateways is not None else "network.gateway"
                 yield (
                     ("faults", i, "links", "gateway"),
-                    f"[{r}, {c}] is not a gateway cell ({key}: "
-                    f"{', '.join(str(list(p)) for p in places)})",
+                    f"[{r}, {c}] is not a gateway cell ({key}: {_listed(places)})",
                 )
+
+
+def _listed(places) -> str:
+    """The first MAX_LISTED [row, col] places, then how many more."""
+    head = ", ".join(str(list(p)) for p in places[:MAX_LISTED])
+    more = len(places) - MAX_LISTED
+    return head if more <= 0 else f"{head} and {more} more"
 
 
 def objects_carried(array, objects) -> Iterator[Problem]:

@@ -208,16 +208,22 @@ def gateway_or_gateways(network) -> Iterator[Problem]:
 
 
 def gateways_listed_once(network) -> Iterator[Problem]:
-    """gateways lists at least one cell, each once."""
+    """gateways lists at least one cell, each once (the first MAX_LISTED repeats are
+    named, then how many more)."""
     if network.gateways is None:
         return
     if not network.gateways:
         yield ("gateways",), "must list at least one cell [row, col]"
     first: dict[tuple[int, int], int] = {}
+    repeats = 0
     for i, (r, c) in enumerate(network.gateways):
         j = first.setdefault((r, c), i)
         if j != i:
-            yield ("gateways", i), f"[{r}, {c}] is already network.gateways[{j}]"
+            repeats += 1
+            if repeats <= MAX_LISTED:
+                yield ("gateways", i), f"[{r}, {c}] is already network.gateways[{j}]"
+    if repeats > MAX_LISTED:
+        yield ("gateways",), f"and {repeats - MAX_LISTED} more gateways listed twice"
 
 
 NETWORK_RULES: Table = ((gateway_or_gateways, gateways_listed_once),)

@@ -133,7 +133,8 @@ class NetworkSection(Section):
         None,
         description="several distinct cells [[row, col], ...] the supervisor PC is wired "
         "to, each by its own link (instead of gateway, not with it): floods go out on "
-        "every gateway link, and each cell reports through the gateway nearest to it",
+        "every gateway link, and each cell reports through the gateway whose flood copy "
+        "reached it first (normally the nearest)",
     )
     gateway_baud: PosInt = Field(
         9600, description="baud rate of every supervisor-gateway link, bit/s; default baud"
