@@ -9,7 +9,8 @@ the commands it applied (``now - Command.t`` at delivery, :mod:`firmware.cell_lo
 no command reached it), and every link direction is a short bar from the sender towards
 the receiver, offset to its side of the link, coloured by its utilisation (the fraction of
 the run its line was busy, ``supervisor.emulated.EmulatedArray.network_health``). The
-gateway link is drawn as a bar into the gateway cell from outside the array. A saturated
+gateway link is drawn as a short diagonal bar into its gateway cell's upper left corner
+(between the neighbour links), down and up side by side. A saturated
 path from the gateway shows as a chain of dark bars; stale commands as hot cells.
 """
 
@@ -52,16 +53,16 @@ def plot_network(result: RunResult, fig: Any = None) -> Any:
         ax.add_patch(
             Rectangle((x - 0.3 * s, y - 0.3 * s), 0.6 * s, 0.6 * s, fc=face, ec="0.4", lw=0.5)
         )
-    gw_cell = None
     for entry in links.values():
         src, dst = entry.get("cells", (None, None))
         u = float(entry.get("utilisation", 0.0))
         colour = util_map(util_norm(min(u, 1.0)))
-        if src is None or dst is None:  # the gateway link
-            gw_cell = dst if src is None else src
-            p = pos[gw_cell]
-            off = -0.08 * s if src is None else 0.08 * s
-            ax.plot([p[0] - 0.9 * s, p[0] - 0.35 * s], [p[1] + off] * 2, color=colour, lw=4)
+        if src is None or dst is None:  # a gateway link: diagonally into the cell's upper
+            # left corner, where no neighbour link runs (down and up side by side)
+            p = pos[dst if src is None else src]
+            off = (-0.05 * s if src is None else 0.05 * s) * np.array([1.0, 1.0])
+            a, b = p + np.array([-0.62, 0.62]) * s + off, p + np.array([-0.36, 0.36]) * s + off
+            ax.plot([a[0], b[0]], [a[1], b[1]], color=colour, lw=4, solid_capstyle="butt")
             continue
         a, b = pos[src], pos[dst]
         d = (b - a) / max(np.hypot(*(b - a)), 1e-12)
