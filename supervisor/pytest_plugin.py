@@ -226,7 +226,7 @@ def _spec_from(
     holes=(),
     rotations=None,
     seed=0,
-    gateway=(0, 0),
+    gateway=None,
     gateways=None,
     baud=9600,
     gateway_baud=None,
@@ -256,6 +256,13 @@ def _spec_from(
         return spec
     import plant
 
+    if gateways is not None:  # as the scenario key: several cells, not with gateway
+        if gateway is not None:
+            raise ValueError("give gateway or gateways, not both")
+        if len(gateways) == 0:
+            raise ValueError("gateways: list at least one cell [row, col]")
+    if gateway is None:
+        gateway = (0, 0)
     if layout is None:
         if rows is None or cols is None:
             raise ValueError("give a scenario, a layout, or rows and cols")

@@ -322,3 +322,13 @@ def test_a_long_bad_gateway_list_is_reported_in_a_few_lines():
             parse_scenario(d, name="x")
         lines = [p for p in e.value.problems if p.startswith("network.gateways")]
         assert len(lines) == MAX_LISTED + 1 and lines[-1].endswith(tail), lines[-2:]
+
+
+@pytest.mark.trio
+async def test_the_fixture_refuses_gateway_with_gateways_and_an_empty_list(
+    mdms_array, autojump_clock
+):
+    with pytest.raises(ValueError, match="not both"):
+        await mdms_array(rows=3, cols=3, gateway=[0, 0], gateways=[[1, 1], [2, 2]])
+    with pytest.raises(ValueError, match="at least one"):
+        await mdms_array(rows=3, cols=3, gateways=[])
