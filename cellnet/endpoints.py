@@ -452,19 +452,18 @@ class SupervisorEndpoint(_Endpoint):
     the first copy and suppresses the others — while :meth:`send` goes to one gateway cell
     (default the first). What comes up is delivered with the ``gateway`` it came through."""
 
-    __slots__ = ("_down", "_downs", "next_seq")
+    __slots__ = ("_down", "next_seq")
 
     def __init__(self, queue: EventQueue, cache: WireCache, verify: bool = False) -> None:
         super().__init__(queue, cache, verify)
         self.next_seq = 0
-        self._downs: list[LinkDirection] = []  # one per gateway, in the network's order
-        self._down: dict[int, LinkDirection] = {}  # gateway cell -> its down link
+        #: gateway cell -> its down link, in the network's order
+        self._down: dict[int, LinkDirection] = {}
 
     def connect(self, port: Any, direction: LinkDirection) -> None:
         """The network wires the down link of one gateway (``port`` is ``GATEWAY``); called
         once per gateway, in the network's order."""
         self._out.setdefault(port, direction)
-        self._downs.append(direction)
         self._down[direction.dst.cell] = direction
 
     @property
@@ -487,11 +486,8 @@ class SupervisorEndpoint(_Endpoint):
         fl = Flood(SUPERVISOR, self.next_seq, 0, msg)
         self.next_seq = (self.next_seq + 1) & 0xFFFFFFFF
         wire = frame(encode(fl))
-        downs = self._downs
-        if len(downs) == 1:
-            return downs[0].submit(now, wire, fl)
         sent = False
-        for d in downs:
+        for d in self._down.values():
             sent = d.submit(now, wire, fl) or sent
         return sent
 
@@ -514,7 +510,7 @@ class SupervisorEndpoint(_Endpoint):
 
     def _down_link(self, gateway: int | None) -> LinkDirection:
         if gateway is None:
-            return self._downs[0]
+            return next(iter(self._down.values()))
         d = self._down.get(gateway)
         if d is None:
             raise ValueError(f"gateway: cell {gateway!r} is not a gateway cell")
@@ -524,7 +520,7 @@ class SupervisorEndpoint(_Endpoint):
         """Frames queued on the gateway links whose transmission has not started yet (the
         frame on a line is not counted), summed over every gateway link."""
         now = self._queue.now()
-        return sum(d.queued(now) for d in self._downs)
+        return sum(d.queued(now) for d in self._down.values())
 
     def send(self, msg: Message, gateway: int | None = None) -> bool:
         """Send ``msg`` to one gateway cell only (it receives it on port ``GATEWAY``):

@@ -139,18 +139,15 @@ def split(wheels: WheelSubset, actives) -> list[WheelPart] | None:
     two objects (then the objects cannot be stepped one after the other)."""
     idx = wheels.index
     owner = np.zeros(len(idx), dtype=np.int64)  # 0: part 0 (object 0, or no object)
+    carried = np.zeros(len(idx), dtype=np.int64)  # objects each wheel carries
     for i, act in enumerate(actives):
         pos = np.searchsorted(idx, act)
         if pos.size and (pos[-1] >= len(idx) or not np.array_equal(idx[pos], act)):
             return None
-        if i and (owner[pos] != 0).any():
-            return None
         owner[pos] = i
-    first = actives[0] if actives else np.zeros(0, dtype=np.int64)
-    if len(actives) > 1 and first.size:  # object 0's cells must not be another's
-        pos0 = np.searchsorted(idx, first)
-        if (owner[pos0] != 0).any():
-            return None
+        carried[pos] += 1  # (act has no repeats)
+    if (carried > 1).any():
+        return None
     return [WheelPart(wheels, np.flatnonzero(owner == i)) for i in range(len(actives))]
 
 

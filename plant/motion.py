@@ -381,14 +381,11 @@ class Plant:
         is rolled back to where it still did; the step there is the reference's."""
         bodies = self._bodies
         k = len(bodies)
-        contacts = self._contacts
-        cf = self._cell_forces
-        pad = float(self.layout.spacing)
         dt = self.dt
         tracks = [np.empty((n, 6)) for _ in range(k)]
         done = 0
         while done < n:
-            j = self._apart_block(kern, wheels, V, n - done, tracks, contacts, cf, pad)
+            j = self._apart_block(kern, wheels, V, n - done, tracks)
             if j:
                 if out is not None:
                     for i in range(k):
@@ -404,12 +401,15 @@ class Plant:
                 break
         return done
 
-    def _apart_block(self, kern, wheels, V, m, tracks, contacts, cf, pad) -> int:
+    def _apart_block(self, kern, wheels, V, m, tracks) -> int:
         """Up to ``m`` steps of every object through the kernel, one object after the other
         (:meth:`_drive_apart`); the number of steps committed (0: the next step is the
-        reference's)."""
+        reference's). Not alone, the plant has contacts (several objects, or walls)."""
         bodies = self._bodies
-        if not self.moving or (contacts is not None and contacts.near(bodies, pad)):
+        contacts = self._contacts
+        cf = self._cell_forces
+        pad = float(self.layout.spacing)
+        if not self.moving or contacts.near(bodies, pad):
             return 0
         if not cf.valid:
             cf.update(bodies)
@@ -423,14 +423,15 @@ class Plant:
             return 0
         k0 = self._n_steps
         snaps = [snapshot(b) for b in bodies]
-        keep = (V[wheels.index], cf.buffer[np.concatenate(rows)], kern.steps)
+        carried = np.concatenate(rows)
+        keep = (V[wheels.index], cf.buffer[carried], kern.steps)
         while True:
             done = [
                 kern.run(b, p, V, k0, m, t, shared=True)
                 for b, p, t in zip(bodies, parts, tracks, strict=True)
             ]
             j = min(done)
-            if j and contacts is not None:
+            if j:
                 j = min(
                     j, contacts.first_near([t[:j] for t in tracks], [True] * len(bodies), 0.5 * pad)
                 )
@@ -441,7 +442,7 @@ class Plant:
             for b, snap in zip(bodies, snaps, strict=True):
                 restore(b, snap)
             V[wheels.index] = keep[0]
-            cf.buffer[np.concatenate(rows)] = keep[1]
+            cf.buffer[carried] = keep[1]
             kern.steps = keep[2]
             if j == 0:
                 return 0
@@ -449,7 +450,7 @@ class Plant:
             m = j
         for p in parts:
             p.put(wheels)
-        cf.written(tuple(b.sset.active for b in bodies))
+        cf.written(rows)  # (each body's support set: checked above)
         self._n_steps = k0 + j
         return j
 

@@ -90,10 +90,7 @@ class CommandScope:
         """The scope of a run: ``layout`` a ``plant.ArrayLayout``, ``objects`` its
         ``plant`` rigid objects (object id = position in the list), ``gateways`` the
         gateway cells' ``(row, col)``."""
-        radii = []
-        for obj in objects:
-            v = np.asarray(obj.shape.vertices, dtype=float) - np.asarray(obj.cm, dtype=float)
-            radii.append(float(np.sqrt((v * v).sum(axis=1)).max()))
+        radii = [obj.outline.radius for obj in objects]  # about the CM (plant.outline)
         return cls(layout.positions, layout.indices, layout.spacing, radii, gateways)
 
     def region(self, object_id: int, pose: Sequence[float], usable=None) -> Region | None:

@@ -85,9 +85,7 @@ class EmulatedHardware:
             from supervisor.sensing.sensor_faults import SensorFaults
 
             self.sensor_faults = SensorFaults(spec.faults, layout, spec.seed)
-        self._rho = [
-            float(np.sqrt(((o.shape.vertices - o.cm) ** 2).sum(axis=1).max())) for o in self.objects
-        ]
+        self._rho = [o.outline.radius for o in self.objects]  # CM to farthest vertex
 
     def presence(self) -> np.ndarray:
         """(n,) bool: the presence bits at the current state (:func:`plant.presence`: a
